@@ -1,0 +1,559 @@
+"""Online model selectors for RL training (Afshar & Pacchiano, "Improved Training
+Mechanism for Reinforcement Learning via Online Model Selection").
+
+Every selector follows the interface of the paper's Algorithm 1 (left):
+
+    sel = make_selector("d3rb", num_agents=3, seed=0)
+    i = sel.sample()          # which base agent plays the next episode
+    sel.update(i, reward)     # its episodic return, normalised to [0, 1]
+
+`ReturnNormalizer` turns raw episodic returns into those [0, 1] rewards.
+
+All state is plain numpy / python (see `state_dict`), so a selector can be
+checkpointed and restored mid-run and continue the exact same sequence of choices.
+
+Why the name: a top-level ``selectors.py`` would shadow the standard library's
+``selectors`` module, which ``subprocess`` (and so torch and tensorboard) imports.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from numbers import Integral, Real
+
+import numpy as np
+
+__all__ = [
+    "Selector",
+    "D3RB",
+    "ED2RB",
+    "ClassicBalancing",
+    "Corral",
+    "EXP3",
+    "UCB",
+    "RoundRobin",
+    "Fixed",
+    "SELECTORS",
+    "make_selector",
+    "selector_param_names",
+    "ReturnNormalizer",
+]
+
+
+def _check_delta(delta: float) -> float:
+    if not isinstance(delta, Real) or not 0.0 < float(delta) < 1.0:
+        raise ValueError(f"delta must be in the open interval (0, 1), got {delta!r}")
+    return float(delta)
+
+
+def _check_positive(name: str, value: float) -> float:
+    if not isinstance(value, Real) or not math.isfinite(float(value)) or float(value) <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _confidence_width(counts: np.ndarray, num_agents: int, c: float, delta: float) -> np.ndarray:
+    """c * sqrt(ln(M * max(1, ln n) / delta) / n), the width of event E (eq. good_event).
+
+    The paper prints the log-term as a nested fraction; this is the reading that makes
+    event E, eq. (missp_test) and the appendix derivation agree. ln n is 0 at n = 1 (and
+    negative inside the log's argument would make no sense), so it is floored at 1.
+    Entries with n = 0 get +inf: an agent never played has no estimate.
+    """
+    n = np.asarray(counts, dtype=np.float64)
+    width = np.full(n.shape, np.inf)
+    played = n > 0
+    log_n = np.maximum(1.0, np.log(np.maximum(n[played], 1.0)))
+    width[played] = c * np.sqrt(np.log(num_agents * log_n / delta) / n[played])
+    return width
+
+
+class Selector:
+    """Common bookkeeping: counts n_i, reward sums u_i, input checks, seeded RNG, state.
+
+    Subclasses implement `sample()` and `_after_update(agent, reward)`, and list the
+    names of their array/scalar state in `_state_fields`.
+    """
+
+    name = "base"
+    _state_fields: tuple[str, ...] = ()
+
+    def __init__(self, num_agents: int, *, seed: int = 0):
+        if isinstance(num_agents, bool) or not isinstance(num_agents, Integral) or num_agents < 1:
+            raise ValueError(f"num_agents must be an integer >= 1, got {num_agents!r}")
+        self.num_agents = int(num_agents)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.counts = np.zeros(self.num_agents, dtype=np.int64)
+        self.reward_sums = np.zeros(self.num_agents, dtype=np.float64)
+        self.means = np.zeros(self.num_agents, dtype=np.float64)  # u_i / n_i, 0 while unplayed
+        self.rounds = 0  # Σ_i n_i, as a python int because the hot paths read it every round
+
+    # -- interface -------------------------------------------------------------------
+    def sample(self) -> int:
+        raise NotImplementedError
+
+    def update(self, agent: int, reward: float) -> None:
+        """Record one finished episode of `agent` with normalised return `reward` in [0, 1]."""
+        agent = self._check_agent(agent)
+        if isinstance(reward, bool) or not isinstance(reward, Real):
+            raise ValueError(f"reward must be a real number in [0, 1], got {reward!r} for agent {agent}")
+        reward = float(reward)
+        if not math.isfinite(reward) or not 0.0 <= reward <= 1.0:
+            raise ValueError(
+                f"reward must be finite and in [0, 1] (normalise returns first, e.g. with "
+                f"ReturnNormalizer), got {reward!r} for agent {agent}"
+            )
+        self.counts[agent] += 1
+        self.rounds += 1
+        self.reward_sums[agent] += reward
+        self.means[agent] = self.reward_sums[agent] / self.counts[agent]
+        self._after_update(agent, reward)
+
+    def stats(self) -> dict:
+        """Per-agent arrays (length M) and scalars worth watching in TensorBoard."""
+        out = {"count": self.counts.copy(), "mean_reward": self.mean_rewards()}
+        out.update(self._extra_stats())
+        return out
+
+    def mean_rewards(self) -> np.ndarray:
+        return self.means.copy()
+
+    def state_dict(self) -> dict:
+        state = {
+            "name": self.name,
+            "num_agents": self.num_agents,
+            "rng": self.rng.bit_generator.state,
+            "counts": self.counts.copy(),
+            "reward_sums": self.reward_sums.copy(),
+        }
+        for field in self._state_fields:
+            value = getattr(self, field)
+            state[field] = value.copy() if isinstance(value, np.ndarray) else value
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("name") != self.name or state.get("num_agents") != self.num_agents:
+            raise ValueError(
+                f"state is for selector {state.get('name')!r} with {state.get('num_agents')} agents, "
+                f"this is {self.name!r} with {self.num_agents}"
+            )
+        self.rng.bit_generator.state = state["rng"]
+        self.counts = np.array(state["counts"], dtype=np.int64)
+        self.reward_sums = np.array(state["reward_sums"], dtype=np.float64)
+        for field in self._state_fields:
+            value = state[field]
+            setattr(self, field, np.array(value) if isinstance(value, np.ndarray) else value)
+        self.means = np.divide(self.reward_sums, self.counts, out=np.zeros(self.num_agents), where=self.counts > 0)
+        self.rounds = int(self.counts.sum())
+        self._rebuild_caches()
+
+    # -- helpers ---------------------------------------------------------------------
+    def _after_update(self, agent: int, reward: float) -> None:
+        pass
+
+    def _rebuild_caches(self) -> None:
+        """Recompute state derived from the saved fields, after `load_state_dict`."""
+
+    def _extra_stats(self) -> dict:
+        return {}
+
+    def _check_agent(self, agent: int) -> int:
+        if isinstance(agent, bool) or not isinstance(agent, Integral) or not 0 <= agent < self.num_agents:
+            raise ValueError(f"agent must be an integer in [0, {self.num_agents - 1}], got {agent!r}")
+        return int(agent)
+
+    def _random_argmin(self, values: np.ndarray) -> int:
+        """argmin with ties broken uniformly at random by the seeded RNG."""
+        best = values.min()
+        slack = 1e-12 * max(1.0, abs(best)) if math.isfinite(best) else 0.0
+        ties = np.flatnonzero(values <= best + slack)
+        if len(ties) == 1:
+            return int(ties[0])
+        return int(ties[self.rng.integers(len(ties))])
+
+    def _draw(self, probs: np.ndarray) -> int:
+        """One draw from the distribution `probs` by inverting its CDF with the seeded RNG."""
+        cdf = np.cumsum(probs)
+        return min(int(np.searchsorted(cdf, self.rng.random() * cdf[-1], side="right")), self.num_agents - 1)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_agents={self.num_agents}, seed={self.seed})"
+
+
+class _ConfidenceSelector(Selector):
+    """Keeps the width w(n_i) of event E per agent, refreshed only for the agent just updated."""
+
+    def _init_confidence(self, c: float, delta: float) -> None:
+        self.c = _check_positive("c", c)
+        self.delta = _check_delta(delta)
+        self.widths = np.full(self.num_agents, np.inf)
+
+    def _refresh_width(self, agent: int) -> None:
+        n = float(self.counts[agent])
+        self.widths[agent] = self.c * math.sqrt(math.log(self.num_agents * max(1.0, math.log(n)) / self.delta) / n)
+
+    def _rebuild_caches(self) -> None:
+        self.widths = _confidence_width(self.counts, self.num_agents, self.c, self.delta)
+
+    def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
+        """max_j (u_j/n_j − w(n_j)) over played agents (unplayed ones have w = inf)."""
+        lower = self.means - self.widths
+        if mask is not None:
+            lower = np.where(mask, lower, -np.inf)
+        return float(lower.max())
+
+
+class D3RB(_ConfidenceSelector):
+    """Doubling Data-Driven Regret Balancing (Dann et al. 2024), the paper's Algorithm 1 (left).
+
+    Keeps n_i, u_i, a regret-coefficient estimate d̂_i (starting at `d_min`) and the
+    balancing potential φ_i = d̂_i √n_i. `sample` plays argmin_i φ_i. `update(i, r)`
+    adds r to u_i, increments n_i, then runs the misspecification test, eq. (missp_test):
+
+        u_i/n_i + w(n_i) + d̂_i √n_i / n_i  <=  max_j ( u_j/n_j - w(n_j) )
+
+    with w(n) = c √(ln(M · max(1, ln n) / δ) / n) (the max(1, ·) guards ln 1 = 0), the max
+    taken over agents played at least once. If it triggers, d̂_i doubles. Defaults c = 1,
+    δ = 0.01, d_min = 1 follow the authors' reference code.
+    """
+
+    name = "d3rb"
+    _state_fields = ("d_hat", "potentials")
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0):
+        super().__init__(num_agents, seed=seed)
+        self._init_confidence(c, delta)
+        self.d_min = _check_positive("d_min", d_min)
+        self.d_hat = np.full(self.num_agents, self.d_min)
+        self.potentials = np.zeros(self.num_agents)
+
+    def sample(self) -> int:
+        return self._random_argmin(self.potentials)
+
+    def misspecified(self, agent: int) -> bool:
+        """Eq. (missp_test) for `agent` with the current statistics."""
+        n = self.counts[agent]
+        if n == 0:
+            return False
+        upper = self.means[agent] + self.widths[agent] + self.d_hat[agent] / math.sqrt(n)
+        return bool(upper <= self.best_lower_bound())
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self._refresh_width(agent)
+        if self.misspecified(agent):
+            self.d_hat[agent] *= 2.0
+        self.potentials[agent] = self.d_hat[agent] * math.sqrt(self.counts[agent])
+
+    def _extra_stats(self) -> dict:
+        return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
+
+
+class ED2RB(_ConfidenceSelector):
+    """Estimating Data-Driven Regret Balancing (Dann et al. 2024), appendix Algorithm "ED²RB".
+
+    After each update of agent i it estimates the regret coefficient directly,
+
+        d̂_i = max(d_min, √n_i · (max_j LCB_j − UCB_i)),  LCB_j = u_j/n_j − w(n_j),
+        UCB_i = u_i/n_i + w(n_i),
+
+    with the same width w as D3RB, and moves the potential at most by a factor 2:
+    φ_i = clip(d̂_i √n_i, φ_i, 2 φ_i). At an agent's first play φ_i = 0 would freeze the
+    clip at 0, so there φ_i is set to d̂_i √n_i directly. `sample` plays argmin_i φ_i.
+    """
+
+    name = "ed2rb"
+    _state_fields = ("d_hat", "potentials")
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0):
+        super().__init__(num_agents, seed=seed)
+        self._init_confidence(c, delta)
+        self.d_min = _check_positive("d_min", d_min)
+        self.d_hat = np.full(self.num_agents, self.d_min)
+        self.potentials = np.zeros(self.num_agents)
+
+    def sample(self) -> int:
+        return self._random_argmin(self.potentials)
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self._refresh_width(agent)
+        root_n = math.sqrt(self.counts[agent])
+        gap = self.best_lower_bound() - (self.means[agent] + self.widths[agent])
+        self.d_hat[agent] = max(self.d_min, root_n * gap)
+        target = self.d_hat[agent] * root_n
+        old = self.potentials[agent]
+        self.potentials[agent] = target if self.counts[agent] == 1 else min(max(target, old), 2.0 * old)
+
+    def _extra_stats(self) -> dict:
+        return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
+
+
+class ClassicBalancing(_ConfidenceSelector):
+    """Regret bound balancing and elimination (Pacchiano et al. 2020), appendix "Classic Balancing".
+
+    Each agent carries a putative regret bound R_i(n) = d_i √n with user-given multipliers
+    d_i (default 1). `sample` plays the active agent with the smallest bound. After every
+    update each active agent k is tested with its theoretical bound, eq. (theoretical_missp_test):
+
+        u_k/n_k + R_k(n_k)/n_k + w(n_k)  <=  max_j ( u_j/n_j − w(n_j) )
+
+    (the appendix pseudo-code's R/n^i is read as R/n^k), max over active agents played at
+    least once, and eliminated if it fails. The last active agent is never eliminated.
+    """
+
+    name = "classic"
+    _state_fields = ("active",)
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, multipliers=None):
+        super().__init__(num_agents, seed=seed)
+        self._init_confidence(c, delta)
+        if multipliers is None:
+            multipliers = np.ones(self.num_agents)
+        multipliers = np.asarray(multipliers, dtype=np.float64)
+        if multipliers.shape != (self.num_agents,) or not np.all(np.isfinite(multipliers)) or np.any(multipliers <= 0):
+            raise ValueError(f"multipliers must be {self.num_agents} finite numbers > 0, got {multipliers.tolist()}")
+        self.multipliers = multipliers
+        self.active = np.ones(self.num_agents, dtype=bool)
+
+    def bounds(self) -> np.ndarray:
+        return self.multipliers * np.sqrt(self.counts)
+
+    def sample(self) -> int:
+        return self._random_argmin(np.where(self.active, self.bounds(), np.inf))
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self._refresh_width(agent)
+        best_lower = self.best_lower_bound(self.active)
+        # R_k(n_k)/n_k = d_k/√n_k; unplayed agents have w = inf and are never eliminated.
+        upper = self.means + self.widths + self.multipliers / np.sqrt(np.maximum(self.counts, 1))
+        for k in np.flatnonzero(self.active & (upper <= best_lower)):
+            if self.active.sum() == 1:
+                break
+            self.active[k] = False
+
+    def _extra_stats(self) -> dict:
+        return {"active": self.active.astype(np.float64), "bound": self.bounds().astype(np.float64)}
+
+
+class Corral(Selector):
+    """CORRAL (Agarwal et al. 2017, Algorithm 1) with its Log-Barrier-OMD step (their Algorithm 2).
+
+    Plays i ~ p̄, where p̄ = (1 − γ) p + γ/M with γ = 1/T. The played agent's loss 1 − r
+    is importance weighted, ℓ = (1 − r)/p̄_i e_i, and p is updated by log-barrier OMD:
+    1/p'_j = 1/p_j + η_j (ℓ_j − λ), with the normaliser λ found by binary search so that
+    Σ p'_j = 1. Whenever 1/p̄_j exceeds its threshold ρ_j (initially 2M), ρ_j = 2/p̄_j and
+    η_j is multiplied by β = e^{1/ln T}. `horizon` is T in rounds; `eta` defaults to 1/√T.
+    """
+
+    name = "corral"
+    _state_fields = ("probs", "mixed_probs", "etas", "thresholds")
+
+    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: float | None = None):
+        super().__init__(num_agents, seed=seed)
+        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 2:
+            raise ValueError(f"horizon must be an integer >= 2 (rounds), got {horizon!r}")
+        self.horizon = int(horizon)
+        eta = 1.0 / math.sqrt(self.horizon) if eta is None else _check_positive("eta", eta)
+        self.gamma = 1.0 / self.horizon
+        self.beta = math.exp(1.0 / math.log(self.horizon))
+        self.probs = np.full(self.num_agents, 1.0 / self.num_agents)
+        self.mixed_probs = self.probs.copy()
+        self.etas = np.full(self.num_agents, eta)
+        self.thresholds = np.full(self.num_agents, 2.0 * self.num_agents)
+
+    def sample(self) -> int:
+        return self._draw(self.mixed_probs)
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        loss = (1.0 - reward) / self.mixed_probs[agent]
+        self.probs = self._log_barrier_omd(agent, loss)
+        self.mixed_probs = (1.0 - self.gamma) * self.probs + self.gamma / self.num_agents
+        grown = 1.0 / self.mixed_probs > self.thresholds
+        self.thresholds[grown] = 2.0 / self.mixed_probs[grown]
+        self.etas[grown] *= self.beta
+
+    def _log_barrier_omd(self, agent: int, loss: float) -> np.ndarray:
+        inv_p = 1.0 / self.probs
+        losses = np.zeros(self.num_agents)
+        losses[agent] = loss
+        # Σ_j 1/(1/p_j + η_j(ℓ_j − λ)) increases in λ up to its first pole; at λ = min ℓ = 0 it
+        # is <= 1, so the root lies in [0, min(max ℓ, first pole)).
+        offsets = inv_p + self.etas * losses
+        lo, hi = 0.0, min(loss, float((offsets / self.etas).min()))
+        tolerance = 1e-9 * max(1.0, hi)
+        while hi - lo > tolerance:
+            lam = 0.5 * (lo + hi)
+            # lam < hi <= first pole, so every denominator is positive here.
+            if (1.0 / (offsets - self.etas * lam)).sum() > 1.0:
+                hi = lam
+            else:
+                lo = lam
+        new_probs = 1.0 / (offsets - self.etas * lo)
+        # lo keeps Σ p' <= 1 within the tolerance; renormalising removes that last sliver.
+        return new_probs / new_probs.sum()
+
+    def _extra_stats(self) -> dict:
+        return {"prob": self.mixed_probs.copy(), "eta": self.etas.copy()}
+
+
+class EXP3(Selector):
+    """EXP3 with loss-based importance-weighted estimates and an anytime learning rate
+    (Bubeck & Cesa-Bianchi 2012, Section 3.1, Theorem 3.1), appendix "EXP3".
+
+    p_t ∝ exp(−η_t L̃_i) with L̃_i the cumulative estimated loss, ℓ̃_i = (1 − r)/p_{t,i} for
+    the played agent, and η_t = √(ln M / (t M)). It samples i ~ p_t: the appendix
+    pseudo-code's "argmax" is a slip, EXP3 is randomised.
+    """
+
+    name = "exp3"
+    _state_fields = ("loss_estimates", "probs")
+
+    def __init__(self, num_agents: int, *, seed: int = 0):
+        super().__init__(num_agents, seed=seed)
+        self.loss_estimates = np.zeros(self.num_agents)
+        self.probs = np.full(self.num_agents, 1.0 / self.num_agents)
+
+    def learning_rate(self) -> float:
+        t = self.rounds + 1
+        return math.sqrt(math.log(max(self.num_agents, 2)) / (t * self.num_agents))
+
+    def sample(self) -> int:
+        return self._draw(self.probs)
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self.loss_estimates[agent] += (1.0 - reward) / self.probs[agent]
+        logits = -self.learning_rate() * (self.loss_estimates - self.loss_estimates.min())
+        weights = np.exp(logits)
+        self.probs = weights / weights.sum()
+
+    def _extra_stats(self) -> dict:
+        return {"prob": self.probs.copy()}
+
+
+class UCB(Selector):
+    """UCB as in the paper's appendix: index μ_i + √(2 ln(1/δ) / n_i), play the argmax.
+    Every agent is played once first (unplayed agents have an infinite index)."""
+
+    name = "ucb"
+
+    def __init__(self, num_agents: int, *, seed: int = 0, delta: float = 0.01):
+        super().__init__(num_agents, seed=seed)
+        self.delta = _check_delta(delta)
+
+    def indices(self) -> np.ndarray:
+        bonus = np.full(self.num_agents, np.inf)
+        played = self.counts > 0
+        bonus[played] = np.sqrt(2.0 * math.log(1.0 / self.delta) / self.counts[played])
+        return self.means + bonus
+
+    def sample(self) -> int:
+        return self._random_argmin(-self.indices())
+
+    def _extra_stats(self) -> dict:
+        idx = self.indices()
+        # TensorBoard cannot plot inf; unplayed agents show a NaN gap instead.
+        return {"index": np.where(np.isfinite(idx), idx, np.nan)}
+
+
+class RoundRobin(Selector):
+    """Cycles 0, 1, ..., M−1, 0, ...: the compute-equivalent of a grid search that gives every
+    configuration 1/M of the budget."""
+
+    name = "round_robin"
+
+    def sample(self) -> int:
+        return self.rounds % self.num_agents
+
+
+class Fixed(Selector):
+    """Always plays `agent`: the paper's solo runs through the same code path."""
+
+    name = "fixed"
+
+    def __init__(self, num_agents: int, *, seed: int = 0, agent: int = 0):
+        super().__init__(num_agents, seed=seed)
+        if isinstance(agent, bool) or not isinstance(agent, Integral) or not 0 <= agent < self.num_agents:
+            raise ValueError(f"fixed agent must be an integer in [0, {self.num_agents - 1}], got {agent!r}")
+        self.agent = int(agent)
+
+    def sample(self) -> int:
+        return self.agent
+
+
+SELECTORS: dict[str, type[Selector]] = {
+    cls.name: cls for cls in (D3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, RoundRobin, Fixed)
+}
+
+
+def selector_param_names(name: str) -> set[str]:
+    """The keyword parameters `make_selector(name, ...)` accepts besides `seed`."""
+    cls = _selector_class(name)
+    params = inspect.signature(cls.__init__).parameters
+    return {p for p, v in params.items() if v.kind is inspect.Parameter.KEYWORD_ONLY and p != "seed"}
+
+
+def _selector_class(name: str) -> type[Selector]:
+    if name not in SELECTORS:
+        raise ValueError(f"unknown selector {name!r}; valid choices: {', '.join(SELECTORS)}")
+    return SELECTORS[name]
+
+
+def make_selector(name: str, num_agents: int, *, seed: int = 0, **params) -> Selector:
+    """Build selector `name` over `num_agents` agents. Raises ValueError on an unknown name,
+    an unknown parameter or an invalid value, listing the valid choices."""
+    cls = _selector_class(name)
+    allowed = selector_param_names(name)
+    unknown = sorted(set(params) - allowed)
+    if unknown:
+        valid = ", ".join(sorted(allowed)) or "none"
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} for selector {name!r}; valid: {valid}")
+    return cls(num_agents, seed=seed, **params)
+
+
+class ReturnNormalizer:
+    """Maps a raw episodic return to the [0, 1] reward the selectors take.
+
+    - Fixed range, `ReturnNormalizer(low, high)`: (R − low)/(high − low), clipped to [0, 1].
+      The map never changes, so u_i/n_i stays an average on one scale over the whole run;
+      returns outside the range saturate at 0 or 1, hiding differences there.
+    - Adaptive (default): low and high are the min and max of all raw returns seen so far,
+      over all agents, this one included. Nothing is clipped, but each reward is normalised
+      with the range known when it arrived: early rewards were measured on a narrower range
+      and are not rescaled later, so over a long run u_i/n_i mixes scales. As the range
+      widens the effect fades, since the range can only grow. While the range is degenerate
+      (all returns so far equal) the reward is 0.5.
+
+    Negative returns are fine. NaN or infinite returns raise ValueError naming the agent.
+    """
+
+    def __init__(self, low: float | None = None, high: float | None = None):
+        if (low is None) != (high is None):
+            raise ValueError("give both low and high for a fixed return range, or neither for an adaptive one")
+        if low is not None:
+            if not (math.isfinite(low) and math.isfinite(high)) or not low < high:
+                raise ValueError(f"return range needs finite low < high, got ({low!r}, {high!r})")
+        self.fixed = low is not None
+        self.low = float(low) if low is not None else math.inf
+        self.high = float(high) if high is not None else -math.inf
+
+    def __call__(self, raw_return: float, agent: int) -> float:
+        try:
+            value = float(raw_return)
+        except (TypeError, ValueError):
+            raise ValueError(f"agent {agent} returned a non-numeric episodic return {raw_return!r}") from None
+        if not math.isfinite(value):
+            raise ValueError(f"agent {agent} returned a non-finite episodic return ({value}); check the env and the agent")
+        if not self.fixed:
+            self.low = min(self.low, value)
+            self.high = max(self.high, value)
+        span = self.high - self.low
+        if span <= 0.0:
+            return 0.5
+        return min(1.0, max(0.0, (value - self.low) / span))
+
+    def state_dict(self) -> dict:
+        return {"fixed": self.fixed, "low": self.low, "high": self.high}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.fixed, self.low, self.high = bool(state["fixed"]), float(state["low"]), float(state["high"])

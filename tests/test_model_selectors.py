@@ -1,0 +1,294 @@
+"""Unit tests of model_selectors.py, on synthetic learners (no RL)."""
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from model_selectors import SELECTORS, ReturnNormalizer, make_selector, selector_param_names
+
+ROUNDS = 2000
+
+
+def build(name, num_agents=4, seed=0, **params):
+    if name == "corral":
+        params.setdefault("horizon", ROUNDS)
+    if name == "fixed":
+        params.setdefault("agent", num_agents - 1)
+    return make_selector(name, num_agents, seed=seed, **params)
+
+
+def play(selector, rewards):
+    """Play `selector` against a fixed stream of uniform rewards; return its choices."""
+    choices = []
+    for r in rewards:
+        i = selector.sample()
+        choices.append(i)
+        selector.update(i, float(r))
+    return choices
+
+
+@pytest.fixture(scope="module")
+def reward_stream():
+    return np.random.default_rng(123).random(ROUNDS)
+
+
+# --- every selector ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(SELECTORS))
+def test_choices_in_range_and_stats_shapes(name, reward_stream):
+    sel = build(name)
+    choices = play(sel, reward_stream)
+    assert all(isinstance(c, int) and 0 <= c < 4 for c in choices)
+    assert sel.counts.sum() == ROUNDS
+    np.testing.assert_array_equal(sel.counts, np.bincount(choices, minlength=4))
+    stats = sel.stats()
+    assert {"count", "mean_reward"} <= set(stats)
+    for key, value in stats.items():
+        assert np.shape(value) in ((4,), ()), key
+    np.testing.assert_allclose(stats["mean_reward"] * stats["count"], sel.reward_sums)
+
+
+@pytest.mark.parametrize("name", list(SELECTORS))
+def test_same_seed_same_choices(name, reward_stream):
+    assert play(build(name, seed=7), reward_stream) == play(build(name, seed=7), reward_stream)
+
+
+@pytest.mark.parametrize("name", ["d3rb", "ed2rb", "corral", "exp3", "ucb"])
+def test_different_seeds_break_ties_differently(name, reward_stream):
+    runs = {tuple(play(build(name, seed=s), reward_stream[:200])) for s in range(5)}
+    assert len(runs) > 1
+
+
+@pytest.mark.parametrize("name", list(SELECTORS))
+def test_state_dict_resume_continues_identically(name, reward_stream):
+    half = ROUNDS // 2
+    reference = build(name, seed=3)
+    first = play(reference, reward_stream[:half])
+    state = reference.state_dict()
+    # Plain numpy/python only, so it survives pickling into a checkpoint.
+    restored_state = pickle.loads(pickle.dumps(state))
+    rest_reference = play(reference, reward_stream[half:])
+
+    fresh = build(name, seed=999)  # a different seed: the RNG must come from the state
+    fresh.load_state_dict(restored_state)
+    assert play(fresh, reward_stream[half:]) == rest_reference
+    assert len(first) == half
+
+
+@pytest.mark.parametrize("name", list(SELECTORS))
+def test_bad_updates_raise(name):
+    sel = build(name)
+    for agent in (-1, 4, 1.5, "0", True):
+        with pytest.raises(ValueError, match="agent"):
+            sel.update(agent, 0.5)
+    for reward in (math.nan, math.inf, -math.inf, -0.01, 1.01, "0.5", None):
+        with pytest.raises(ValueError, match="reward"):
+            sel.update(0, reward)
+    assert sel.counts.sum() == 0, "a rejected update must not change the state"
+
+
+def test_bad_construction_raises_with_choices():
+    with pytest.raises(ValueError, match="d3rb.*ed2rb.*classic.*corral.*exp3.*ucb.*round_robin.*fixed"):
+        make_selector("thompson", 3)
+    with pytest.raises(ValueError, match="valid: c, d_min, delta"):
+        make_selector("d3rb", 3, horizon=10)
+    for m in (0, -2, 2.5, True):
+        with pytest.raises(ValueError, match="num_agents"):
+            make_selector("d3rb", m)
+    for name in ("d3rb", "ed2rb", "classic", "ucb"):
+        for delta in (0.0, 1.0, 1.5, -0.1):
+            with pytest.raises(ValueError, match="delta"):
+                make_selector(name, 3, delta=delta)
+    for name in ("d3rb", "ed2rb"):
+        with pytest.raises(ValueError, match="d_min"):
+            make_selector(name, 3, d_min=0.0)
+        with pytest.raises(ValueError, match="c must"):
+            make_selector(name, 3, c=-1.0)
+    for agent in (-1, 3):
+        with pytest.raises(ValueError, match=r"fixed agent must be an integer in \[0, 2\]"):
+            make_selector("fixed", 3, agent=agent)
+    with pytest.raises(ValueError, match="horizon"):
+        make_selector("corral", 3, horizon=1)
+    with pytest.raises(ValueError, match="multipliers"):
+        make_selector("classic", 3, multipliers=[1.0, 2.0])
+    with pytest.raises(ValueError, match="unknown parameter"):
+        make_selector("round_robin", 3, delta=0.1)
+    assert selector_param_names("fixed") == {"agent"}
+
+
+def test_fixed_and_round_robin(reward_stream):
+    assert set(play(build("fixed", agent=2), reward_stream)) == {2}
+    assert play(build("round_robin"), reward_stream[:8]) == [0, 1, 2, 3, 0, 1, 2, 3]
+
+
+# --- D3RB -------------------------------------------------------------------------------------
+
+
+def hand_built_d3rb(d_hat_of_loser):
+    """Agent 0: 100 rewards of 1; agent 1: 99 rewards of 0 and a chosen d̂, about to play once more."""
+    sel = make_selector("d3rb", 2)
+    for _ in range(100):
+        sel.update(0, 1.0)
+    for _ in range(99):
+        sel.update(1, 0.0)
+    sel.d_hat[1] = d_hat_of_loser
+    return sel
+
+
+def test_d3rb_misspecification_test_doubles_when_it_must():
+    # After the next update agent 1 has n = 100 and mean 0, agent 0 mean 1, and
+    # w(100) = sqrt(ln(2 ln 100 / 0.01) / 100) ≈ 0.261: the test 0 + 0.261 + d̂/10 <= 1 − 0.261
+    # holds exactly while d̂ <= 4.77.
+    width = math.sqrt(math.log(2 * math.log(100) / 0.01) / 100)
+    assert 0.0 + width + 4.7 / 10 <= 1.0 - width < 0.0 + width + 4.8 / 10
+    sel = hand_built_d3rb(4.7)
+    sel.update(1, 0.0)
+    assert sel.d_hat[1] == 9.4
+    assert sel.potentials[1] == pytest.approx(94.0)
+    assert sel.d_hat[0] == 1.0
+
+    sel = hand_built_d3rb(4.8)
+    sel.update(1, 0.0)
+    assert sel.d_hat[1] == 4.8, "just above the threshold the test must not trigger"
+    assert sel.potentials[1] == pytest.approx(48.0)
+
+
+def test_d3rb_misspecification_test_leaves_equal_agents_alone():
+    sel = make_selector("d3rb", 3)
+    for _ in range(300):
+        for i in range(3):
+            sel.update(i, 0.5)
+    np.testing.assert_array_equal(sel.d_hat, np.ones(3))
+    np.testing.assert_allclose(sel.potentials, np.sqrt(300))
+
+
+def plateau_learner(level):
+    return lambda n: level
+
+
+def climbing_learner(n):
+    # 0 at first, 0.45 at its 60th play, ~0.9 by its 100th.
+    return 0.9 / (1.0 + math.exp(-(n - 60) / 10))
+
+
+def run_learners(name, curves, rounds, seed, check=None):
+    """Selector against learners whose expected reward is curve(own play count); Bernoulli rewards."""
+    rng = np.random.default_rng(10_000 + seed)
+    sel = make_selector(name, len(curves), seed=seed, **({"horizon": rounds} if name == "corral" else {}))
+    plays = np.zeros(len(curves), dtype=int)
+    choices = []
+    for t in range(rounds):
+        i = sel.sample()
+        plays[i] += 1
+        sel.update(i, float(rng.random() < curves[i](plays[i])))
+        choices.append(i)
+        if check is not None:
+            check(sel, t)
+    return sel, np.array(choices)
+
+
+def test_d3rb_potential_identity_and_balancing_lemma():
+    curves = [plateau_learner(0.9), plateau_learner(0.6), plateau_learner(0.3)]
+    worst_ratio = []
+
+    def check(sel, t):
+        np.testing.assert_allclose(sel.potentials, sel.d_hat * np.sqrt(sel.counts))
+        if sel.counts.min() > 0:
+            ratio = sel.potentials.max() / sel.potentials.min()
+            worst_ratio.append(ratio)
+            assert ratio <= 3.0, f"round {t}: max φ / min φ = {ratio:.3f}"
+            # Resource allocation theorem: n_i/t within a factor 9 of (1/d̂_i)^2 / Σ_j (1/d̂_j)^2.
+            target = sel.d_hat ** -2.0 / np.sum(sel.d_hat ** -2.0)
+            fractions = sel.counts / sel.counts.sum()
+            assert np.all(fractions <= 9 * target) and np.all(fractions >= target / 9)
+
+    for seed in range(3):
+        sel, _ = run_learners("d3rb", curves, 3000, seed, check)
+        assert sel.d_hat.max() > 1.0, "the poor learners must have been flagged at least once"
+    assert max(worst_ratio) > 1.0
+
+
+def test_d3rb_gives_most_rounds_to_the_best_plateau():
+    curves = [plateau_learner(0.9), plateau_learner(0.6), plateau_learner(0.3)]
+    for seed in range(3):
+        sel, _ = run_learners("d3rb", curves, 3000, seed)
+        assert np.argmax(sel.counts) == 0
+        assert sel.counts[0] > 0.5 * sel.counts.sum()
+        assert sel.counts[1] > sel.counts[2]
+
+
+def test_nonstationarity_d3rb_adapts_ucb_overcommits():
+    """The paper's argument against bandits: an early leader (0.6) against a late climber."""
+    curves = [plateau_learner(0.6), climbing_learner]
+    d3rb_share, ucb_share = [], []
+    for seed in range(5):
+        rounds = 3000
+        _, choices = run_learners("d3rb", curves, rounds, seed)
+        d3rb_share.append(choices[-rounds // 4:].mean())
+        _, choices = run_learners("ucb", curves, rounds, seed)
+        ucb_share.append(choices[-rounds // 4:].mean())
+    assert min(d3rb_share) > 0.8, d3rb_share
+    assert max(ucb_share) < 0.2, ucb_share
+
+
+# --- Corral and EXP3 --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["corral", "exp3"])
+def test_distribution_stays_on_simplex(name, reward_stream):
+    sel = build(name, num_agents=5)
+    for r in reward_stream:
+        i = sel.sample()
+        sel.update(i, float(r) ** 3)
+        probs = sel.stats()["prob"]
+        assert np.all(probs >= 0) and probs.sum() == pytest.approx(1.0, abs=1e-9)
+        if name == "corral":
+            assert probs.min() >= sel.gamma / 5 - 1e-15
+
+
+def test_corral_learns_the_better_agent():
+    sel, _ = run_learners("corral", [plateau_learner(0.2), plateau_learner(0.9)], 3000, seed=0)
+    assert sel.mixed_probs[1] > 0.5
+    assert np.all(sel.etas >= 1 / math.sqrt(3000) - 1e-15)
+
+
+# --- ReturnNormalizer -------------------------------------------------------------------------
+
+
+def test_normalizer_fixed_range_is_affine_and_clipped():
+    norm = ReturnNormalizer(-100.0, 100.0)
+    assert norm(0.0, agent=0) == 0.5
+    assert norm(50.0, agent=0) == 0.75
+    assert norm(-300.0, agent=1) == 0.0
+    assert norm(1e6, agent=1) == 1.0
+
+
+def test_normalizer_adaptive_range_negative_returns_and_degenerate():
+    norm = ReturnNormalizer()
+    assert norm(-50.0, agent=0) == 0.5  # one value: degenerate range, no division by zero
+    assert norm(-50.0, agent=1) == 0.5
+    assert norm(-150.0, agent=2) == 0.0
+    assert norm(-100.0, agent=0) == 0.5
+    assert norm(-20.0, agent=0) == 1.0
+    assert norm(-85.0, agent=0) == pytest.approx(0.5)
+    assert (norm.low, norm.high) == (-150.0, -20.0)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_normalizer_rejects_non_finite_with_agent_index(bad):
+    norm = ReturnNormalizer()
+    norm(1.0, agent=0)
+    with pytest.raises(ValueError, match="agent 3"):
+        norm(bad, agent=3)
+    assert (norm.low, norm.high) == (1.0, 1.0), "a rejected return must not move the range"
+
+
+def test_normalizer_bad_range():
+    for low, high in ((1.0, 1.0), (2.0, 1.0), (0.0, math.nan)):
+        with pytest.raises(ValueError, match="low < high"):
+            ReturnNormalizer(low, high)
+    with pytest.raises(ValueError, match="both"):
+        ReturnNormalizer(0.0, None)

@@ -1,0 +1,175 @@
+"""What both experiment scripts log per round: TensorBoard tags, progress lines, summary.json.
+
+Kept out of the scripts so that `ppo_mujoco_modsel.py` and `dqn_atari_modsel.py` write the
+same tags and summary keys, which the sweep and plotting scripts read.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from collections import deque
+from typing import NoReturn
+
+import numpy as np
+
+from model_selectors import Selector, make_selector, selector_param_names
+
+
+def fail(message: str) -> NoReturn:
+    """Stop the run with one readable line on stderr (no traceback) and exit status 2."""
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    sys.exit(2)
+
+
+def build_selector(
+    name: str,
+    num_agents: int,
+    *,
+    seed: int,
+    c: float,
+    delta: float,
+    d_min: float,
+    horizon: int,
+    fixed_agent: int,
+) -> Selector:
+    """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only
+    the parameters it takes. Raises ValueError with the valid choices on bad input."""
+    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent}
+    accepted = selector_param_names(name)
+    return make_selector(name, num_agents, seed=seed, **{k: v for k, v in flags.items() if k in accepted})
+
+
+def estimate_horizon(total_timesteps: int, episode_steps: int | None) -> int:
+    """Rounds a budget of `total_timesteps` allows if episodes last `episode_steps` steps.
+
+    Episodes that end early mean more rounds, so with the env's step limit this is a lower
+    bound; it is what Corral's γ = 1/T and β = e^{1/ln T} need, and it is never below 2.
+    """
+    steps = episode_steps if episode_steps and episode_steps > 0 else 1000
+    return max(2, math.ceil(total_timesteps / steps))
+
+
+def write_hparams(writer, args: dict) -> None:
+    """The hyperparameter table CleanRL writes, as TensorBoard text."""
+    rows = "\n".join(f"|{key}|{value}|" for key, value in args.items())
+    writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{rows}")
+
+
+class RoundLogger:
+    """Writes the per-round tags, throttled SPS and progress, and the final summary.json."""
+
+    def __init__(
+        self,
+        writer,
+        selector: Selector,
+        *,
+        selector_name: str,
+        agent_labels: list[str],
+        total_timesteps: int,
+        progress: bool = True,
+        print_every_s: float = 5.0,
+    ):
+        self.writer = writer
+        self.selector = selector
+        self.selector_name = selector_name
+        self.agent_labels = list(agent_labels)
+        self.num_agents = len(self.agent_labels)
+        self.total_timesteps = total_timesteps
+        self.progress = progress
+        self.print_every_s = print_every_s
+        self.start_time = time.time()
+        self._last_tick = self.start_time
+        self._last_print = self.start_time
+        self.rounds = 0
+        self.agent_rounds = np.zeros(self.num_agents, dtype=np.int64)
+        self.agent_returns = [deque(maxlen=10) for _ in range(self.num_agents)]
+        self.recent_returns = deque(maxlen=10)
+        self.last_round = None
+
+    def log_round(self, global_step: int, agent: int, episodic_return: float, episodic_length: int,
+                  normalized_return: float) -> None:
+        self.rounds += 1
+        self.agent_rounds[agent] += 1
+        self.agent_returns[agent].append(float(episodic_return))
+        self.recent_returns.append(float(episodic_return))
+        self.last_round = (agent, float(episodic_return))
+        add = self.writer.add_scalar
+        add("charts/episodic_return", episodic_return, global_step)
+        add("charts/episodic_length", episodic_length, global_step)
+        add("selector/agent", agent, global_step)
+        add("selector/normalized_return", normalized_return, global_step)
+        add(f"agents/{agent}/episodic_return", episodic_return, global_step)
+        for i, fraction in enumerate(self.agent_rounds / self.rounds):
+            add(f"selector/fraction/{i}", fraction, global_step)
+        for key, value in self.selector.stats().items():
+            if np.ndim(value) == 0:
+                add(f"selector/{key}", float(value), global_step)
+            else:
+                for i, v in enumerate(np.asarray(value, dtype=np.float64)):
+                    add(f"selector/{key}/{i}", v, global_step)
+
+    def sps(self, global_step: int) -> int:
+        return int(global_step / max(time.time() - self.start_time, 1e-9))
+
+    def tick(self, global_step: int, every_s: float = 2.0) -> None:
+        """Cheap enough to call every step: logs charts/SPS and prints progress every few seconds."""
+        now = time.time()
+        if now - self._last_tick < every_s:
+            return
+        self._last_tick = now
+        sps = self.sps(global_step)
+        self.writer.add_scalar("charts/SPS", sps, global_step)
+        if self.progress and now - self._last_print >= self.print_every_s:
+            self._last_print = now
+            print(self.progress_line(global_step, sps), flush=True)
+
+    def progress_line(self, global_step: int, sps: int) -> str:
+        done = 100.0 * global_step / max(self.total_timesteps, 1)
+        fractions = self.agent_rounds / max(self.rounds, 1)
+        last = "-" if self.last_round is None else f"agent {self.last_round[0]} {self.last_round[1]:.1f}"
+        mean = f"{np.mean(self.recent_returns):.1f}" if self.recent_returns else "-"
+        return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
+                f"round {self.rounds} | last {last} | mean10 {mean} | "
+                f"fractions {' '.join(f'{f:.2f}' for f in fractions)}")
+
+    def write_summary(self, run_dir: str, args: dict, agent_steps: list[int], extra: dict | None = None) -> dict:
+        wall = time.time() - self.start_time
+        global_step = int(sum(agent_steps))
+        fractions = self.agent_rounds / max(self.rounds, 1)
+
+        def mean_or_none(values) -> float | None:
+            return float(np.mean(values)) if len(values) else None
+
+        summary = {
+            "args": args,
+            "selector": self.selector_name,
+            "num_agents": self.num_agents,
+            "agent_labels": self.agent_labels,
+            "rounds": self.rounds,
+            "global_step": global_step,
+            "wall_time_s": wall,
+            "sps": global_step / max(wall, 1e-9),
+            "selector_mean_return_last10": mean_or_none(self.recent_returns),
+            "agents": [
+                {
+                    "index": i,
+                    "label": self.agent_labels[i],
+                    "rounds": int(self.agent_rounds[i]),
+                    "steps": int(agent_steps[i]),
+                    "fraction": float(fractions[i]),
+                    "mean_return_last10": mean_or_none(self.agent_returns[i]),
+                }
+                for i in range(self.num_agents)
+            ],
+        }
+        summary.update(extra or {})
+        os.makedirs(run_dir, exist_ok=True)
+        tmp = os.path.join(run_dir, "summary.json.tmp")
+        with open(tmp, "w") as f:
+            json.dump(summary, f, indent=2, default=str)
+        os.replace(tmp, os.path.join(run_dir, "summary.json"))
+        return summary
