@@ -1,0 +1,78 @@
+"""training_log.py against real TensorBoard event files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from torch.utils.tensorboard import SummaryWriter
+
+from model_selectors import ReturnNormalizer
+from training_log import RoundLogger, build_selector, estimate_horizon
+
+
+def test_round_logger_tags_and_summary(tmp_path):
+    sel = build_selector("d3rb", 3, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=100, fixed_agent=0)
+    writer = SummaryWriter(str(tmp_path))
+    log = RoundLogger(writer, sel, selector_name="d3rb", agent_labels=["a", "b", "c"], total_timesteps=1000,
+                      progress=False)
+    norm = ReturnNormalizer()
+    steps = [0, 0, 0]
+    rng = np.random.default_rng(0)
+    for t in range(30):
+        i = sel.sample()
+        raw = float(rng.normal(-10 * i, 1.0))
+        steps[i] += 10
+        r = norm(raw, agent=i)
+        sel.update(i, r)
+        log.log_round(sum(steps), i, raw, 10, r)
+    log.tick(sum(steps), every_s=0.0)
+    summary = log.write_summary(str(tmp_path), {"seed": 0}, steps)
+    writer.close()
+
+    acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    expected = {"charts/episodic_return", "charts/episodic_length", "charts/SPS", "selector/agent",
+                "selector/normalized_return"}
+    expected |= {f"selector/fraction/{i}" for i in range(3)}
+    expected |= {f"selector/{k}/{i}" for k in ("count", "mean_reward", "d_hat", "potential") for i in range(3)}
+    expected |= {f"agents/{i}/episodic_return" for i in range(3)}
+    assert expected <= tags, expected - tags
+    assert len(acc.Scalars("selector/agent")) == 30
+    last = [acc.Scalars(f"selector/fraction/{i}")[-1].value for i in range(3)]
+    assert sum(last) == pytest.approx(1.0, abs=1e-6)
+
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == json.loads(json.dumps(summary))
+    assert on_disk["rounds"] == 30 and on_disk["global_step"] == 300
+    assert [a["rounds"] for a in on_disk["agents"]] == [len(acc.Scalars(f"agents/{i}/episodic_return")) for i in range(3)]
+    assert sum(a["fraction"] for a in on_disk["agents"]) == pytest.approx(1.0)
+
+
+def test_build_selector_passes_only_accepted_flags():
+    flags = dict(seed=1, c=2.0, delta=0.05, d_min=0.5, horizon=50, fixed_agent=2)
+    assert build_selector("fixed", 3, **flags).sample() == 2
+    assert build_selector("corral", 3, **flags).horizon == 50
+    assert build_selector("d3rb", 3, **flags).d_min == 0.5
+    with pytest.raises(ValueError, match="valid choices"):
+        build_selector("bogus", 3, **flags)
+    with pytest.raises(ValueError, match=r"\[0, 2\]"):
+        build_selector("fixed", 3, **{**flags, "fixed_agent": 3})
+
+
+def test_estimate_horizon():
+    assert estimate_horizon(1_000_000, 1000) == 1000
+    assert estimate_horizon(1500, 1000) == 2
+    assert estimate_horizon(10, None) == 2
+
+
+def test_fail_prints_one_line_and_exits_2(tmp_path):
+    code = "from training_log import fail; fail('bad thing\\nsecond line')"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=str(tmp_path), env={"PYTHONPATH": str(Path(__file__).parents[1])})
+    assert proc.returncode == 2
+    assert proc.stderr == "error: bad thing second line\n"
