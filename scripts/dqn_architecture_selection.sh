@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The paper's first task, neural-architecture selection for DQN on Atari
+# (Figure 1, Table 1): every game x seed, the selector(s) over the
+# architectures, plus each architecture solo ("independent execution").
+set -euo pipefail
+
+SWEEP_NAME=dqn_architecture_selection
+SWEEP_DESCRIPTION="DQN architecture selection: for every env and seed, one run of each selector over
+--architectures, plus one solo run (--selector fixed) per architecture."
+SWEEP_DEFAULT_ENVS=(BreakoutNoFrameskip-v4 MsPacmanNoFrameskip-v4 AsterixNoFrameskip-v4 PongNoFrameskip-v4)
+SWEEP_DEFAULT_SELECTORS=(d3rb)
+# 10M steps of DQN; three 1M-transition frame buffers take about 21 GB.
+SWEEP_DEFAULT_TIME=3-00:00:00
+SWEEP_DEFAULT_MEM=32G
+SWEEP_DEFAULT_CPUS=4
+# shellcheck source=sweep_lib.sh
+source "$(dirname "${BASH_SOURCE[0]}")/sweep_lib.sh"
+sweep_list_option architectures ARCHITECTURES "Q-network architectures of the base agents (shallow nature tiny)" shallow nature tiny
+sweep_parse_args "$@"
+sweep_check_choices architecture "shallow nature tiny" "${ARCHITECTURES[@]}"
+
+for env_id in "${ENVS[@]}"; do
+    for seed in "${SEEDS[@]}"; do
+        for selector in "${SELECTORS[@]}"; do
+            sweep_add_job "$env_id-$selector-seed$seed" dqn_atari_modsel.py \
+                --env-id "$env_id" --seed "$seed" --selector "$selector" \
+                --architectures "${ARCHITECTURES[@]}" --exp-name archsel
+        done
+        ((NO_SOLO)) && continue
+        for architecture in "${ARCHITECTURES[@]}"; do
+            sweep_add_job "$env_id-solo-$architecture-seed$seed" dqn_atari_modsel.py \
+                --env-id "$env_id" --seed "$seed" --selector fixed \
+                --architectures "$architecture" --exp-name "archsel-solo-$architecture"
+        done
+    done
+done
+sweep_run

@@ -1,0 +1,361 @@
+# shellcheck shell=bash
+# Shared by the three sweep scripts (source it; do not run it).
+#
+# A sweep script declares its own options and defaults, calls
+# `sweep_parse_args "$@"`, builds its job list with `sweep_add_job NAME CMD...`
+# (one full command line per run) and ends with `sweep_run`, which hands the
+# list to a backend:
+#   --dry-run        print the list and exit;
+#   --backend local  run it here with -j parallel workers, one log per run;
+#   --backend slurm  submit one `sbatch --array=0-(N-1)%K` job, one log per task.
+# The generated command lines call the experiment scripts with absolute paths,
+# so the jobs do not depend on the folder they start in.
+
+# 4.4: namerefs, and empty arrays that `set -u` accepts.
+if ((BASH_VERSINFO[0] < 4 || (BASH_VERSINFO[0] == 4 && BASH_VERSINFO[1] < 4))); then
+    echo "error: the sweep scripts need bash >= 4.4 (this is $BASH_VERSION)" >&2
+    exit 2
+fi
+
+SWEEP_REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+
+sweep_die() { echo "error: $*" >&2; exit 2; }
+
+# ---- option registry ---------------------------------------------------------
+# Each sweep script registers the options that are its own, before parsing:
+#   sweep_list_option  NAME VAR HELP DEFAULT...   (--NAME takes one or more values)
+#   sweep_value_option NAME VAR HELP DEFAULT      (--NAME takes exactly one value)
+SWEEP_LIST_OPTS=()
+SWEEP_VALUE_OPTS=()
+declare -A SWEEP_OPT_VAR=() SWEEP_OPT_HELP=()
+
+sweep_list_option() {
+    local name=$1 var=$2 help=$3; shift 3
+    SWEEP_LIST_OPTS+=("$name"); SWEEP_OPT_VAR[$name]=$var; SWEEP_OPT_HELP[$name]=$help
+    declare -g -a "$var"
+    local -n _list=$var
+    _list=("$@")
+}
+
+sweep_value_option() {
+    local name=$1 var=$2 help=$3 default=${4-}
+    SWEEP_VALUE_OPTS+=("$name"); SWEEP_OPT_VAR[$name]=$var; SWEEP_OPT_HELP[$name]=$help
+    declare -g "$var=$default"
+}
+
+# Defaults a sweep script sets before calling sweep_parse_args.
+: "${SWEEP_NAME:?set SWEEP_NAME before sourcing sweep_lib.sh}"
+SWEEP_DESCRIPTION=${SWEEP_DESCRIPTION:-}
+SWEEP_DEFAULT_TIME=${SWEEP_DEFAULT_TIME:-24:00:00}
+SWEEP_DEFAULT_MEM=${SWEEP_DEFAULT_MEM:-8G}
+SWEEP_DEFAULT_CPUS=${SWEEP_DEFAULT_CPUS:-2}
+
+sweep_list_option envs ENVS "environment ids" "${SWEEP_DEFAULT_ENVS[@]}"
+sweep_list_option seeds SEEDS "seeds" 1 2 3
+sweep_list_option selectors SELECTORS "selectors (names from model_selectors.SELECTORS)" "${SWEEP_DEFAULT_SELECTORS[@]}"
+
+sweep_usage() {
+    local name unset_default="the experiment script's own"
+    cat <<EOF
+usage: $(basename "$0") [options] [-- extra args for every run]
+
+$SWEEP_DESCRIPTION
+
+Sweep options (lists take one or more values):
+EOF
+    for name in "${SWEEP_LIST_OPTS[@]}"; do
+        local -n _list=${SWEEP_OPT_VAR[$name]}
+        printf '  --%-22s %s (default: %s)\n' "$name V..." "${SWEEP_OPT_HELP[$name]}" "${_list[*]}"
+    done
+    for name in "${SWEEP_VALUE_OPTS[@]}"; do
+        local -n _value=${SWEEP_OPT_VAR[$name]}
+        printf '  --%-22s %s (default: %s)\n' "$name V" "${SWEEP_OPT_HELP[$name]}" "${_value:-$unset_default}"
+    done
+    cat <<EOF
+  --total-timesteps N      step budget of every run (default: each experiment script's own)
+  --runs-dir DIR           where the runs go (default: runs/$SWEEP_NAME)
+  --no-solo                skip the solo reference runs
+  --python PY              interpreter for the runs (default: \$VIRTUAL_ENV's, else the repo's .venv, else python3)
+  --log-dir DIR            per-run logs and the job list (default: RUNS_DIR/_sweep_logs/<date-time>)
+  --dry-run                print the job list, one command per line, and exit
+
+Backends:
+  --backend local|slurm    where to run (default: local)
+  -j, --jobs N             local: parallel runs (default: number of cores, $(sweep_ncores) here)
+  --partition P            slurm: partition (default: the cluster's default)
+  --time T                 slurm: time limit per run (default: $SWEEP_DEFAULT_TIME)
+  --cpus-per-task N        slurm: CPUs per run (default: $SWEEP_DEFAULT_CPUS)
+  --mem M                  slurm: memory per run (default: $SWEEP_DEFAULT_MEM)
+  --gres G                 slurm: generic resources per run, e.g. gpu:1 (default: none)
+  --max-concurrent K       slurm: at most K array tasks at once (default: 64)
+  --sbatch-arg ARG         slurm: one more raw sbatch option, e.g. --sbatch-arg=--account=rl (repeatable)
+  --wait                   slurm: block until the array ends; non-zero exit naming failed tasks
+  -h, --help               this help
+
+Everything after '--' is appended to every run's command line.
+EOF
+}
+
+sweep_ncores() { nproc 2>/dev/null || getconf _NPROCESSORS_ONLN 2>/dev/null || echo 1; }
+
+# ---- parsing -----------------------------------------------------------------
+BACKEND=local
+JOBS=$(sweep_ncores)
+DRY_RUN=0
+TOTAL_TIMESTEPS=
+RUNS_DIR=runs/$SWEEP_NAME
+LOG_DIR=
+NO_SOLO=0
+PYTHON=
+PARTITION=
+TIME_LIMIT=$SWEEP_DEFAULT_TIME
+CPUS_PER_TASK=$SWEEP_DEFAULT_CPUS
+MEM=$SWEEP_DEFAULT_MEM
+GRES=
+MAX_CONCURRENT=64
+SBATCH_ARGS=()
+WAIT=0
+EXTRA_ARGS=()
+
+sweep_is_list_option() { local n; for n in "${SWEEP_LIST_OPTS[@]}"; do [[ $n == "$1" ]] && return 0; done; return 1; }
+sweep_is_value_option() { local n; for n in "${SWEEP_VALUE_OPTS[@]}"; do [[ $n == "$1" ]] && return 0; done; return 1; }
+
+sweep_abs_path() { if [[ $1 == /* ]]; then echo "$1"; else echo "$PWD/$1"; fi; }
+
+sweep_positive_int() { [[ $2 =~ ^[1-9][0-9]*$ ]] || sweep_die "$1 must be a positive integer, got '$2'"; }
+
+sweep_parse_args() {
+    local opt value
+    while (($#)); do
+        opt=$1
+        # Accept --opt=value as well as --opt value.
+        if [[ $opt == --*=* ]]; then
+            value=${opt#*=}; opt=${opt%%=*}
+            shift
+            set -- "$opt" "$value" "$@"
+        fi
+        case $opt in
+            -h|--help) sweep_usage; exit 0 ;;
+            --) shift; EXTRA_ARGS=("$@"); break ;;
+            --dry-run) DRY_RUN=1; shift ;;
+            --no-solo) NO_SOLO=1; shift ;;
+            --wait) WAIT=1; shift ;;
+            --backend|-j|--jobs|--total-timesteps|--runs-dir|--log-dir|--python|--partition|--time|--cpus-per-task|--mem|--gres|--max-concurrent|--sbatch-arg)
+                [[ $# -ge 2 && -n $2 ]] || sweep_die "$opt needs a value (see --help)"
+                value=$2; shift 2
+                case $opt in
+                    --backend) [[ $value == local || $value == slurm ]] \
+                        || sweep_die "unknown backend '$value' (choose from: local slurm)"; BACKEND=$value ;;
+                    -j|--jobs) sweep_positive_int "$opt" "$value"; JOBS=$value ;;
+                    --total-timesteps) sweep_positive_int "$opt" "$value"; TOTAL_TIMESTEPS=$value ;;
+                    --runs-dir) RUNS_DIR=$value ;;
+                    --log-dir) LOG_DIR=$value ;;
+                    --python) PYTHON=$value ;;
+                    --partition) PARTITION=$value ;;
+                    --time) TIME_LIMIT=$value ;;
+                    --cpus-per-task) sweep_positive_int "$opt" "$value"; CPUS_PER_TASK=$value ;;
+                    --mem) MEM=$value ;;
+                    --gres) GRES=$value ;;
+                    --max-concurrent) sweep_positive_int "$opt" "$value"; MAX_CONCURRENT=$value ;;
+                    --sbatch-arg) SBATCH_ARGS+=("$value") ;;
+                esac ;;
+            --*)
+                local name=${opt#--}
+                if sweep_is_list_option "$name"; then
+                    local -n _list=${SWEEP_OPT_VAR[$name]}
+                    _list=()
+                    shift
+                    while (($#)) && [[ $1 != --* && $1 != -j ]]; do _list+=("$1"); shift; done
+                    ((${#_list[@]})) || sweep_die "$opt needs at least one value (an empty list runs nothing)"
+                elif sweep_is_value_option "$name"; then
+                    [[ $# -ge 2 && -n $2 && $2 != --* ]] || sweep_die "$opt needs a value (see --help)"
+                    local -n _value=${SWEEP_OPT_VAR[$name]}
+                    _value=$2; shift 2
+                else
+                    sweep_die "unknown option '$opt' (see --help; extra run arguments go after '--')"
+                fi ;;
+            *) sweep_die "unexpected argument '$opt' (see --help; extra run arguments go after '--')" ;;
+        esac
+    done
+
+    local s
+    for s in "${SEEDS[@]}"; do [[ $s =~ ^[0-9]+$ ]] || sweep_die "--seeds takes non-negative integers, got '$s'"; done
+    if [[ $BACKEND == local && $WAIT == 1 ]]; then
+        sweep_die "--wait only applies to --backend slurm (local runs always wait)"
+    fi
+
+    if [[ -z $PYTHON ]]; then
+        if [[ -n ${VIRTUAL_ENV:-} && -x $VIRTUAL_ENV/bin/python ]]; then PYTHON=$VIRTUAL_ENV/bin/python
+        elif [[ -x $SWEEP_REPO/.venv/bin/python ]]; then PYTHON=$SWEEP_REPO/.venv/bin/python
+        else PYTHON=python3
+        fi
+    fi
+    RUNS_DIR=$(sweep_abs_path "$RUNS_DIR")
+    [[ -n $LOG_DIR ]] || LOG_DIR=$RUNS_DIR/_sweep_logs/$SWEEP_NAME-$(date +%Y%m%d-%H%M%S)
+    LOG_DIR=$(sweep_abs_path "$LOG_DIR")
+    sweep_check_selectors
+}
+
+# The selector names come from model_selectors.SELECTORS itself, so a typo
+# fails here rather than in every queued job.
+sweep_check_selectors() {
+    local valid
+    valid=$(cd "$SWEEP_REPO" && "$PYTHON" -c 'from model_selectors import SELECTORS; print(" ".join(SELECTORS))' 2>/dev/null) \
+        || return 0
+    sweep_check_choices selector "$valid" "${SELECTORS[@]}"
+}
+
+# Fails with one line when a requested value is not one the sweep knows about.
+sweep_check_choices() {
+    local what=$1 valid=$2 value; shift 2
+    for value in "$@"; do
+        [[ " $valid " == *" $value "* ]] || sweep_die "unknown $what '$value' (choose from: $valid)"
+    done
+}
+
+# ---- job list ----------------------------------------------------------------
+JOB_NAMES=()
+JOB_LINES=()
+
+# sweep_add_job NAME SCRIPT ARGS...: one run; the python interpreter, the
+# common flags and the pass-through arguments are added here.
+sweep_add_job() {
+    local name=$1 script=$2; shift 2
+    local cmd=("$PYTHON" "$SWEEP_REPO/$script" "$@" --runs-dir "$RUNS_DIR" --no-progress)
+    [[ -n $TOTAL_TIMESTEPS ]] && cmd+=(--total-timesteps "$TOTAL_TIMESTEPS")
+    cmd+=("${EXTRA_ARGS[@]}")
+    local line
+    printf -v line '%q ' "${cmd[@]}"
+    JOB_NAMES+=("$name")
+    JOB_LINES+=("${line% }")
+}
+
+sweep_log_name() { printf '%03d-%s.log' "$1" "${JOB_NAMES[$1]//[^A-Za-z0-9._=+-]/_}"; }
+
+sweep_write_job_files() {
+    mkdir -p "$LOG_DIR"
+    printf '%s\n' "${JOB_LINES[@]}" >"$LOG_DIR/jobs.txt"
+    local i
+    for i in "${!JOB_NAMES[@]}"; do sweep_log_name "$i"; echo; done >"$LOG_DIR/logs.txt"
+}
+
+# ---- backends ----------------------------------------------------------------
+sweep_run() {
+    local n=${#JOB_LINES[@]}
+    ((n > 0)) || sweep_die "the job list is empty"
+    if ((DRY_RUN)); then
+        printf '%s\n' "${JOB_LINES[@]}"
+        echo "# $n runs ($SWEEP_NAME)" >&2
+        exit 0
+    fi
+    case $BACKEND in
+        local) sweep_run_local ;;
+        slurm) sweep_run_slurm ;;
+    esac
+}
+
+SWEEP_RUNNING_PIDS=()
+sweep_stop_local() {
+    local pid
+    for pid in "${SWEEP_RUNNING_PIDS[@]}"; do
+        if [[ -n $pid ]]; then kill "$pid" 2>/dev/null || true; fi
+    done
+    echo "error: interrupted; stopped the running runs (logs in $LOG_DIR)" >&2
+    exit 130
+}
+
+sweep_run_local() {
+    local n=${#JOB_LINES[@]} next=0 done_count=0 i pid rc
+    local -a start_of failed=()
+    sweep_write_job_files
+    echo "$SWEEP_NAME: $n runs, $JOBS at a time, runs in $RUNS_DIR, logs in $LOG_DIR"
+    trap sweep_stop_local INT TERM
+    while ((done_count < n)); do
+        # Fill free worker slots.
+        while ((next < n)) && (($(sweep_count_running) < JOBS)); do
+            bash -c "${JOB_LINES[next]}" >"$LOG_DIR/$(sweep_log_name "$next")" 2>&1 </dev/null &
+            start_of[next]=$SECONDS
+            SWEEP_RUNNING_PIDS[next]=$!
+            next=$((next + 1))
+        done
+        sleep 0.3
+        for i in "${!SWEEP_RUNNING_PIDS[@]}"; do
+            pid=${SWEEP_RUNNING_PIDS[i]}
+            [[ -z $pid ]] && continue
+            kill -0 "$pid" 2>/dev/null && continue
+            rc=0; wait "$pid" || rc=$?
+            unset 'SWEEP_RUNNING_PIDS[i]'
+            done_count=$((done_count + 1))
+            if ((rc == 0)); then
+                echo "[$done_count/$n] ok      ${JOB_NAMES[i]} ($((SECONDS - start_of[i])) s)"
+            else
+                echo "[$done_count/$n] FAILED  ${JOB_NAMES[i]} (exit $rc; log: $LOG_DIR/$(sweep_log_name "$i"))"
+                failed+=("${JOB_NAMES[i]}")
+            fi
+        done
+    done
+    trap - INT TERM
+    if ((${#failed[@]})); then
+        echo "error: ${#failed[@]} of $n runs failed: $(sweep_join ', ' "${failed[@]}") (logs in $LOG_DIR)" >&2
+        exit 1
+    fi
+    echo "$SWEEP_NAME: all $n runs finished; plot with: $PYTHON $SWEEP_REPO/scripts/plot_results.py --runs-dir $RUNS_DIR"
+}
+
+sweep_count_running() { local c=0 i; for i in "${!SWEEP_RUNNING_PIDS[@]}"; do [[ -n ${SWEEP_RUNNING_PIDS[i]} ]] && c=$((c + 1)); done; echo $c; }
+
+sweep_join() { local sep=$1 out=$2; shift 2; local x; for x in "$@"; do out+="$sep$x"; done; echo "$out"; }
+
+sweep_run_slurm() {
+    local n=${#JOB_LINES[@]}
+    command -v sbatch >/dev/null || sweep_die "sbatch not found: --backend slurm needs a SLURM cluster (scripts/slurm_cluster.sh starts one on this machine)"
+    sweep_write_job_files
+    # Each array task runs line SLURM_ARRAY_TASK_ID of jobs.txt into its own
+    # log, named as with the local backend, and records its exit status there
+    # too, in case scontrol has forgotten the task by the time we ask.
+    local script=$LOG_DIR/array.sbatch
+    cat >"$script" <<EOF
+#!/usr/bin/env bash
+# written by $SWEEP_NAME: runs one line of jobs.txt per array task
+line=\$(sed -n "\$((SLURM_ARRAY_TASK_ID + 1))p" "$LOG_DIR/jobs.txt")
+log=$LOG_DIR/\$(sed -n "\$((SLURM_ARRAY_TASK_ID + 1))p" "$LOG_DIR/logs.txt")
+echo "task \$SLURM_ARRAY_TASK_ID of job \$SLURM_ARRAY_JOB_ID on \$(hostname): \$line" >"\$log"
+rc=0
+bash -c "\$line" >>"\$log" 2>&1 </dev/null || rc=\$?
+echo "\$rc" >"$LOG_DIR/task-\$SLURM_ARRAY_TASK_ID.rc"
+exit "\$rc"
+EOF
+    local args=(--parsable --job-name="$SWEEP_NAME" --array="0-$((n - 1))%$MAX_CONCURRENT"
+        --output="$LOG_DIR/slurm-%A_%a.out" --time="$TIME_LIMIT" --cpus-per-task="$CPUS_PER_TASK" --mem="$MEM")
+    [[ -n $PARTITION ]] && args+=(--partition="$PARTITION")
+    [[ -n $GRES ]] && args+=(--gres="$GRES")
+    args+=("${SBATCH_ARGS[@]}")
+    local job_id
+    job_id=$(sbatch "${args[@]}" "$script") || sweep_die "sbatch refused the array job (options: ${args[*]})"
+    job_id=${job_id%%;*}
+    echo "$job_id" >"$LOG_DIR/job_id"
+    echo "submitted array job $job_id: $n runs ($SWEEP_NAME), at most $MAX_CONCURRENT at once"
+    echo "  logs: $LOG_DIR   runs: $RUNS_DIR   follow: squeue -j $job_id"
+    ((WAIT)) || return 0
+
+    while [[ -n $(squeue -h -j "$job_id" -o %i 2>/dev/null) ]]; do sleep 2; done
+    local i state code failed=() records
+    records=$(scontrol -o show job "$job_id" 2>/dev/null || true)
+    for i in "${!JOB_LINES[@]}"; do
+        state=$(grep -E "ArrayJobId=$job_id ArrayTaskId=$i " <<<"$records" | grep -oE 'JobState=[A-Z_]+' | cut -d= -f2 || true)
+        code=$(grep -E "ArrayJobId=$job_id ArrayTaskId=$i " <<<"$records" | grep -oE 'ExitCode=[0-9:]+' | cut -d= -f2 || true)
+        if [[ -z $state ]]; then
+            # scontrol forgets finished tasks after MinJobAge; fall back to the task's own record.
+            code=$(cat "$LOG_DIR/task-$i.rc" 2>/dev/null || echo none)
+            state=$([[ $code == 0 ]] && echo COMPLETED || echo UNKNOWN)
+        fi
+        if [[ $state != COMPLETED ]]; then
+            failed+=("task $i ${JOB_NAMES[i]} ($state, exit $code)")
+        fi
+    done
+    if ((${#failed[@]})); then
+        echo "error: ${#failed[@]} of $n tasks of job $job_id failed: $(sweep_join '; ' "${failed[@]}") (logs in $LOG_DIR)" >&2
+        exit 1
+    fi
+    echo "job $job_id: all $n tasks completed; plot with: $PYTHON $SWEEP_REPO/scripts/plot_results.py --runs-dir $RUNS_DIR"
+}
