@@ -1,0 +1,936 @@
+# PPO step-size selection on MuJoCo (the paper's second task), CleanRL style.
+#
+# M PPO base agents, identical except for their learning rate, are run under one
+# environment-step budget by an online model selector (paper, Algorithm 2):
+#
+#     each round:  i = selector.sample()
+#                  agent i resets its own environment and plays one whole episode
+#                  r = ReturnNormalizer(raw undiscounted episodic return)
+#                  selector.update(i, r)
+#
+# Each base agent is CleanRL's ppo_continuous_action learner with its defaults and
+# behaves exactly like its solo run, paused while it is not selected: it owns its
+# environment (and the normalisation statistics inside its wrappers), its network,
+# its Adam optimizer, its rollout buffer and its step counter.  Its PPO update runs
+# whenever its own buffer holds `num_steps` transitions, possibly in the middle of an
+# episode, which then goes on under the updated policy.
+#
+# Speed notes (measured with scripts/bench_throughput_ppo.py; the machine has 2 slow cores):
+#  - acting runs the actor's mean network in numpy on the single observation: no torch
+#    call per environment step;
+#  - on CPU the PPO update runs in NumpyPPOLearner, CleanRL's exact minibatch step with
+#    the backward pass written out (torch's per-op and autograd overhead dominates for
+#    64-unit networks and 64-sample minibatches: ~4x faster).  TorchPPOLearner is the
+#    autograd version; it runs on CUDA or with --no-numpy-update, and the tests check
+#    that both give the same gradients and parameters;
+#  - the observation/reward normalisation wrappers are gymnasium's, with their
+#    single-sample update written out (bit-identical; tested): ~100 us less per step;
+#  - one BLAS and torch thread: tiny matrices, and several runs often share the cores.
+#
+# Usage:  python ppo_mujoco_modsel.py --env-id HalfCheetah-v4 --total-timesteps 1000000
+#         python ppo_mujoco_modsel.py --learning-rates 3e-4            # plain PPO
+#         python ppo_mujoco_modsel.py --selector fixed --fixed-agent 1  # solo rate 1e-3
+from __future__ import annotations
+
+import math
+import os
+import random
+import sys
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Optional
+
+# One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np
+
+# MuJoCo's compiler prints a deprecation warning every time an old (v4) model is
+# loaded; show each distinct MuJoCo warning once instead of once per agent.
+try:  # pragma: no cover - depends on the mujoco build
+    import mujoco
+
+    _seen_mujoco_warnings: set[str] = set()
+    _mujoco_quiet = [False]  # True while check_env probes the env: its warnings come again later
+
+    def _mujoco_warning_once(msg: str) -> None:
+        if not _mujoco_quiet[0] and msg not in _seen_mujoco_warnings:
+            _seen_mujoco_warnings.add(msg)
+            print(f"mujoco warning: {msg.strip()}", file=sys.stderr)
+
+    mujoco.set_mju_user_warning(_mujoco_warning_once)
+except Exception:  # noqa: BLE001 - a missing mujoco is reported when the env is made
+    _mujoco_quiet = [False]
+
+import gymnasium as gym
+import torch
+import torch.nn as nn
+import torch.optim as optim
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+from model_selectors import SELECTORS, ReturnNormalizer
+from training_log import (
+    RoundLogger,
+    build_selector,
+    estimate_horizon,
+    fail,
+    write_hparams,
+)
+
+# The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
+# for them is noise here (and would break the one-line error contract).
+warnings.filterwarnings("ignore", message=r".*is out of date.*")
+
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment; agent i derives its own seeds from (seed, i)"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, the PPO updates run on CUDA when it is available"""
+    capture_video: bool = False
+    """whether to capture videos of the agents' episodes (into the run folder)"""
+    save_model: bool = False
+    """whether to save the agents (and the selector) into the run folder at the end"""
+    runs_dir: str = "runs"
+    """the folder that holds the run folders"""
+    progress: bool = True
+    """print a compact progress line every few seconds"""
+
+    # model selection
+    learning_rates: list[float] = field(default_factory=lambda: [1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
+    """the base agents' learning rates (M = their number; one rate gives a plain PPO run)"""
+    selector: str = "d3rb"
+    """the model selector, any name in model_selectors.SELECTORS"""
+    fixed_agent: int = 0
+    """the agent that `--selector fixed` always picks"""
+    selector_c: float = 1.0
+    """selector confidence-width constant c (d3rb, ed2rb, classic)"""
+    selector_delta: float = 0.01
+    """selector confidence delta (d3rb, ed2rb, classic, ucb)"""
+    selector_d_min: float = 1.0
+    """initial regret coefficient d_min (d3rb, ed2rb)"""
+    selector_horizon: Optional[int] = None
+    """number of rounds T (corral); None: estimated from the budget and the episode limit"""
+    return_range: Optional[tuple[float, float]] = None
+    """fixed LOW HIGH range for return normalisation; None: adaptive range"""
+
+    # algorithm specific arguments (CleanRL ppo_continuous_action defaults)
+    env_id: str = "HalfCheetah-v4"
+    """the id of the environment"""
+    total_timesteps: int = 1000000
+    """total environment steps of all agents together"""
+    anneal_lr: bool = False
+    """anneal each agent's rate linearly over its own progress (its updates out of total_timesteps // num_steps)"""
+    num_steps: int = 2048
+    """the number of steps in each agent's rollout buffer"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    gae_lambda: float = 0.95
+    """the lambda for the general advantage estimation"""
+    num_minibatches: int = 32
+    """the number of mini-batches"""
+    update_epochs: int = 10
+    """the K epochs to update the policy"""
+    norm_adv: bool = True
+    """toggles advantages normalization"""
+    clip_coef: float = 0.2
+    """the surrogate clipping coefficient"""
+    clip_vloss: bool = True
+    """toggles whether or not to use a clipped loss for the value function"""
+    ent_coef: float = 0.0
+    """coefficient of the entropy"""
+    vf_coef: float = 0.5
+    """coefficient of the value function"""
+    max_grad_norm: float = 0.5
+    """the maximum norm for the gradient clipping"""
+    target_kl: Optional[float] = None
+    """the target KL divergence threshold"""
+    numpy_update: bool = True
+    """on CPU, run the PPO update with the numpy learner (same math as torch's, several times faster
+    for these tiny networks); --no-numpy-update uses torch autograd.  CUDA always uses torch."""
+    torch_threads: int = 1
+    """torch intra-op threads (1 is fastest for these tiny networks)"""
+
+    # to be filled in runtime
+    batch_size: int = 0
+    """the batch size (computed in runtime)"""
+    minibatch_size: int = 0
+    """the mini-batch size (computed in runtime)"""
+
+
+# --------------------------------------------------------------------------------------
+# environment
+
+
+def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
+    """Make `env_id` once to validate it; exit with one line if it cannot be used."""
+    _mujoco_quiet[0] = True
+    try:
+        env = gym.make(env_id)
+    except ImportError as e:
+        if "mujoco<3" in str(e) or "mujoco < 3" in str(e):
+            fail(
+                f"{env_id} needs mujoco<3, but mujoco {_mujoco_version()} is installed; "
+                f"use {env_id.rsplit('-v', 1)[0]}-v5 instead"
+            )
+        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+    finally:
+        _mujoco_quiet[0] = False
+    try:
+        if not isinstance(env.action_space, gym.spaces.Box):
+            fail(f"{env_id} has a {type(env.action_space).__name__} action space; PPO here needs a continuous (Box) one")
+        max_steps = env.spec.max_episode_steps if env.spec is not None else None
+        return env.action_space, max_steps
+    finally:
+        env.close()
+
+
+def _mujoco_version() -> str:
+    try:
+        import mujoco as mj
+
+        return mj.__version__
+    except Exception:  # noqa: BLE001
+        return "(unknown)"
+
+
+def _one_line(e: BaseException) -> str:
+    msg = " ".join(str(e).split()) or type(e).__name__
+    return msg
+
+
+def _clip10(x):
+    # np.clip(x, -10, 10) without np.clip's Python-level dispatch (same values)
+    return np.minimum(np.maximum(x, -10.0), 10.0)
+
+
+class FastClipAction(gym.wrappers.ClipAction):
+    """gymnasium's ClipAction, clipping with two ufunc calls instead of np.clip (same values)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        low, high = env.action_space.low, env.action_space.high
+        self.func = lambda action: np.minimum(np.maximum(action, low), high)
+
+
+class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
+    """gymnasium's NormalizeObservation with its single-sample update written out.
+
+    RunningMeanStd.update(np.array([obs])) takes np.mean/np.var of a batch of one, which
+    are exactly obs and 0; the parallel-variance update then reduces to the lines below,
+    with the same operations in the same order, so the statistics and the output are
+    bit-identical to gymnasium's (tests/test_ppo_mujoco.py checks it) at a fraction of
+    the cost per step.
+    """
+
+    def observation(self, observation):
+        rms = self.obs_rms
+        if self._update_running_mean:
+            x = np.asarray(observation)
+            delta = x - rms.mean
+            count = rms.count
+            tot_count = count + 1
+            rms.mean = rms.mean + delta * 1 / tot_count
+            rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
+            rms.count = tot_count
+        return np.float32((observation - rms.mean) / np.sqrt(rms.var + self.epsilon))
+
+
+class FastNormalizeReward(gym.wrappers.NormalizeReward):
+    """gymnasium's NormalizeReward with the same single-sample shortcut (bit-identical)."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.discounted_reward = self.discounted_reward * self.gamma * (1 - terminated) + float(reward)
+        rms = self.return_rms
+        if self._update_running_mean:
+            x = self.discounted_reward[0]
+            delta = x - rms.mean
+            count = rms.count
+            tot_count = count + 1
+            rms.mean = rms.mean + delta * 1 / tot_count
+            rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
+            rms.count = tot_count
+        return obs, reward / np.sqrt(rms.var + self.epsilon), terminated, truncated, info
+
+
+def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None) -> gym.Env:
+    """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment.
+
+    RecordEpisodeStatistics sits innermost, so info["episode"]["r"] is the raw
+    undiscounted return of the environment's rewards, before reward scaling.
+    """
+    if video_folder is not None:
+        env = gym.make(env_id, render_mode="rgb_array")
+        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True)
+    else:
+        env = gym.make(env_id)
+    if not (isinstance(env.observation_space, gym.spaces.Box) and len(env.observation_space.shape) == 1):
+        env = gym.wrappers.FlattenObservation(env)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    env = FastClipAction(env)
+    env = FastNormalizeObservation(env)
+    env = gym.wrappers.TransformObservation(env, _clip10, env.observation_space)
+    env = FastNormalizeReward(env, gamma=gamma)
+    env = gym.wrappers.TransformReward(env, _clip10)
+    env.action_space.seed(seed)
+    return env
+
+
+# --------------------------------------------------------------------------------------
+# network (CleanRL's Agent)
+
+
+def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int):
+        super().__init__()
+        self.critic = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 1), std=1.0),
+        )
+        self.actor_mean = nn.Sequential(
+            layer_init(nn.Linear(obs_dim, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, 64)),
+            nn.Tanh(),
+            layer_init(nn.Linear(64, act_dim), std=0.01),
+        )
+        self.actor_logstd = nn.Parameter(torch.zeros(1, act_dim))
+
+    def get_value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x)
+
+    def get_logprob_entropy_value(self, x: torch.Tensor, action: torch.Tensor):
+        """log pi(a|x), entropy and V(x) of the diagonal Gaussian policy.
+
+        The same numbers as torch.distributions.Normal(mean, std).log_prob(a).sum(1)
+        and .entropy().sum(1), written out to skip the distribution object overhead.
+        """
+        action_mean = self.actor_mean(x)
+        logstd = self.actor_logstd.expand_as(action_mean)
+        z = (action - action_mean) * torch.exp(-logstd)
+        logprob = (-0.5 * z.pow(2) - logstd - 0.5 * LOG_2PI).sum(1)
+        entropy = (0.5 + 0.5 * LOG_2PI + logstd).sum(1)
+        return logprob, entropy, self.critic(x)
+
+
+# --------------------------------------------------------------------------------------
+# the PPO learners: the same update in numpy (fast on CPU) and in torch (CUDA, reference)
+#
+# Both do exactly CleanRL's minibatch step: clipped surrogate, clipped value loss,
+# entropy bonus, advantage normalisation per minibatch, global grad-norm clipping and
+# torch's Adam (eps 1e-5).  The numpy one writes the backward pass of the two tanh MLPs
+# out by hand: for 64-unit networks and 64-sample minibatches torch's per-op and
+# autograd overhead dominates, and the numpy step is several times faster on a CPU.
+# tests/test_ppo_mujoco.py checks that both give the same gradients and parameters.
+
+
+class NumpyPPOLearner:
+    """CleanRL's Agent and Adam in float32 numpy; all parameters live in one flat vector."""
+
+    # (name, torch state_dict key, transpose?) in CleanRL's Agent parameter order
+    _LAYOUT = [
+        ("V1", "critic.0.weight", True), ("c1", "critic.0.bias", False),
+        ("V2", "critic.2.weight", True), ("c2", "critic.2.bias", False),
+        ("V3", "critic.4.weight", True), ("c3", "critic.4.bias", False),
+        ("W1", "actor_mean.0.weight", True), ("b1", "actor_mean.0.bias", False),
+        ("W2", "actor_mean.2.weight", True), ("b2", "actor_mean.2.bias", False),
+        ("W3", "actor_mean.4.weight", True), ("b3", "actor_mean.4.bias", False),
+        ("logstd", "actor_logstd", False),
+    ]
+
+    def __init__(self, net: Agent, lr: float, args: Args):
+        self.args = args
+        sd = {k: v.detach().cpu().numpy() for k, v in net.state_dict().items()}
+        arrays = []
+        for name, key, transpose in self._LAYOUT:
+            a = sd[key].T if transpose else sd[key]
+            if name == "logstd":
+                a = a.reshape(-1)
+            arrays.append(np.ascontiguousarray(a, dtype=np.float32))
+        size = sum(a.size for a in arrays)
+        self.theta = np.zeros(size, dtype=np.float32)
+        self.grad = np.zeros(size, dtype=np.float32)
+        self.p, self.g = {}, {}
+        off = 0
+        for (name, _, _), a in zip(self._LAYOUT, arrays):
+            self.p[name] = self.theta[off : off + a.size].reshape(a.shape)
+            self.g[name] = self.grad[off : off + a.size].reshape(a.shape)
+            self.p[name][...] = a
+            off += a.size
+        # Adam state (torch.optim.Adam, no weight decay, no amsgrad)
+        self.lr = lr
+        self.beta1, self.beta2, self.eps = 0.9, 0.999, 1e-5
+        self.exp_avg = np.zeros_like(self.theta)
+        self.exp_avg_sq = np.zeros_like(self.theta)
+        self.adam_step = 0
+        self._tmp = np.zeros_like(self.theta)
+
+    # numpy views used for acting (they are the live parameters: no sync needed)
+    def actor_arrays(self):
+        p = self.p
+        return [p["W1"], p["W2"], p["W3"]], [p["b1"], p["b2"], p["b3"]], p["logstd"]
+
+    def set_lr(self, lr: float) -> None:
+        self.lr = lr
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        p = self.p
+        g1 = np.tanh(x @ p["V1"] + p["c1"])
+        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
+        return (g2 @ p["V3"])[:, 0] + p["c3"][0]
+
+    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
+        p = self.p
+        h1 = np.tanh(x @ p["W1"] + p["b1"])
+        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
+        mu = h2 @ p["W3"] + p["b3"]
+        z = (a - mu) * np.exp(-p["logstd"])
+        return (-0.5 * np.square(z) - p["logstd"] - np.float32(0.5 * LOG_2PI)).sum(1)
+
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values):
+        self.b = (obs, actions, logprobs, advantages, returns, values)
+
+    def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
+        args, p, g = self.args, self.p, self.g
+        obs, actions, b_logp, b_adv, b_ret, b_val = self.b
+        x, a = obs[idx], actions[idx]
+        B = x.shape[0]
+        eps_c = args.clip_coef
+        # ---- forward (actor)
+        h1 = np.tanh(x @ p["W1"] + p["b1"])
+        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
+        mu = h2 @ p["W3"] + p["b3"]
+        logstd = p["logstd"]
+        inv_std = np.exp(-logstd)
+        z = (a - mu) * inv_std
+        newlogprob = (-0.5 * np.square(z) - logstd - np.float32(0.5 * LOG_2PI)).sum(1)
+        entropy = np.float32(0.5 + 0.5 * LOG_2PI) + logstd  # per dimension, same for every sample
+        # ---- forward (critic)
+        g1 = np.tanh(x @ p["V1"] + p["c1"])
+        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
+        newvalue = (g2 @ p["V3"])[:, 0] + p["c3"][0]
+        # ---- policy loss  (np.add.reduce instead of .mean(): numpy's mean has ~10 us of
+        # Python overhead, which matters 320 times per update)
+        inv_b = np.float32(1.0 / B)
+        logratio = newlogprob - b_logp[idx]
+        ratio = np.exp(logratio)
+        clipfrac = np.count_nonzero(np.abs(ratio - 1.0) > eps_c) / B
+        if want_kl:
+            old_approx_kl = float(-np.add.reduce(logratio) * inv_b)
+            approx_kl = float(np.add.reduce((ratio - 1) - logratio) * inv_b)
+        else:
+            old_approx_kl = approx_kl = float("nan")
+        mb_adv = b_adv[idx]
+        if args.norm_adv:
+            centred = mb_adv - np.add.reduce(mb_adv) * inv_b
+            std = np.sqrt(np.dot(centred, centred) / np.float32(B - 1))  # torch's unbiased std
+            mb_adv = centred / (std + np.float32(1e-8))
+        lo, hi = np.float32(1 - eps_c), np.float32(1 + eps_c)
+        clipped = np.clip(ratio, lo, hi)
+        pg1, pg2 = -mb_adv * ratio, -mb_adv * clipped
+        pg_loss = float(np.add.reduce(np.maximum(pg1, pg2)) * inv_b)
+        # d/d ratio of mean(max(pg1, pg2)); torch's maximum splits ties evenly and
+        # clamp passes the gradient where lo <= ratio <= hi
+        w1 = (pg1 > pg2) + np.float32(0.5) * (pg1 == pg2)
+        inside = (ratio >= lo) & (ratio <= hi)
+        d_ratio = (-mb_adv) * (w1 + (1 - w1) * inside) * inv_b
+        d_logp = d_ratio * ratio
+        # ---- value loss
+        mb_ret = b_ret[idx]
+        if args.clip_vloss:
+            mb_val = b_val[idx]
+            diff = newvalue - mb_val
+            v_clipped = mb_val + np.clip(diff, -eps_c, eps_c)
+            vu, vc = np.square(newvalue - mb_ret), np.square(v_clipped - mb_ret)
+            v_loss = 0.5 * float(np.add.reduce(np.maximum(vu, vc)) * inv_b)
+            wu = (vu > vc) + np.float32(0.5) * (vu == vc)
+            inside_v = (diff >= -eps_c) & (diff <= eps_c)
+            d_v = (wu * (newvalue - mb_ret) + (1 - wu) * inside_v * (v_clipped - mb_ret)) * np.float32(args.vf_coef / B)
+        else:
+            v_loss = 0.5 * float(np.add.reduce(np.square(newvalue - mb_ret)) * inv_b)
+            d_v = (newvalue - mb_ret) * np.float32(args.vf_coef / B)
+        # ---- backward (actor)
+        d_mu = (d_logp[:, None] * z) * inv_std
+        g["logstd"][...] = d_logp @ (np.square(z) - 1) - np.float32(args.ent_coef)
+        np.matmul(h2.T, d_mu, out=g["W3"])
+        np.add.reduce(d_mu, axis=0, out=g["b3"])
+        d = (d_mu @ p["W3"].T) * (1 - np.square(h2))
+        np.matmul(h1.T, d, out=g["W2"])
+        np.add.reduce(d, axis=0, out=g["b2"])
+        d = (d @ p["W2"].T) * (1 - np.square(h1))
+        np.matmul(x.T, d, out=g["W1"])
+        np.add.reduce(d, axis=0, out=g["b1"])
+        # ---- backward (critic)
+        d_v = d_v[:, None].astype(np.float32, copy=False)
+        np.matmul(g2.T, d_v, out=g["V3"])
+        g["c3"][0] = np.add.reduce(d_v[:, 0])
+        d = (d_v @ p["V3"].T) * (1 - np.square(g2))
+        np.matmul(g1.T, d, out=g["V2"])
+        np.add.reduce(d, axis=0, out=g["c2"])
+        d = (d @ p["V2"].T) * (1 - np.square(g1))
+        np.matmul(x.T, d, out=g["V1"])
+        np.add.reduce(d, axis=0, out=g["c1"])
+        # ---- clip_grad_norm_ then Adam, on the flat vectors
+        grad, tmp = self.grad, self._tmp
+        total_norm = float(np.sqrt(np.dot(grad, grad)))
+        coef = args.max_grad_norm / (total_norm + 1e-6)
+        if coef < 1.0:
+            grad *= np.float32(coef)
+        self.adam_step += 1
+        b1, b2 = self.beta1, self.beta2
+        m, v = self.exp_avg, self.exp_avg_sq
+        m += np.float32(1 - b1) * (grad - m)  # lerp, as torch
+        v *= np.float32(b2)
+        np.multiply(grad, grad, out=tmp)
+        tmp *= np.float32(1 - b2)
+        v += tmp
+        bias_correction1 = 1 - b1**self.adam_step
+        bias_correction2 = 1 - b2**self.adam_step
+        step_size = self.lr / bias_correction1
+        np.sqrt(v, out=tmp)
+        tmp *= np.float32(1.0 / math.sqrt(bias_correction2))
+        tmp += np.float32(self.eps)
+        np.divide(m, tmp, out=tmp)
+        tmp *= np.float32(step_size)
+        self.theta -= tmp
+        return {
+            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": float(entropy.sum()),
+            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
+        }
+
+    def torch_state_dict(self) -> dict:
+        out = {}
+        for name, key, transpose in self._LAYOUT:
+            a = self.p[name].T if transpose else self.p[name]
+            if name == "logstd":
+                a = a.reshape(1, -1)
+            out[key] = torch.from_numpy(np.ascontiguousarray(a).copy())
+        return out
+
+    def optimizer_state(self) -> dict:
+        return {"step": self.adam_step, "exp_avg": self.exp_avg.copy(), "exp_avg_sq": self.exp_avg_sq.copy(), "lr": self.lr}
+
+
+class TorchPPOLearner:
+    """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
+
+    def __init__(self, net: Agent, lr: float, args: Args, device: torch.device):
+        self.args, self.net, self.device = args, net.to(device), device
+        self.optimizer = optim.Adam(self.net.parameters(), lr=lr, eps=1e-5)
+        self.params = list(self.net.parameters())
+        self._sync()
+
+    def _sync(self) -> None:
+        lin = [m for m in self.net.actor_mean if isinstance(m, nn.Linear)]
+        self._w = [m.weight.detach().cpu().numpy().T.copy() for m in lin]
+        self._b = [m.bias.detach().cpu().numpy().copy() for m in lin]
+        self._logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
+
+    def actor_arrays(self):
+        return self._w, self._b, self._logstd
+
+    def set_lr(self, lr: float) -> None:
+        self.optimizer.param_groups[0]["lr"] = lr
+
+    @torch.no_grad()
+    def value(self, x: np.ndarray) -> np.ndarray:
+        return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
+
+    @torch.no_grad()
+    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
+        t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
+        return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
+
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values):
+        t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
+        self.b = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
+
+    def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
+        args = self.args
+        b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = self.b
+        mb_inds = torch.from_numpy(idx).to(self.device)
+        newlogprob, entropy, newvalue = self.net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
+        logratio = newlogprob - b_logprobs[mb_inds]
+        ratio = logratio.exp()
+        with torch.no_grad():
+            old_approx_kl = (-logratio).mean()
+            approx_kl = ((ratio - 1) - logratio).mean()
+            clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+        mb_advantages = b_advantages[mb_inds]
+        if args.norm_adv:
+            mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+        pg_loss1 = -mb_advantages * ratio
+        pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+        pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+        newvalue = newvalue.view(-1)
+        if args.clip_vloss:
+            v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+            v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
+            v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+            v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+        else:
+            v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+        entropy_loss = entropy.mean()
+        loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.params, args.max_grad_norm)
+        self.optimizer.step()
+        return {
+            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": entropy_loss,
+            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
+        }
+
+    def end_update(self) -> None:
+        self._sync()
+
+    def torch_state_dict(self) -> dict:
+        return self.net.state_dict()
+
+    def optimizer_state(self) -> dict:
+        return self.optimizer.state_dict()
+
+
+# --------------------------------------------------------------------------------------
+# one PPO base agent
+
+
+class PPOBaseAgent:
+    """CleanRL's PPO learner for one env, driven one episode at a time."""
+
+    def __init__(self, index: int, lr: float, args: Args, device: torch.device, video_folder: Optional[str] = None):
+        self.index = index
+        self.lr = lr
+        self.args = args
+        # All of this agent's randomness comes from (seed, index).
+        net_seed, env_seed, noise_seed, shuffle_seed = np.random.SeedSequence(
+            entropy=args.seed, spawn_key=(index,)
+        ).generate_state(4)
+        self.env_seed = int(env_seed)
+        self.env = make_env(args.env_id, args.gamma, self.env_seed, video_folder)
+        self.obs_dim = int(np.prod(self.env.observation_space.shape))
+        self.act_dim = int(np.prod(self.env.action_space.shape))
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(net_seed))
+            net = Agent(self.obs_dim, self.act_dim)  # CleanRL's init, whichever learner runs it
+        if device.type == "cpu" and args.numpy_update:
+            self.learner = NumpyPPOLearner(net, lr, args)
+        else:
+            self.learner = TorchPPOLearner(net, lr, args, device)
+        self.noise_rng = np.random.default_rng(int(noise_seed))
+        self.shuffle_rng = np.random.default_rng(int(shuffle_seed))
+
+        n = args.num_steps
+        # rollout buffer (numpy, preallocated)
+        self.obs = np.zeros((n, self.obs_dim), dtype=np.float32)
+        self.actions = np.zeros((n, self.act_dim), dtype=np.float32)
+        self.rewards = np.zeros(n, dtype=np.float32)
+        self.terminated = np.zeros(n, dtype=bool)
+        self.truncated = np.zeros(n, dtype=bool)
+        self.final_obs = np.zeros((n, self.obs_dim), dtype=np.float32)  # valid where truncated
+        self.pos = 0
+
+        self.steps = 0  # this agent's environment steps
+        self.updates = 0  # this agent's PPO updates
+        self.episodes = 0
+        self.num_updates_solo = max(1, args.total_timesteps // n)  # for --anneal-lr
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
+        w, b, logstd = self.learner.actor_arrays()
+        h = np.tanh(obs @ w[0] + b[0])
+        h = np.tanh(h @ w[1] + b[1])
+        mean = h @ w[2] + b[2]
+        return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
+
+    def play_episode(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
+        """Play one episode from a fresh reset, at most `max_steps` steps.
+
+        Returns (finished, raw episodic return, episode length, steps taken).  PPO
+        updates happen inside, whenever the buffer is full.
+        """
+        if self.episodes == 0:
+            obs, _ = self.env.reset(seed=self.env_seed)
+        else:
+            obs, _ = self.env.reset()
+        self.episodes += 1
+        env_step = self.env.step
+        n = self.args.num_steps
+        for t in range(max_steps):
+            action = self._act(obs)
+            p = self.pos
+            self.obs[p] = obs
+            self.actions[p] = action
+            obs, reward, terminated, truncated, info = env_step(action)
+            self.rewards[p] = reward
+            self.terminated[p] = terminated
+            self.truncated[p] = truncated
+            if truncated and not terminated:
+                self.final_obs[p] = obs
+            self.pos = p + 1
+            self.steps += 1
+            if self.pos == n:
+                # may be mid-episode: bootstrap from the current observation
+                self.update(obs, global_step + t + 1, writer)
+            if (t & 127) == 127:
+                tick(global_step + t + 1)
+            if terminated or truncated:
+                ep = info["episode"]
+                return True, float(ep["r"]), int(ep["l"]), t + 1
+        return False, float("nan"), max_steps, max_steps
+
+    def compute_gae(self, next_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advantages and returns of the full buffer; returns (values, advantages, returns)."""
+        args, n = self.args, self.args.num_steps
+        learner = self.learner
+        trunc_idx = np.flatnonzero(self.truncated & ~self.terminated)
+        v = learner.value(self.obs).astype(np.float64)
+        boot_obs = np.concatenate([self.final_obs[trunc_idx], np.asarray(next_obs, dtype=np.float32)[None]])
+        boot_v = learner.value(boot_obs).astype(np.float64)
+        # Value of the state after each transition.  GAE restarts at every episode
+        # boundary inside the buffer.  On time-limit truncation we bootstrap from
+        # V(final observation) instead of treating it as terminal: this knowingly
+        # differs from CleanRL, which treats truncation like termination.
+        next_v = np.empty(n, dtype=np.float64)
+        next_v[:-1] = v[1:]
+        next_v[-1] = boot_v[-1]  # the episode goes on past the buffer (or ended right here)
+        next_v[trunc_idx] = boot_v[:-1]
+        next_v[self.terminated] = 0.0
+        done = self.terminated | self.truncated
+        deltas = self.rewards.astype(np.float64) + args.gamma * next_v - v
+        cont = (args.gamma * args.gae_lambda) * (~done)
+        adv = np.empty(n, dtype=np.float64)
+        last = 0.0
+        for t in range(n - 1, -1, -1):
+            last = deltas[t] + cont[t] * last
+            adv[t] = last
+        return v, adv, adv + v
+
+    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
+        args, learner = self.args, self.learner
+        n, mb = args.num_steps, args.minibatch_size
+        if args.anneal_lr:  # over this agent's own progress, as in its solo run
+            frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
+            learner.set_lr(frac * self.lr)
+            lr_now = frac * self.lr
+        else:
+            lr_now = self.lr
+        values, adv, ret = self.compute_gae(next_obs)
+        logprobs = learner.logprob(self.obs, self.actions)
+        learner.begin_update(
+            self.obs, self.actions, logprobs.astype(np.float32), adv.astype(np.float32),
+            ret.astype(np.float32), values.astype(np.float32),
+        )
+        clipfracs = []
+        stats: dict = {}
+        for epoch in range(args.update_epochs):
+            perm = self.shuffle_rng.permutation(n)
+            for start in range(0, n, mb):
+                # the KL estimates are only read from each epoch's last minibatch
+                stats = learner.train_minibatch(perm[start : start + mb], want_kl=start + mb >= n)
+                clipfracs.append(stats["clipfrac"])
+            if args.target_kl is not None and float(stats["approx_kl"]) > args.target_kl:
+                break
+        if hasattr(learner, "end_update"):
+            learner.end_update()
+        var_y = np.var(ret)
+        explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
+        self.updates += 1
+        self.pos = 0
+
+        i = self.index
+        writer.add_scalar(f"agents/{i}/charts/learning_rate", lr_now, global_step)
+        writer.add_scalar(f"agents/{i}/updates", self.updates, global_step)
+        writer.add_scalar(f"agents/{i}/losses/value_loss", float(stats["v_loss"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/policy_loss", float(stats["pg_loss"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/entropy", float(stats["entropy"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/old_approx_kl", float(stats["old_approx_kl"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/approx_kl", float(stats["approx_kl"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
+        writer.add_scalar(f"agents/{i}/losses/explained_variance", float(explained_var), global_step)
+
+    def state_dict(self) -> dict:
+        obs_rms = self.env.get_wrapper_attr("obs_rms")
+        return {
+            "index": self.index,
+            "learning_rate": self.lr,
+            "model": self.learner.torch_state_dict(),  # loads into Agent(obs_dim, act_dim)
+            "optimizer": self.learner.optimizer_state(),
+            "obs_rms": {"mean": obs_rms.mean, "var": obs_rms.var, "count": obs_rms.count},
+            "steps": self.steps,
+            "updates": self.updates,
+        }
+
+
+# --------------------------------------------------------------------------------------
+# main
+
+
+def parse_args(argv: Optional[list[str]] = None) -> Args:
+    args = tyro.cli(Args, args=argv)
+    if len(args.learning_rates) == 0:
+        fail("--learning-rates needs at least one rate")
+    bad = [lr for lr in args.learning_rates if not (math.isfinite(lr) and lr > 0)]
+    if bad:
+        fail(f"--learning-rates must all be positive and finite, got {bad}")
+    if args.selector not in SELECTORS:
+        fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
+    m = len(args.learning_rates)
+    if args.selector == "fixed" and not 0 <= args.fixed_agent < m:
+        fail(f"--fixed-agent {args.fixed_agent} is out of range for {m} agent(s) (0..{m - 1})")
+    if args.seed < 0:
+        fail(f"--seed must be >= 0, got {args.seed}")
+    if args.total_timesteps <= 0:
+        fail(f"--total-timesteps must be positive, got {args.total_timesteps}")
+    if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
+        fail(
+            f"--num-steps ({args.num_steps}) must be a positive multiple of --num-minibatches ({args.num_minibatches})"
+        )
+    if args.update_epochs <= 0:
+        fail(f"--update-epochs must be positive, got {args.update_epochs}")
+    if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
+        fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
+    if args.torch_threads <= 0:
+        fail(f"--torch-threads must be positive, got {args.torch_threads}")
+    args.batch_size = args.num_steps
+    args.minibatch_size = args.num_steps // args.num_minibatches
+    return args
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    args = parse_args(argv)
+    _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
+        except ImportError:
+            fail('--capture-video needs moviepy: pip install "gymnasium[other]"')
+    m = len(args.learning_rates)
+    horizon = args.selector_horizon
+    if horizon is None:
+        horizon = estimate_horizon(args.total_timesteps, max_episode_steps)
+    try:
+        selector = build_selector(
+            args.selector,
+            m,
+            seed=args.seed,
+            c=args.selector_c,
+            delta=args.selector_delta,
+            d_min=args.selector_d_min,
+            horizon=horizon,
+            fixed_agent=args.fixed_agent,
+        )
+    except ValueError as e:
+        fail(_one_line(e))
+    try:
+        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
+    except ValueError as e:
+        fail(_one_line(e))
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    args_dict = asdict(args)
+    args_dict["selector_horizon_used"] = horizon
+    write_hparams(writer, args_dict)
+
+    # seeding (CleanRL's global seeds; each agent also seeds its own generators)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    agents = []
+    for i, lr in enumerate(args.learning_rates):
+        video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
+        try:
+            agents.append(PPOBaseAgent(i, lr, args, device, video))
+        except gym.error.DependencyNotInstalled as e:
+            fail(_one_line(e))
+    labels = [f"lr={lr:g}" for lr in args.learning_rates]
+    logger = RoundLogger(
+        writer,
+        selector,
+        selector_name=args.selector,
+        agent_labels=labels,
+        total_timesteps=args.total_timesteps,
+        progress=args.progress,
+    )
+
+    global_step = 0
+    start_time = time.time()
+    while global_step < args.total_timesteps:
+        i = selector.sample()
+        agent = agents[i]
+        finished, ep_return, ep_len, taken = agent.play_episode(
+            global_step, args.total_timesteps - global_step, writer, logger.tick
+        )
+        global_step += taken
+        if not finished:
+            break  # cut short by the budget: not reported to the selector
+        try:
+            r = normalizer(ep_return, i)
+        except ValueError as e:  # a NaN/inf return: say which agent, no traceback
+            fail(_one_line(e))
+        selector.update(i, r)
+        logger.log_round(global_step, i, ep_return, ep_len, r)
+    logger.tick(global_step)
+    wall = time.time() - start_time
+    writer.add_scalar("charts/SPS", int(global_step / max(wall, 1e-9)), global_step)
+
+    if args.save_model:
+        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
+        torch.save(
+            {"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
+            model_path,
+        )
+        print(f"model saved to {model_path}")
+
+    summary = logger.write_summary(
+        run_dir,
+        args_dict,
+        [a.steps for a in agents],
+        extra={
+            "env_id": args.env_id,
+            "learning_rates": list(args.learning_rates),
+            "agent_updates": [a.updates for a in agents],
+            "device": str(device),
+        },
+    )
+    for a in agents:
+        a.env.close()
+    writer.close()
+    if args.progress:
+        best = summary.get("selector_mean_return_last10")
+        print(f"done: {global_step} steps in {wall:.1f}s ({global_step / max(wall, 1e-9):.0f} SPS); "
+              f"selector mean return (last 10 rounds) {best}; run folder {run_dir}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

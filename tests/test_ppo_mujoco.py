@@ -1,0 +1,371 @@
+"""Tests of ppo_mujoco_modsel.py on real MuJoCo, with tiny budgets.
+
+The end-to-end runs go through a subprocess into a temporary --runs-dir and read the
+TensorBoard event file and summary.json back; the in-process tests check the pieces that
+carry the speed work (numpy learner == torch learner, fast wrappers == gymnasium's) and GAE.
+"""
+
+from __future__ import annotations
+
+import copy
+import glob
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "ppo_mujoco_modsel.py")
+sys.path.insert(0, ROOT)
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("mujoco")
+torch = pytest.importorskip("torch")
+ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+
+import ppo_mujoco_modsel as ppo  # noqa: E402
+from model_selectors import make_selector  # noqa: E402
+
+LOSS_TAGS = ["value_loss", "policy_loss", "entropy", "approx_kl", "clipfrac", "explained_variance"]
+
+
+def run_script(args: list[str], runs_dir, timeout: int = 120) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, SCRIPT, "--runs-dir", str(runs_dir), "--no-progress", "--no-cuda", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(runs_dir))
+
+
+def start_script(args: list[str], runs_dir) -> subprocess.Popen:
+    cmd = [sys.executable, SCRIPT, "--runs-dir", str(runs_dir), "--no-progress", "--no-cuda", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir))
+
+
+def load_run(runs_dir):
+    dirs = glob.glob(os.path.join(str(runs_dir), "*", ""))
+    assert len(dirs) == 1, dirs
+    acc = ea.EventAccumulator(dirs[0], size_guidance={ea.SCALARS: 0, ea.TENSORS: 0})
+    acc.Reload()
+    with open(os.path.join(dirs[0], "summary.json")) as f:
+        summary = json.load(f)
+    scalars = {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+    return dirs[0], scalars, acc.Tags()["tensors"], summary
+
+
+def values(scalars, tag):
+    return [v for _, v in scalars[tag]]
+
+
+# ----------------------------------------------------------------------------------
+# end to end
+
+
+@pytest.fixture(scope="module")
+def three_rate_run(tmp_path_factory):
+    """HalfCheetah-v4 (1000-step episodes), 3 rates, d3rb, 5,500 steps: 5 finished episodes
+    and a 6th cut short by the budget."""
+    runs = tmp_path_factory.mktemp("three_rates")
+    proc = run_script(["--env-id", "HalfCheetah-v4", "--learning-rates", "1e-3", "3e-4", "1e-4",
+                       "--num-steps", "256", "--num-minibatches", "4", "--total-timesteps", "5500",
+                       "--seed", "3"], runs)
+    assert proc.returncode == 0, proc.stderr
+    return load_run(runs)
+
+
+def test_three_rate_run_tags(three_rate_run):
+    run_dir, scalars, tensors, summary = three_rate_run
+    m = 3
+    expected = ["charts/episodic_return", "charts/episodic_length", "selector/agent",
+                "selector/normalized_return", "charts/SPS"]
+    expected += [f"selector/fraction/{i}" for i in range(m)]
+    played = sorted({int(v) for v in values(scalars, "selector/agent")})
+    expected += [f"agents/{i}/episodic_return" for i in played]
+    stats = make_selector("d3rb", m, seed=3).stats()
+    for key, value in stats.items():
+        expected += [f"selector/{key}"] if np.ndim(value) == 0 else [f"selector/{key}/{i}" for i in range(m)]
+    updated = [i for i, a in enumerate(summary["agents"]) if a["steps"] >= 256]
+    expected += [f"agents/{i}/losses/{name}" for i in updated for name in LOSS_TAGS]
+    missing = [t for t in expected if t not in scalars]
+    assert not missing, missing
+    assert any(t.startswith("hyperparameters") for t in tensors), tensors
+
+
+def test_three_rate_run_rounds_fractions_updates(three_rate_run):
+    run_dir, scalars, _, summary = three_rate_run
+    lengths = values(scalars, "charts/episodic_length")
+    # HalfCheetah never terminates: every finished episode is 1000 steps; the 6th is cut
+    assert lengths == [1000.0] * 5
+    assert len(values(scalars, "selector/agent")) == len(values(scalars, "charts/episodic_return")) == 5
+    assert summary["rounds"] == 5
+    assert summary["global_step"] == 5500
+    # the round's global step is where its episode ended
+    assert [s for s, _ in scalars["selector/agent"]] == [1000, 2000, 3000, 4000, 5000]
+    for step_idx in range(5):
+        total = sum(scalars[f"selector/fraction/{i}"][step_idx][1] for i in range(3))
+        assert total == pytest.approx(1.0, abs=1e-6)
+    steps = [a["steps"] for a in summary["agents"]]
+    assert sum(steps) == 5500
+    for i, s in enumerate(steps):
+        n_updates = s // 256
+        assert summary["agent_updates"][i] == n_updates
+        tag = f"agents/{i}/losses/value_loss"
+        assert len(scalars.get(tag, [])) == n_updates
+        if n_updates:
+            assert values(scalars, f"agents/{i}/updates")[-1] == n_updates
+
+
+def test_three_rate_run_summary_agrees_with_events(three_rate_run):
+    run_dir, scalars, _, summary = three_rate_run
+    agents = [int(v) for v in values(scalars, "selector/agent")]
+    returns = values(scalars, "charts/episodic_return")
+    assert summary["selector_mean_return_last10"] == pytest.approx(np.mean(returns[-10:]), rel=1e-5)
+    for i, a in enumerate(summary["agents"]):
+        assert a["rounds"] == agents.count(i)
+        assert a["fraction"] == pytest.approx(agents.count(i) / len(agents))
+        assert a["fraction"] == pytest.approx(scalars[f"selector/fraction/{i}"][-1][1], abs=1e-6)
+        mine = [r for k, r in zip(agents, returns) if k == i]
+        if mine:
+            assert values(scalars, f"agents/{i}/episodic_return") == pytest.approx(mine, rel=1e-6)
+            assert a["mean_return_last10"] == pytest.approx(np.mean(mine[-10:]), rel=1e-5)
+        else:
+            assert a["mean_return_last10"] is None
+    assert summary["args"]["learning_rates"] == [1e-3, 3e-4, 1e-4]
+    assert summary["wall_time_s"] > 0 and summary["sps"] > 0
+    assert os.path.basename(os.path.dirname(run_dir)).startswith("HalfCheetah-v4__ppo_mujoco_modsel__d3rb__3__")
+
+
+def test_plain_fixed_and_repeatable_runs(tmp_path):
+    """One rate (plain PPO), `fixed`, and two identical d3rb runs on Hopper (short,
+    terminating episodes: many rounds), all at once."""
+    common = ["--num-steps", "128", "--num-minibatches", "4", "--update-epochs", "2"]
+    dirs = {k: tmp_path / k for k in ("plain", "fixed", "rep1", "rep2")}
+    for d in dirs.values():
+        d.mkdir()
+    procs = {
+        "plain": start_script(["--learning-rates", "3e-4", "--total-timesteps", "1200", *common], dirs["plain"]),
+        "fixed": start_script(["--env-id", "Hopper-v4", "--learning-rates", "1e-3", "1e-4", "--selector", "fixed",
+                               "--fixed-agent", "1", "--total-timesteps", "1500", *common], dirs["fixed"]),
+    }
+    rep = ["--env-id", "Hopper-v4", "--learning-rates", "1e-2", "1e-3", "1e-4", "--total-timesteps", "2000",
+           "--seed", "7", *common]
+    procs["rep1"] = start_script(rep, dirs["rep1"])
+    procs["rep2"] = start_script(rep, dirs["rep2"])
+    for k, p in procs.items():
+        out, err = p.communicate(timeout=180)
+        assert p.returncode == 0, (k, err)
+
+    _, sc, _, summ = load_run(dirs["plain"])
+    assert summ["num_agents"] == 1 and summ["rounds"] == 1 and summ["agents"][0]["steps"] == 1200
+    assert summ["agent_updates"] == [1200 // 128]
+    assert values(sc, "selector/fraction/0") == [1.0]
+
+    _, sc, _, summ = load_run(dirs["fixed"])
+    assert set(values(sc, "selector/agent")) == {1.0}
+    assert summ["agents"][0]["steps"] == 0 and summ["agents"][0]["rounds"] == 0
+    assert summ["agents"][1]["steps"] == 1500 and summ["agents"][1]["fraction"] == 1.0
+    assert summ["agent_updates"] == [0, 1500 // 128]
+    assert summ["rounds"] == len(values(sc, "charts/episodic_return")) > 1
+
+    _, sc1, _, s1 = load_run(dirs["rep1"])
+    _, sc2, _, s2 = load_run(dirs["rep2"])
+    assert s1["rounds"] > 10
+    assert scalars_equal(sc1, sc2, "selector/agent")
+    assert scalars_equal(sc1, sc2, "charts/episodic_return")
+    assert scalars_equal(sc1, sc2, "agents/0/losses/value_loss")
+    assert [a["steps"] for a in s1["agents"]] == [a["steps"] for a in s2["agents"]]
+    # episodes that terminated early show up as rounds shorter than the time limit
+    assert min(values(sc1, "charts/episodic_length")) < 1000
+
+
+def scalars_equal(a, b, tag) -> bool:
+    return a[tag] == b[tag]
+
+
+BAD_INPUTS = [
+    (["--selector", "nope"], "unknown selector"),
+    (["--learning-rates"], "--learning-rates"),
+    (["--learning-rates", "1e-3", "0"], "--learning-rates"),
+    (["--learning-rates", "-1e-3"], "--learning-rates"),
+    (["--env-id", "Pusher-v4"], "Pusher-v5"),
+    (["--env-id", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
+    (["--env-id", "CartPole-v1"], "Box"),
+    (["--selector", "fixed", "--fixed-agent", "5"], "--fixed-agent"),
+    (["--learning-rates", "1e-3", "1e-4", "--selector", "fixed", "--fixed-agent", "-1"], "--fixed-agent"),
+]
+
+
+def _check_one_error_line(stderr: str, needle: str) -> None:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("error:") and needle in lines[0], lines[0]
+    if needle == "Pusher-v5":
+        assert "mujoco<3" in lines[0]
+
+
+@pytest.mark.parametrize("args, needle", BAD_INPUTS)
+def test_bad_inputs_exit_with_one_line(tmp_path, capsys, args, needle):
+    with pytest.raises(SystemExit) as exc:
+        ppo.main(["--runs-dir", str(tmp_path), "--no-progress", "--total-timesteps", "100", *args])
+    assert exc.value.code not in (0, None)
+    _check_one_error_line(capsys.readouterr().err, needle)
+    assert not os.listdir(tmp_path), "nothing may be written before the inputs are checked"
+
+
+def test_bad_inputs_in_a_subprocess_print_no_traceback(tmp_path):
+    cases = [BAD_INPUTS[0], BAD_INPUTS[4]]  # an unknown selector, Pusher-v4 (the rest: in process, above)
+    procs = [start_script(["--total-timesteps", "100", *args], tmp_path) for args, _ in cases]
+    for p, (args, needle) in zip(procs, cases):
+        out, err = p.communicate(timeout=120)
+        assert p.returncode != 0, args
+        assert "Traceback" not in out + err
+        _check_one_error_line(err, needle)
+    assert not os.listdir(tmp_path)
+
+
+# ----------------------------------------------------------------------------------
+# in process
+
+
+@pytest.mark.parametrize("env_id, steps", [("Humanoid-v4", 300), ("Pusher-v5", 450)])
+def test_required_envs_run(tmp_path, env_id, steps):
+    summary = ppo.main(["--env-id", env_id, "--learning-rates", "1e-3", "1e-4", "--total-timesteps", str(steps),
+                        "--num-steps", "64", "--num-minibatches", "2", "--update-epochs", "1",
+                        "--runs-dir", str(tmp_path), "--no-progress", "--no-cuda"])
+    assert summary["global_step"] == steps
+    assert summary["agent_updates"] == [a["steps"] // 64 for a in summary["agents"]]
+    if env_id == "Pusher-v5":  # 100-step episodes
+        assert summary["rounds"] == 4
+
+
+def _toy_args(**kw) -> "ppo.Args":
+    args = ppo.Args()
+    for k, v in kw.items():
+        setattr(args, k, v)
+    args.batch_size = args.num_steps
+    args.minibatch_size = args.num_steps // args.num_minibatches
+    return args
+
+
+def test_numpy_learner_matches_torch_autograd():
+    args = _toy_args(num_steps=256, num_minibatches=4)
+    torch.manual_seed(0)
+    net = ppo.Agent(11, 3)
+    with torch.no_grad():
+        net.actor_logstd.add_(0.3 * torch.randn(1, 3))
+    nl = ppo.NumpyPPOLearner(copy.deepcopy(net), 3e-4, args)
+    tl = ppo.TorchPPOLearner(copy.deepcopy(net), 3e-4, args, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    n = 256
+    f32 = lambda *s: rng.standard_normal(s).astype(np.float32)  # noqa: E731
+    obs, act = f32(n, 11), f32(n, 3)
+    np.testing.assert_allclose(nl.logprob(obs, act), tl.logprob(obs, act), atol=2e-5)
+    np.testing.assert_allclose(nl.value(obs), tl.value(obs), atol=2e-6)
+    # old log-probs and values off the current ones, so that both clips are active
+    old_lp = tl.logprob(obs, act) + 0.2 * f32(n)
+    old_v = tl.value(obs) + 0.3 * f32(n)
+    adv, ret = f32(n), f32(n)
+    for learner in (nl, tl):
+        learner.begin_update(obs, act, old_lp, adv, ret, old_v)
+    idx = rng.permutation(n)[:64]
+    sn, st = nl.train_minibatch(idx), tl.train_minibatch(idx)
+    assert 0 < sn["clipfrac"] < 1
+    for key in sn:
+        assert sn[key] == pytest.approx(float(torch.as_tensor(st[key]).detach()), rel=1e-4, abs=1e-6), key
+    grads = {k: p.grad.numpy() for k, p in tl.net.named_parameters()}
+    for name, key, transpose in ppo.NumpyPPOLearner._LAYOUT:
+        ref = grads[key].T if transpose else grads[key].reshape(nl.g[name].shape)
+        np.testing.assert_allclose(nl.g[name], ref, rtol=1e-4, atol=1e-7, err_msg=name)
+    for _ in range(100):
+        idx = rng.permutation(n)[:64]
+        nl.train_minibatch(idx)
+        tl.train_minibatch(idx)
+    sd = nl.torch_state_dict()
+    for key, value in tl.net.state_dict().items():
+        np.testing.assert_allclose(sd[key].numpy(), value.numpy(), atol=1e-5, err_msg=key)
+
+
+def test_fast_wrappers_bit_identical_to_gymnasium():
+    def reference():
+        env = gym.make("HalfCheetah-v4")
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        env = gym.wrappers.ClipAction(env)
+        env = gym.wrappers.NormalizeObservation(env)
+        env = gym.wrappers.TransformObservation(env, lambda o: np.clip(o, -10, 10), env.observation_space)
+        env = gym.wrappers.NormalizeReward(env, gamma=0.99)
+        env = gym.wrappers.TransformReward(env, lambda r: np.clip(r, -10, 10))
+        return env
+
+    fast, ref = ppo.make_env("HalfCheetah-v4", 0.99, 0), reference()
+    o1, _ = fast.reset(seed=5)
+    o2, _ = ref.reset(seed=5)
+    assert np.array_equal(o1, o2)
+    rng = np.random.default_rng(1)
+    for t in range(1100):  # crosses a time-limit reset
+        a = rng.uniform(-1.5, 1.5, 6).astype(np.float32) * (40 if t % 50 == 0 else 1)
+        r1, r2 = fast.step(a), ref.step(a)
+        assert np.array_equal(r1[0], r2[0]) and r1[0].dtype == r2[0].dtype
+        assert r1[1] == r2[1] and r1[2:4] == r2[2:4]
+        if r1[2] or r1[3]:
+            assert r1[4]["episode"]["r"] == r2[4]["episode"]["r"]
+            fast.reset()
+            ref.reset()
+    assert fast.get_wrapper_attr("return_rms").var == ref.get_wrapper_attr("return_rms").var
+
+
+class _LinearValue:
+    """Stand-in learner: V(s) = s[0]."""
+
+    def value(self, x):
+        return np.asarray(x, dtype=np.float32)[:, 0].copy()
+
+
+def test_gae_episode_boundaries_and_truncation_bootstrap():
+    args = _toy_args(num_steps=8, num_minibatches=2, gamma=0.9, gae_lambda=0.8, env_id="HalfCheetah-v4")
+    agent = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
+    agent.learner = _LinearValue()
+    rng = np.random.default_rng(0)
+    n = 8
+    agent.obs[:] = rng.standard_normal(agent.obs.shape).astype(np.float32)
+    agent.rewards[:] = rng.standard_normal(n).astype(np.float32)
+    agent.terminated[:] = False
+    agent.truncated[:] = False
+    agent.terminated[2] = True  # episode ends by termination after step 2
+    agent.truncated[5] = True  # and by time limit after step 5
+    agent.final_obs[5] = rng.standard_normal(agent.obs_dim).astype(np.float32)
+    next_obs = rng.standard_normal(agent.obs_dim).astype(np.float32)  # the episode goes on
+    values, adv, ret = agent.compute_gae(next_obs)
+
+    v = agent.obs[:, 0].astype(np.float64)
+    expected = np.zeros(n)
+    last = 0.0
+    for t in reversed(range(n)):
+        if agent.terminated[t]:
+            nv, cont = 0.0, 0.0
+        elif agent.truncated[t]:
+            nv, cont = float(agent.final_obs[t, 0]), 0.0  # bootstrap, but no GAE across
+        elif t == n - 1:
+            nv, cont = float(next_obs[0]), 1.0
+        else:
+            nv, cont = v[t + 1], 1.0
+        delta = agent.rewards[t] + args.gamma * nv - v[t]
+        last = delta + args.gamma * args.gae_lambda * cont * last
+        expected[t] = last
+    np.testing.assert_allclose(values, v, rtol=1e-6)
+    np.testing.assert_allclose(adv, expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ret, expected + v, rtol=1e-5, atol=1e-6)
+    agent.env.close()
+
+
+def test_agent_seeds_differ_by_index_and_repeat():
+    args = _toy_args(num_steps=64, num_minibatches=2)
+    a0 = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
+    a0b = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
+    a1 = ppo.PPOBaseAgent(1, 1e-3, args, torch.device("cpu"))
+    w0, w0b, w1 = (a.learner.actor_arrays()[0][0] for a in (a0, a0b, a1))
+    assert np.array_equal(w0, w0b) and not np.array_equal(w0, w1)
+    assert a0.env_seed == a0b.env_seed != a1.env_seed
+    assert math.isfinite(a0.noise_rng.standard_normal())
+    for a in (a0, a0b, a1):
+        a.env.close()
