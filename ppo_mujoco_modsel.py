@@ -896,6 +896,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         try:
             r = normalizer(ep_return, i)
         except ValueError as e:  # a NaN/inf return: say which agent, no traceback
+            writer.close()  # keep every round logged so far on disk
             fail(_one_line(e))
         selector.update(i, r)
         logger.log_round(global_step, i, ep_return, ep_len, r)
