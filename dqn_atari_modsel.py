@@ -1,0 +1,857 @@
+# DQN neural-architecture selection on Atari (the paper's first task), CleanRL style.
+#
+# M DQN base agents, identical except for their Q-network architecture, are run under
+# one step budget by an online model selector (paper, Algorithm 2):
+#
+#     each round:  i = selector.sample()
+#                  agent i plays one whole GAME (all lives) in its own environment
+#                  r = ReturnNormalizer(unclipped game score)
+#                  selector.update(i, r)
+#
+# Each base agent is CleanRL's dqn_atari learner with its defaults and behaves exactly
+# like its solo run, paused while it is not selected: it owns its environment, its Q and
+# target networks, its Adam optimizer, its replay memory and its step counter; epsilon,
+# learning start, train frequency and target updates all run on its own step count.
+# Epsilon's schedule is the one a solo run of the whole budget would have.
+#
+# Preprocessing is the DeepMind stack (CleanRL's, on gymnasium 1.x): NoFrameskip-v4 ids,
+# up to 30 no-ops on reset, max-and-skip 4, life loss as terminal for learning, FIRE on
+# reset where the game needs it, rewards clipped to their sign for learning, 84x84
+# grayscale (cv2 INTER_AREA), 4-frame stack.  The frames come from ALE's own grayscale
+# screen (the luminance DeepMind's DQN used) rather than RGB converted afterwards: it is
+# the same picture for a quarter of the copying.
+#
+# Life loss ends a *learning* episode (terminal in the replay memory, stack restarted
+# after the soft reset, as CleanRL's EpisodicLifeEnv does), not the selector's round:
+# the agent keeps playing until the real game over (or ALE's time limit, which is a
+# truncation and bootstraps, as in CleanRL).  charts/episodic_return is the game's
+# unclipped score; charts/episodic_length its number of agent steps.
+#
+# Replay memory: each 84x84 frame is stored once (about 7.1 KB per transition instead of
+# CleanRL's 28 KB 4x84x84 stacks); stacks are rebuilt from indices at sampling time.
+#
+# Usage:  python dqn_atari_modsel.py --env-id BreakoutNoFrameskip-v4
+#         python dqn_atari_modsel.py --architectures nature              # plain DQN
+#         python dqn_atari_modsel.py --architectures nature nature nature  # self model selection
+from __future__ import annotations
+
+import math
+import os
+import random
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Optional
+
+import numpy as np
+
+import cv2
+import gymnasium as gym
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+from model_selectors import SELECTORS, ReturnNormalizer
+from training_log import (
+    RoundLogger,
+    build_selector,
+    estimate_horizon,
+    fail,
+    write_hparams,
+)
+
+warnings.filterwarnings("ignore", message=r".*is out of date.*")
+cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
+
+try:  # ale-py ships the ROMs; gymnasium 1.x needs them registered explicitly
+    import ale_py
+
+    gym.register_envs(ale_py)
+except ImportError:  # pragma: no cover - reported when the env is made
+    ale_py = None
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment; agent i derives its own seeds from (seed, i)"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, the networks run on CUDA when it is available"""
+    capture_video: bool = False
+    """whether to capture videos of the agents' games (into the run folder)"""
+    save_model: bool = False
+    """whether to save the agents (and the selector) into the run folder at the end"""
+    runs_dir: str = "runs"
+    """the folder that holds the run folders"""
+    progress: bool = True
+    """print a compact progress line every few seconds"""
+
+    # model selection
+    architectures: list[str] = field(default_factory=lambda: ["shallow", "nature", "tiny"])
+    """the base agents' Q-network architectures (M = their number; repeats allowed; one gives plain DQN)"""
+    selector: str = "d3rb"
+    """the model selector, any name in model_selectors.SELECTORS"""
+    fixed_agent: int = 0
+    """the agent that `--selector fixed` always picks"""
+    selector_c: float = 1.0
+    """selector confidence-width constant c (d3rb, ed2rb, classic)"""
+    selector_delta: float = 0.01
+    """selector confidence delta (d3rb, ed2rb, classic, ucb)"""
+    selector_d_min: float = 1.0
+    """initial regret coefficient d_min (d3rb, ed2rb)"""
+    selector_horizon: Optional[int] = None
+    """number of rounds T (corral); None: estimated from the budget and the game's step limit"""
+    return_range: Optional[tuple[float, float]] = None
+    """fixed LOW HIGH range for return normalisation; None: adaptive range"""
+
+    # algorithm specific arguments (CleanRL dqn_atari defaults)
+    env_id: str = "BreakoutNoFrameskip-v4"
+    """the id of the environment"""
+    total_timesteps: int = 10000000
+    """total agent steps of all agents together"""
+    learning_rate: float = 1e-4
+    """the learning rate of the optimizer"""
+    buffer_size: int = 1000000
+    """each agent's replay memory capacity (transitions); storage grows as it fills"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    tau: float = 1.0
+    """the target network update rate"""
+    target_network_frequency: int = 1000
+    """the timesteps it takes to update the target network (own steps)"""
+    batch_size: int = 32
+    """the batch size of sample from the replay memory"""
+    start_e: float = 1.0
+    """the starting epsilon for exploration"""
+    end_e: float = 0.01
+    """the ending epsilon for exploration"""
+    exploration_fraction: float = 0.10
+    """the fraction of `total-timesteps` it takes from start-e to go end-e (own steps)"""
+    learning_starts: int = 80000
+    """own steps before an agent starts learning"""
+    train_frequency: int = 4
+    """own steps between two gradient steps"""
+    torch_threads: int = 1
+    """torch intra-op threads (see scripts/bench_throughput_dqn.py for the measurement)"""
+
+
+ARCHITECTURES = ("shallow", "nature", "tiny")
+
+
+# --------------------------------------------------------------------------------------
+# Q-networks: the paper's appendix, Figure "base architectures"
+
+
+def build_q_layers(arch: str, num_actions: int) -> list[nn.Module]:
+    if arch == "shallow":  # B1
+        return [
+            nn.Conv2d(4, 16, 8, stride=4), nn.ReLU(), nn.Flatten(),
+            nn.Linear(6400, 256), nn.ReLU(),
+            nn.Linear(256, num_actions),
+        ]
+    if arch == "nature":  # B2, the Nature-DQN network (CleanRL's QNetwork)
+        return [
+            nn.Conv2d(4, 32, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(), nn.Flatten(),
+            nn.Linear(3136, 512), nn.ReLU(),
+            nn.Linear(512, num_actions),
+        ]
+    if arch == "tiny":  # B3
+        return [
+            nn.Conv2d(4, 8, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(8, 8, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(8, 8, 3, stride=1), nn.ReLU(), nn.Flatten(),
+            nn.Linear(392, 32), nn.ReLU(),
+            nn.Linear(32, num_actions),
+        ]
+    raise ValueError(f"unknown architecture {arch!r}; valid: {', '.join(ARCHITECTURES)}")
+
+
+class QNetwork(nn.Module):
+    """Takes uint8 stacks (B, 4, 84, 84); the /255 happens here, on the model side."""
+
+    def __init__(self, arch: str, num_actions: int):
+        super().__init__()
+        self.arch = arch
+        self.network = nn.Sequential(*build_q_layers(arch, num_actions))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.network(x / 255.0)
+
+
+# --------------------------------------------------------------------------------------
+# environment: the DeepMind wrappers, small, for ONE gymnasium 1.x env
+
+
+class GameStats(gym.Wrapper):
+    """Innermost: the whole game's unclipped score (all lives, every frame), like CleanRL's
+    innermost RecordEpisodeStatistics, and whether the real game has ended."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.score = 0.0
+        self.over = False
+        self.final_score = float("nan")
+        self.resets = 0
+
+    def reset(self, **kwargs):
+        self.score, self.over = 0.0, False
+        self.resets += 1
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.score += float(reward)
+        if terminated or truncated:
+            self.over, self.final_score = True, self.score
+        return obs, reward, terminated, truncated, info
+
+
+class NoopReset(gym.Wrapper):
+    """On a real reset, take a random number (1..noop_max) of no-ops."""
+
+    def __init__(self, env, noop_max: int = 30):
+        super().__init__(env)
+        self.noop_max = noop_max
+        assert env.unwrapped.get_action_meanings()[0] == "NOOP"
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        noops = int(self.unwrapped.np_random.integers(1, self.noop_max + 1))
+        for _ in range(noops):
+            obs, _, terminated, truncated, info = self.env.step(0)
+            if terminated or truncated:
+                obs, info = self.env.reset()
+        return obs, info
+
+
+class MaxAndSkip(gym.Wrapper):
+    """Repeat the action `skip` frames, sum the rewards, max-pool the last two frames."""
+
+    def __init__(self, env, skip: int = 4):
+        super().__init__(env)
+        self.skip = skip
+        self._buf = np.zeros((2, *env.observation_space.shape), dtype=np.uint8)
+
+    def step(self, action):
+        total, terminated, truncated, info = 0.0, False, False, {}
+        buf, skip = self._buf, self.skip
+        for i in range(skip):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if i == skip - 2:
+                buf[0] = obs
+            elif i == skip - 1:
+                buf[1] = obs
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return np.maximum(buf[0], buf[1]), total, terminated, truncated, info
+
+
+class EpisodicLife(gym.Wrapper):
+    """Life loss is terminal for learning; the real reset only happens at game over."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.lives = 0
+        self.was_real_done = True
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.was_real_done = terminated or truncated
+        lives = self.unwrapped.ale.lives()
+        if 0 < lives < self.lives:
+            terminated = True
+        self.lives = lives
+        return obs, reward, terminated, truncated, info
+
+    def reset(self, **kwargs):
+        if self.was_real_done:
+            obs, info = self.env.reset(**kwargs)
+        else:  # soft reset: a no-op step to get going after the lost life
+            obs, _, _, _, info = self.env.step(0)
+        self.lives = self.unwrapped.ale.lives()
+        return obs, info
+
+
+class FireReset(gym.Wrapper):
+    """Press FIRE (then action 2) on reset, for games that wait for it."""
+
+    def reset(self, **kwargs):
+        self.env.reset(**kwargs)
+        obs, _, terminated, truncated, info = self.env.step(1)
+        if terminated or truncated:
+            self.env.reset(**kwargs)
+        obs, _, terminated, truncated, info = self.env.step(2)
+        if terminated or truncated:
+            obs, info = self.env.reset(**kwargs)
+        return obs, info
+
+
+class WarpFrame(gym.ObservationWrapper):
+    """84x84 grayscale, cv2 INTER_AREA."""
+
+    def __init__(self, env, size: int = 84):
+        super().__init__(env)
+        self.size = size
+        self.observation_space = gym.spaces.Box(0, 255, (size, size), dtype=np.uint8)
+
+    def observation(self, frame):
+        return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
+
+
+def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, **make_kwargs) -> gym.Env:
+    """The DeepMind stack for one env.  Reward clipping happens in the agent (the game score
+    must stay unclipped); the 4-frame stack is gymnasium's FrameStackObservation."""
+    if video_folder is not None:
+        env = gym.make(env_id, obs_type="grayscale", render_mode="rgb_array", **make_kwargs)
+        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True)
+    else:
+        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True, **make_kwargs)
+    env = GameStats(env)
+    env = NoopReset(env, noop_max=30)
+    env = MaxAndSkip(env, skip=4)
+    env = EpisodicLife(env)
+    if "FIRE" in env.unwrapped.get_action_meanings():
+        env = FireReset(env)
+    env = WarpFrame(env, 84)
+    env = gym.wrappers.FrameStackObservation(env, 4)
+    env.action_space.seed(seed)
+    return env
+
+
+def check_env(env_id: str) -> tuple[int, int]:
+    """Make `env_id` once to validate it (one line and exit if it cannot be used).
+    Returns (number of actions, the game's limit in agent steps)."""
+    try:
+        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
+    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+    try:
+        if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
+            fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
+        kwargs = env.spec.kwargs if env.spec is not None else {}
+        if kwargs.get("frameskip", 1) != 1:
+            fail(f"{env_id} skips frames itself; use the NoFrameskip-v4 id (this script does max-and-skip 4)")
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            fail(f"{env_id} has a {type(env.action_space).__name__} action space; DQN needs a discrete one")
+        max_frames = kwargs.get("max_num_frames_per_episode") or 108000
+        return int(env.action_space.n), int(max_frames) // 4
+    finally:
+        env.close()
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+# --------------------------------------------------------------------------------------
+# replay memory: a ring of frames, each stored once
+
+_GATHER_LAGS = np.array([3, 2, 1, 0, -1], dtype=np.int64)
+_GATHER_OFFSETS = -_GATHER_LAGS - 1
+
+
+class FrameReplayBuffer:
+    """Replay memory that stores each 84x84 frame once.
+
+    Transition t (absolute index, counted from 0) stores the frame that followed its
+    action (`next frame`), the action, the sign-clipped reward, terminated/truncated,
+    its learning episode's id and `since` = min(t - first transition of its episode, 4).
+    The first frame of every episode (the reset frame) lives in a small side store.
+
+    With f_u the newest frame of the stack seen before transition u's action:
+        f_{t+1} = next frame of t,  f_{t-L} = next frame of t-L-1  if since_t > L,
+                                    f_{t-L} = reset frame of t's episode otherwise,
+    so obs_t = (f_{t-3}, .., f_t) and next_obs_t = (f_{t-2}, .., f_{t+1}): exactly the
+    stacks of FrameStackObservation, whose padding at an episode start repeats the reset
+    frame.  `sample` gathers the five frames (B, 5, 84, 84) once; obs = [:, :4] and
+    next_obs = [:, 1:] are views of it.
+
+    The ring holds `capacity` transitions; its frame storage is allocated in chunks as it
+    fills.  Transitions whose oldest needed frame was overwritten (at most 4, at the
+    ring's tail) are never sampled.
+    """
+
+    STACK = 4
+    META_BYTES = 1 + 4 + 1 + 1 + 1 + 8  # action, reward, terminated, truncated, since, episode id
+
+    def __init__(self, capacity: int, frame_shape=(84, 84), *, rng: np.random.Generator | None = None,
+                 chunk_size: int = 1 << 16):
+        if capacity < 1:
+            raise ValueError(f"buffer capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.frame_shape = tuple(frame_shape)
+        self.chunk = int(min(chunk_size, self.capacity))
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self._chunks: list[np.ndarray] = []
+        self._meta_len = 0
+        self.actions = np.zeros(0, np.uint8)
+        self.rewards = np.zeros(0, np.float32)
+        self.terminated = np.zeros(0, bool)
+        self.truncated = np.zeros(0, bool)
+        self.since = np.zeros(0, np.uint8)
+        self.episode = np.zeros(0, np.int64)
+        self._resets = np.zeros((16, *self.frame_shape), np.uint8)
+        self.head = 0  # absolute index of the next transition
+        self.cur_episode = -1
+        self._cur_since = 0
+
+    @classmethod
+    def bytes_per_transition(cls, frame_shape=(84, 84)) -> int:
+        """What a transition costs (frame + metadata), reset frames aside (one per episode)."""
+        return int(np.prod(frame_shape)) + cls.META_BYTES
+
+    def __len__(self) -> int:
+        return min(self.head, self.capacity)
+
+    @property
+    def tail(self) -> int:
+        return max(0, self.head - self.capacity)
+
+    @property
+    def nbytes(self) -> int:
+        meta = sum(a.nbytes for a in (self.actions, self.rewards, self.terminated, self.truncated,
+                                      self.since, self.episode))
+        return sum(c.nbytes for c in self._chunks) + meta + self._resets.nbytes
+
+    # -- writing -----------------------------------------------------------------------
+    def start_episode(self, frame: np.ndarray) -> None:
+        """The reset frame of a new learning episode (a new game or a new life)."""
+        e = self.cur_episode + 1
+        n_res = len(self._resets)
+        oldest_live = int(self.episode[self.tail % self.capacity]) if self.head > 0 else e
+        if e - n_res >= oldest_live:  # the slot still holds a live episode's frame: grow
+            new = np.empty((2 * n_res, *self.frame_shape), np.uint8)
+            for old in range(oldest_live, e):
+                new[old % (2 * n_res)] = self._resets[old % n_res]
+            self._resets = new
+        self._resets[e % len(self._resets)] = frame
+        self.cur_episode = e
+        self._cur_since = 0
+
+    def add(self, next_frame: np.ndarray, action: int, reward: float, terminated: bool, truncated: bool) -> None:
+        """The transition from the current stack: `next_frame` is the newest frame after it."""
+        if self.cur_episode < 0:
+            raise RuntimeError("start_episode() must come before add()")
+        p = self.head % self.capacity
+        if p >= self._meta_len:
+            self._grow_meta(p + 1)
+        c, off = divmod(p, self.chunk)
+        if c == len(self._chunks):
+            size = min(self.chunk, self.capacity - c * self.chunk)
+            self._chunks.append(np.empty((size, *self.frame_shape), np.uint8))
+        self._chunks[c][off] = next_frame
+        self.actions[p] = action
+        self.rewards[p] = reward
+        self.terminated[p] = terminated
+        self.truncated[p] = truncated
+        self.since[p] = self._cur_since
+        self.episode[p] = self.cur_episode
+        self._cur_since = min(self._cur_since + 1, self.STACK)
+        self.head += 1
+
+    def _grow_meta(self, needed: int) -> None:
+        n = min(self.capacity, max(needed, 2 * self._meta_len, 1024))
+        for name in ("actions", "rewards", "terminated", "truncated", "since", "episode"):
+            old = getattr(self, name)
+            new = np.zeros(n, old.dtype)
+            new[: len(old)] = old
+            setattr(self, name, new)
+        self._meta_len = n
+
+    # -- reading -----------------------------------------------------------------------
+    def valid(self, t: np.ndarray) -> np.ndarray:
+        """Which absolute indices t in [tail, head) have all their frames still stored."""
+        since = self.since[t % self.capacity].astype(np.int64)
+        return (t >= self.tail) & (t < self.head) & (t - since >= self.tail)
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        lo, hi = self.tail, self.head
+        t = self.rng.integers(lo, hi, size=batch_size)
+        if lo > 0:  # at most 4 transitions at the tail lack a frame: draw those again
+            bad = ~self.valid(t)
+            while bad.any():
+                t[bad] = self.rng.integers(lo, hi, size=int(bad.sum()))
+                bad = ~self.valid(t)
+        return t
+
+    def gather(self, t: np.ndarray) -> np.ndarray:
+        """(B, 5, 84, 84) uint8: frames f_{t-3} .. f_{t+1} of each transition t."""
+        cap, chunk = self.capacity, self.chunk
+        t = np.asarray(t, dtype=np.int64)
+        p = t % cap
+        since = self.since[p]
+        # slot of f_{t-L} = next frame of t-L-1, for L = 3, 2, 1, 0, -1 (k = 0..4)
+        src = (t[:, None] + _GATHER_OFFSETS[None, :]) % cap
+        from_reset = since[:, None] <= _GATHER_LAGS[None, :]  # never for L = -1
+        src = src.ravel()
+        rows = np.flatnonzero(from_reset.ravel())
+        src[rows] = 0  # an allocated slot; these rows are overwritten below
+        if len(self._chunks) == 1:
+            flat = self._chunks[0][src]  # one fancy-index copy (np.take(out=) is much slower)
+        else:
+            flat = np.empty((len(src), *self.frame_shape), np.uint8)
+            chunk_id = src // chunk
+            offs = src - chunk_id * chunk
+            for c in np.unique(chunk_id):
+                m = np.flatnonzero(chunk_id == c)
+                flat[m] = self._chunks[c][offs[m]]
+        if len(rows):
+            ep = self.episode[p[rows // 5]]
+            flat[rows] = self._resets[ep % len(self._resets)]
+        return flat.reshape(len(t), 5, *self.frame_shape)
+
+    def stacks(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(obs, next_obs) stacks of transitions t, each (B, 4, 84, 84)."""
+        g = self.gather(t)
+        return g[:, :4], g[:, 1:]
+
+    def sample(self, batch_size: int):
+        """(frames (B, 5, 84, 84) uint8, actions int64, rewards float32, terminated float32)."""
+        t = self.sample_indices(batch_size)
+        p = t % self.capacity
+        return (self.gather(t), self.actions[p].astype(np.int64), self.rewards[p],
+                self.terminated[p].astype(np.float32))
+
+
+# --------------------------------------------------------------------------------------
+# one DQN base agent
+
+
+def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
+    slope = (end_e - start_e) / duration
+    return max(slope * t + start_e, end_e)
+
+
+class DQNBaseAgent:
+    """CleanRL's DQN learner for one env, driven one whole game at a time."""
+
+    def __init__(self, index: int, arch: str, args: Args, device: torch.device, num_actions: int,
+                 video_folder: Optional[str] = None):
+        self.index = index
+        self.arch = arch
+        self.args = args
+        self.device = device
+        # All of this agent's randomness comes from (seed, index).
+        net_seed, env_seed, explore_seed, replay_seed = np.random.SeedSequence(
+            entropy=args.seed, spawn_key=(index,)
+        ).generate_state(4)
+        self.env_seed = int(env_seed)
+        self.env = make_env(args.env_id, self.env_seed, video_folder)
+        self.stats_env: GameStats = _find_wrapper(self.env, GameStats)
+        self.num_actions = num_actions
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(net_seed))
+            self.q_network = QNetwork(arch, num_actions).to(device)
+            self.target_network = QNetwork(arch, num_actions).to(device)
+        self.target_network.load_state_dict(self.q_network.state_dict())
+        # Speed (measured, scripts/bench_throughput_dqn.py): on CPU the learning network runs
+        # channels-last (its backward pass is ~30% faster there; the target's forward is not),
+        # and Adam is the fused kernel: the same update as torch's default per-parameter loop
+        # up to float rounding, ~4x cheaper.
+        self.channels_last = device.type == "cpu"
+        if self.channels_last:
+            self.q_network = self.q_network.to(memory_format=torch.channels_last)
+        try:
+            self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=args.learning_rate, fused=True)
+        except (RuntimeError, TypeError, ValueError):  # pragma: no cover - older torch / odd devices
+            self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=args.learning_rate)
+        self.rng = np.random.default_rng(int(explore_seed))
+        self.rb = FrameReplayBuffer(args.buffer_size, rng=np.random.default_rng(int(replay_seed)))
+        self.eps_duration = args.exploration_fraction * args.total_timesteps  # a solo run's schedule
+        self.steps = 0  # this agent's own steps
+        self.games = 0  # games started (real resets)
+        self.updates = 0
+
+    def epsilon(self) -> float:
+        a = self.args
+        return linear_schedule(a.start_e, a.end_e, self.eps_duration, self.steps)
+
+    def play_game(self, global_step: int, max_steps: int, writer: SummaryWriter, tick) -> tuple[bool, float, int, int]:
+        """Play one whole game (all lives) from a real reset, at most `max_steps` steps.
+
+        Returns (finished, unclipped game score, game length, steps taken).  Learning
+        happens inside, on this agent's own step count.
+        """
+        args, env, rb, stats = self.args, self.env, self.rb, self.stats_env
+        obs, _ = env.reset(seed=self.env_seed) if self.games == 0 else env.reset()
+        self.games += 1
+        resets = stats.resets
+        rb.start_episode(obs[-1])
+        q, dev, rng, n_act = self.q_network, self.device, self.rng, self.num_actions
+        env_step = env.step
+        i = self.index
+        for t in range(max_steps):
+            s = self.steps
+            eps = self.epsilon()
+            if rng.random() < eps:
+                action = int(rng.integers(n_act))
+            else:
+                with torch.inference_mode():
+                    action = int(q(torch.from_numpy(obs).to(dev).unsqueeze(0)).argmax(1).item())
+            next_obs, reward, terminated, truncated, _ = env_step(action)
+            rb.add(next_obs[-1], action, float(np.sign(reward)), terminated, truncated)
+            self.steps = s + 1
+            if s > args.learning_starts:
+                if s % args.train_frequency == 0:
+                    self.train(global_step + t + 1, writer, log=(s % 100 == 0))
+                if s % args.target_network_frequency == 0:
+                    self.update_target()
+            if s % 100 == 0:
+                writer.add_scalar(f"agents/{i}/epsilon", eps, global_step + t + 1)
+            if (t & 127) == 127:
+                tick(global_step + t + 1)
+            if terminated or truncated:
+                if stats.over:  # the real game over (or ALE's time limit)
+                    return True, stats.final_score, t + 1, t + 1
+                obs, _ = env.reset()  # soft reset after a lost life: a new learning episode
+                if stats.resets != resets or stats.over:  # the game ended inside the soft reset
+                    return True, stats.final_score, t + 1, t + 1
+                rb.start_episode(obs[-1])
+            else:
+                obs = next_obs
+        return False, float("nan"), max_steps, max_steps
+
+    def train(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
+        args, dev = self.args, self.device
+        frames, actions, rewards, dones = self.rb.sample(args.batch_size)
+        x = torch.from_numpy(frames).to(dev)
+        with torch.no_grad():
+            target_max = self.target_network(x[:, 1:]).max(dim=1).values
+            td_target = torch.from_numpy(rewards).to(dev) + args.gamma * target_max * (
+                1 - torch.from_numpy(dones).to(dev))
+        obs = x[:, :4].contiguous(memory_format=torch.channels_last) if self.channels_last else x[:, :4]
+        old_val = self.q_network(obs).gather(1, torch.from_numpy(actions).to(dev).unsqueeze(1)).squeeze(1)
+        loss = F.mse_loss(td_target, old_val)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        self.updates += 1
+        if log:
+            i = self.index
+            writer.add_scalar(f"agents/{i}/losses/td_loss", loss.item(), global_step)
+            writer.add_scalar(f"agents/{i}/q_values", old_val.mean().item(), global_step)
+
+    def update_target(self) -> None:
+        tau = self.args.tau
+        with torch.no_grad():
+            for tp, qp in zip(self.target_network.parameters(), self.q_network.parameters()):
+                if tau == 1.0:
+                    tp.copy_(qp)
+                else:
+                    tp.copy_(tau * qp + (1.0 - tau) * tp)
+
+    def state_dict(self) -> dict:
+        return {
+            "index": self.index,
+            "architecture": self.arch,
+            "model": self.q_network.state_dict(),
+            "target": self.target_network.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "steps": self.steps,
+            "updates": self.updates,
+        }
+
+
+def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, cls):
+            return env
+        env = env.env
+    raise RuntimeError(f"{cls.__name__} not found in the wrapper stack")
+
+
+# --------------------------------------------------------------------------------------
+# memory preflight
+
+
+def mem_available_bytes() -> Optional[int]:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+MEM_RESERVE_BYTES = 1 << 30  # interpreter, torch, envs, networks
+
+
+def preflight_memory(num_agents: int, buffer_size: int, total_timesteps: int) -> int:
+    """Worst case of the replay memories; exits with one line if it cannot fit."""
+    bpt = FrameReplayBuffer.bytes_per_transition()
+    transitions = min(num_agents * buffer_size, total_timesteps)
+    need = transitions * bpt
+    avail = mem_available_bytes()
+    if avail is None:
+        return need
+    usable = avail - MEM_RESERVE_BYTES
+    if need > usable:
+        largest = max(0, usable // (num_agents * bpt))
+        fit = f"the largest --buffer-size that fits is {largest:,}" if largest > 0 else "no --buffer-size fits"
+        fail(
+            f"replay memory needs up to {need / 2**30:.1f} GiB (min({num_agents} x {buffer_size:,}, "
+            f"{total_timesteps:,}) transitions x {bpt:,} bytes) but only {avail / 2**30:.1f} GiB is available "
+            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit}"
+        )
+    return need
+
+
+# --------------------------------------------------------------------------------------
+# main
+
+
+def parse_args(argv: Optional[list[str]] = None) -> Args:
+    args = tyro.cli(Args, args=argv)
+    if len(args.architectures) == 0:
+        fail(f"--architectures needs at least one name; valid: {', '.join(ARCHITECTURES)}")
+    bad = [a for a in args.architectures if a not in ARCHITECTURES]
+    if bad:
+        fail(f"unknown architecture {bad[0]!r}; valid: {', '.join(ARCHITECTURES)}")
+    if args.selector not in SELECTORS:
+        fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
+    m = len(args.architectures)
+    if args.selector == "fixed" and not 0 <= args.fixed_agent < m:
+        fail(f"--fixed-agent {args.fixed_agent} is out of range for {m} agent(s) (0..{m - 1})")
+    if args.seed < 0:
+        fail(f"--seed must be >= 0, got {args.seed}")
+    for name in ("total_timesteps", "buffer_size", "batch_size", "target_network_frequency", "train_frequency",
+                 "torch_threads"):
+        if getattr(args, name) <= 0:
+            fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    if args.learning_starts < 0:
+        fail(f"--learning-starts must be >= 0, got {args.learning_starts}")
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        fail(f"--learning-rate must be positive and finite, got {args.learning_rate}")
+    if not 0.0 < args.exploration_fraction:
+        fail(f"--exploration-fraction must be positive, got {args.exploration_fraction}")
+    if not 0.0 < args.tau <= 1.0:
+        fail(f"--tau must be in (0, 1], got {args.tau}")
+    if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
+        fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
+    return args
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    args = parse_args(argv)
+    num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
+    m = len(args.architectures)
+    replay_worst_case = preflight_memory(m, args.buffer_size, args.total_timesteps)
+    horizon = args.selector_horizon
+    if horizon is None:
+        horizon = estimate_horizon(args.total_timesteps, max_game_steps)
+    try:
+        selector = build_selector(
+            args.selector,
+            m,
+            seed=args.seed,
+            c=args.selector_c,
+            delta=args.selector_delta,
+            d_min=args.selector_d_min,
+            horizon=horizon,
+            fixed_agent=args.fixed_agent,
+        )
+    except ValueError as e:
+        fail(_one_line(e))
+    try:
+        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
+    except ValueError as e:
+        fail(_one_line(e))
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    args_dict = asdict(args)
+    args_dict["selector_horizon_used"] = horizon
+    write_hparams(writer, args_dict)
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    agents = []
+    for i, arch in enumerate(args.architectures):
+        video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
+        try:
+            agents.append(DQNBaseAgent(i, arch, args, device, num_actions, video))
+        except gym.error.DependencyNotInstalled as e:
+            fail(_one_line(e))
+    labels = list(args.architectures)
+    logger = RoundLogger(
+        writer,
+        selector,
+        selector_name=args.selector,
+        agent_labels=labels,
+        total_timesteps=args.total_timesteps,
+        progress=args.progress,
+    )
+
+    global_step = 0
+    start_time = time.time()
+    while global_step < args.total_timesteps:
+        i = selector.sample()
+        finished, score, length, taken = agents[i].play_game(
+            global_step, args.total_timesteps - global_step, writer, logger.tick
+        )
+        global_step += taken
+        if not finished:
+            break  # cut short by the budget: not reported to the selector
+        try:
+            r = normalizer(score, i)
+        except ValueError as e:
+            fail(_one_line(e))
+        selector.update(i, r)
+        logger.log_round(global_step, i, score, length, r)
+    logger.tick(global_step)
+    wall = time.time() - start_time
+    writer.add_scalar("charts/SPS", int(global_step / max(wall, 1e-9)), global_step)
+
+    if args.save_model:
+        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
+        torch.save(
+            {"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
+            model_path,
+        )
+        print(f"model saved to {model_path}")
+
+    summary = logger.write_summary(
+        run_dir,
+        args_dict,
+        [a.steps for a in agents],
+        extra={
+            "env_id": args.env_id,
+            "architectures": list(args.architectures),
+            "agent_updates": [a.updates for a in agents],
+            "agent_games": [a.games for a in agents],
+            "replay_transitions": [len(a.rb) for a in agents],
+            "replay_bytes": [a.rb.nbytes for a in agents],
+            "replay_worst_case_bytes": replay_worst_case,
+            "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(),
+            "device": str(device),
+        },
+    )
+    for a in agents:
+        a.env.close()
+    writer.close()
+    if args.progress:
+        best = summary.get("selector_mean_return_last10")
+        print(f"done: {global_step} steps in {wall:.1f}s ({global_step / max(wall, 1e-9):.0f} SPS); "
+              f"selector mean return (last 10 rounds) {best}; run folder {run_dir}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,189 @@
+#!/usr/bin/env python3
+"""Throughput of dqn_atari_modsel.py (the DQN part of scripts/bench_throughput.py).
+
+Runs, one after the other on this machine, each as its own process (as a user would):
+  (a) the three architectures under d3rb;
+  (b) `nature` alone (`--selector fixed`);
+  (m) the equal-architecture-mix baseline: each architecture alone, for exactly the steps
+      it got in (a), with the same epsilon schedule (exploration fraction rescaled so the
+      decay lasts the same 10% of the full budget) and the same learning start; its time
+      is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
+      (the selector, M agents in one process, switching between them) at equal work;
+  (c) CleanRL's dqn_atari.py figure on the same settings here, for reference (the issue's
+      measurement: about 120 SPS with torch 2.13 CPU on two cores; --cleanrl-sps to change).
+SPS is each run's own figure (summary.json: steps / wall time of the training loop, like
+CleanRL's SPS print).  It also measures the replay memory's bytes per stored transition:
+the resident-memory growth of a FrameReplayBuffer while it is filled with real Breakout
+frames, divided by the transitions stored.
+
+    python scripts/bench_throughput_dqn.py              # the issue's settings
+    python scripts/bench_throughput_dqn.py --steps 10000 --learning-starts 2000 --buffer-size 10000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "dqn_atari_modsel.py")
+ARCHS = ["shallow", "nature", "tiny"]
+
+
+def load_average() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return " ".join(f.read().split()[:3])
+    except OSError:
+        return "?"
+
+
+def run_script(label: str, extra: list[str], opts, runs_dir: str) -> dict:
+    cmd = [
+        sys.executable, SCRIPT, "--env-id", opts.env_id, "--seed", str(opts.seed), "--no-progress",
+        "--learning-starts", str(opts.learning_starts), "--buffer-size", str(opts.buffer_size),
+        "--torch-threads", str(opts.torch_threads), "--runs-dir", os.path.join(runs_dir, label), "--no-cuda",
+        *extra,
+    ]
+    load = load_average()
+    t0 = time.time()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"error: {label} failed: {proc.stderr.strip().splitlines()[-1:]}")
+    (run,) = os.listdir(os.path.join(runs_dir, label))
+    with open(os.path.join(runs_dir, label, run, "summary.json")) as f:
+        summary = json.load(f)
+    summary["_process_s"] = time.time() - t0
+    summary["_load_before"] = load
+    print(f"  {label:<28} {summary['global_step']:>7,} steps  {summary['wall_time_s']:7.1f} s  "
+          f"{summary['sps']:6.1f} SPS   (load before: {load})", flush=True)
+    return summary
+
+
+def measure_bytes_per_transition(capacity: int = 20000, env_id: str = "BreakoutNoFrameskip-v4") -> dict:
+    """Resident-memory growth while a FrameReplayBuffer fills with real frames."""
+    import numpy as np
+
+    sys.path.insert(0, ROOT)
+    import dqn_atari_modsel as dqn
+
+    def rss() -> int:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024
+        raise RuntimeError("no VmRSS")
+
+    # real frames first (a few games of random play), recorded as (frame, new_episode) steps
+    env = dqn.make_env(env_id, 0)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    steps = [(obs[-1].copy(), True, 0, 0.0, False)]
+    while len(steps) < 3000:
+        a = int(rng.integers(env.action_space.n))
+        nxt, r, term, trunc, _ = env.step(a)
+        steps.append((nxt[-1].copy(), False, a, float(np.sign(r)), bool(term or trunc)))
+        if term or trunc:
+            nxt, _ = env.reset()
+            steps.append((nxt[-1].copy(), True, 0, 0.0, False))
+    env.close()
+
+    before = rss()
+    rb = dqn.FrameReplayBuffer(capacity, rng=np.random.default_rng(0))
+    k = 0
+    while rb.head < capacity:
+        frame, start, a, r, done = steps[k % len(steps)]
+        k += 1
+        if start:
+            rb.start_episode(frame)
+        elif rb.cur_episode >= 0:
+            rb.add(frame, a, r, done, False)
+    rb.sample(32)
+    after = rss()
+    episodes = rb.cur_episode + 1
+    return {
+        "transitions": len(rb),
+        "episodes": episodes,
+        "rss_growth_bytes": after - before,
+        "measured_bytes_per_transition": (after - before) / len(rb),
+        "allocated_bytes_per_transition": rb.nbytes / len(rb),
+        "nominal_bytes_per_transition": dqn.FrameReplayBuffer.bytes_per_transition(),
+        "cleanrl_bytes_per_transition": 4 * 84 * 84,  # SB3 buffer, optimize_memory_usage: one 4x84x84 stack
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env-id", default="BreakoutNoFrameskip-v4")
+    p.add_argument("--steps", type=int, default=30000, help="budget of each run (default 30,000)")
+    p.add_argument("--learning-starts", type=int, default=5000)
+    p.add_argument("--buffer-size", type=int, default=30000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--cleanrl-sps", type=float, default=120.0, help="CleanRL dqn_atari.py's SPS here (reference)")
+    p.add_argument("--skip-mix", action="store_true", help="skip the equal-mix baseline (m)")
+    p.add_argument("--json", default=None, help="also write the figures to this file")
+    opts = p.parse_args(argv)
+
+    print(f"DQN throughput: {opts.env_id}, {opts.steps:,} steps, learning starts {opts.learning_starts:,}, "
+          f"buffer {opts.buffer_size:,}, torch threads {opts.torch_threads}, {os.cpu_count()} CPUs", flush=True)
+    out: dict = {"settings": vars(opts)}
+    with tempfile.TemporaryDirectory(prefix="bench_dqn_") as tmp:
+        a = run_script("(a) d3rb shallow+nature+tiny", ["--total-timesteps", str(opts.steps), "--selector", "d3rb",
+                       "--architectures", *ARCHS], opts, tmp)
+        b = run_script("(b) nature alone", ["--total-timesteps", str(opts.steps), "--selector", "fixed",
+                       "--architectures", "nature"], opts, tmp)
+        out["a"] = {k: a[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
+        out["a"]["agent_steps"] = [ag["steps"] for ag in a["agents"]]
+        out["a"]["fractions"] = [ag["fraction"] for ag in a["agents"]]
+        out["b"] = {k: b[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
+        if not opts.skip_mix:
+            mix_time = 0.0
+            out["mix"] = []
+            for ag in a["agents"]:
+                n = ag["steps"]
+                if n == 0:
+                    continue
+                frac = 0.10 * opts.steps / n  # the same epsilon decay length as in (a)
+                s = run_script(f"(m) {ag['label']} alone, {n:,} steps",
+                               ["--total-timesteps", str(n), "--selector", "fixed", "--architectures", ag["label"],
+                                "--exploration-fraction", repr(frac)], opts, tmp)
+                mix_time += s["wall_time_s"]
+                out["mix"].append({"label": ag["label"], "steps": n, "wall_time_s": s["wall_time_s"], "sps": s["sps"]})
+            out["mix_sps"] = a["global_step"] / mix_time
+    bpt = measure_bytes_per_transition(min(opts.buffer_size, 20000), opts.env_id)
+    out["bytes"] = bpt
+
+    print()
+    shares = " ".join(f"{x / max(1, a['global_step']):.2f}" for x in out["a"]["agent_steps"])
+    print(f"(a) d3rb over the three architectures: {a['sps']:.1f} SPS (step shares {shares})")
+    print(f"(b) nature alone:                      {b['sps']:.1f} SPS")
+    if "mix_sps" in out:
+        r = a["sps"] / out["mix_sps"]
+        print(f"(m) equal-mix baseline (solo runs of the same steps): {out['mix_sps']:.1f} SPS")
+        print(f"    (a) / (m) = {r:.3f}   target >= 0.95  {'ok' if r >= 0.95 else 'MISSED'}")
+        out["a_over_mix"] = r
+    print(f"    (a) / (b) = {a['sps'] / b['sps']:.3f}   (the small networks are cheaper than nature)")
+    rb_ = b["sps"] / opts.cleanrl_sps
+    print(f"(c) CleanRL dqn_atari.py reference: {opts.cleanrl_sps:.0f} SPS;  (b) / (c) = {rb_:.2f}   "
+          f"target >= 1.2  {'ok' if rb_ >= 1.2 else 'MISSED'}")
+    out["a_over_b"] = a["sps"] / b["sps"]
+    out["b_over_cleanrl"] = rb_
+    print(f"replay memory: {bpt['measured_bytes_per_transition']:,.0f} bytes per stored transition, measured "
+          f"(RSS growth {bpt['rss_growth_bytes'] / 2**20:.1f} MiB for {bpt['transitions']:,} transitions, "
+          f"{bpt['episodes']} episodes); allocated {bpt['allocated_bytes_per_transition']:,.0f}; "
+          f"CleanRL's buffer {bpt['cleanrl_bytes_per_transition']:,}")
+    print(f"load average at the end: {load_average()}")
+    if opts.json:
+        with open(opts.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,263 @@
+"""dqn_atari_modsel.py on the real ALE with tiny budgets.
+
+- The frame-ring replay memory against gymnasium's own FrameStackObservation on a real
+  Breakout sequence with life losses, game overs, truncations and wrap-around.
+- A base agent's round is one whole game.
+- A three-architecture run in a subprocess, read back from its event file and summary.json.
+- Bad inputs exit non-zero with one line.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import dqn_atari_modsel as dqn
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "dqn_atari_modsel.py")
+ENV_ID = "BreakoutNoFrameskip-v4"
+
+
+def test_architectures_match_the_paper():
+    import torch
+
+    shapes = {
+        "shallow": [(16, 4, 8, 8), (256, 6400), (4, 256)],
+        "nature": [(32, 4, 8, 8), (64, 32, 4, 4), (64, 64, 3, 3), (512, 3136), (4, 512)],
+        "tiny": [(8, 4, 8, 8), (8, 8, 4, 4), (8, 8, 3, 3), (32, 392), (4, 32)],
+    }
+    for arch, expected in shapes.items():
+        net = dqn.QNetwork(arch, 4)
+        weights = [tuple(p.shape) for name, p in net.named_parameters() if name.endswith("weight")]
+        assert weights == expected, arch
+        out = net(torch.zeros((2, 4, 84, 84), dtype=torch.uint8))
+        assert out.shape == (2, 4)
+    with pytest.raises(ValueError, match="shallow, nature, tiny"):
+        dqn.build_q_layers("resnet", 4)
+
+
+def _play_and_check(capacity, chunk_size, steps, seed):
+    """Random play; every `check_every` steps compare sampled stacks with the wrapper's."""
+    env = dqn.make_env(ENV_ID, seed, max_num_frames_per_episode=700)  # truncations too
+    stats = dqn._find_wrapper(env, dqn.GameStats)
+    rng = np.random.default_rng(seed)
+    rb = dqn.FrameReplayBuffer(capacity, rng=np.random.default_rng(seed + 1), chunk_size=chunk_size)
+    records = {}
+    obs, _ = env.reset(seed=seed)
+    rb.start_episode(obs[-1])
+    counts = {"life": 0, "game_over": 0, "truncated": 0}
+    checked = 0
+    for t in range(steps):
+        action = int(rng.integers(env.action_space.n))
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        rb.add(next_obs[-1], action, float(np.sign(reward)), terminated, truncated)
+        records[t] = (obs.copy(), next_obs.copy(), bool(terminated), bool(truncated), action, float(np.sign(reward)))
+        records.pop(t - capacity - 8, None)
+        if terminated or truncated:
+            if truncated:
+                counts["truncated"] += 1
+            elif stats.over:
+                counts["game_over"] += 1
+            else:
+                counts["life"] += 1
+            obs, _ = env.reset()  # soft reset after a life, real reset after a game
+            rb.start_episode(obs[-1])
+        else:
+            obs = next_obs
+        if t % 53 == 0 or t == steps - 1:
+            idx = rb.sample_indices(48)
+            # and every transition still fully stored, near the tail included
+            every = np.arange(rb.tail, rb.head)
+            every = every[rb.valid(every)]
+            assert len(every) >= len(rb) - 4
+            for batch in (idx, every):
+                o, n = rb.stacks(batch)
+                p = batch % capacity
+                for j, k in enumerate(batch):
+                    ro, rn, rterm, rtrunc, ract, rrew = records[int(k)]
+                    assert np.array_equal(o[j], ro), (t, k)
+                    assert np.array_equal(n[j], rn), (t, k)
+                    assert rb.terminated[p[j]] == rterm and rb.truncated[p[j]] == rtrunc
+                    assert rb.actions[p[j]] == ract and rb.rewards[p[j]] == rrew
+                checked += len(batch)
+            frames, actions, rewards, dones = rb.sample(32)
+            assert frames.shape == (32, 5, 84, 84) and frames.dtype == np.uint8
+    env.close()
+    return rb, counts, checked
+
+
+def test_frame_ring_matches_frame_stack_observation():
+    rb, counts, checked = _play_and_check(capacity=500, chunk_size=128, steps=2600, seed=3)
+    assert rb.head == 2600 and len(rb) == 500 and rb.tail == 2100  # wrapped around five times
+    assert len(rb._chunks) == 4  # grew in chunks of 128
+    assert counts["life"] > 10 and counts["game_over"] > 0 and counts["truncated"] > 0, counts
+    assert len(rb._resets) > 16  # the reset-frame store grew as well
+    assert checked > 10000
+
+
+def test_frame_ring_single_chunk_and_not_full():
+    rb, counts, _ = _play_and_check(capacity=1000, chunk_size=1 << 16, steps=600, seed=4)
+    assert len(rb) == 600 and rb.tail == 0 and len(rb._chunks) == 1
+    assert rb.bytes_per_transition() == 84 * 84 + dqn.FrameReplayBuffer.META_BYTES
+
+
+def test_a_round_is_one_whole_game():
+    args = dqn.Args(total_timesteps=100_000, learning_starts=10**9, buffer_size=5000)
+    agent = dqn.DQNBaseAgent(0, "tiny", args, dqn.torch.device("cpu"), 4)
+    calls = []
+    inner_step = agent.env.step
+
+    def counting_step(action):
+        out = inner_step(action)
+        calls.append(out)
+        return out
+
+    agent.env.step = counting_step
+    writer = _NullWriter()
+    total = 0
+    for _ in range(3):
+        calls.clear()
+        finished, score, length, taken = agent.play_game(0, 10_000, writer, lambda step: None)
+        assert finished and length == taken == len(calls)
+        ale = agent.env.unwrapped.ale
+        assert ale.game_over() and ale.lives() == 0  # the real game over, not a lost life
+        lives_lost = sum(1 for c in calls if c[2])  # terminal for learning at each life
+        assert lives_lost == 5
+        assert score == sum(c[1] for c in calls)  # unclipped
+        total += length
+    assert agent.steps == total and agent.games == 3
+
+
+class _NullWriter:
+    def add_scalar(self, *a, **k):
+        pass
+
+
+def _run(*argv, timeout=120):
+    return subprocess.run([sys.executable, SCRIPT, *argv], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def _scalars(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def test_three_architecture_run(tmp_path):
+    budget, starts = 2500, 200
+    proc = _run("--env-id", ENV_ID, "--total-timesteps", str(budget), "--learning-starts", str(starts),
+                "--buffer-size", "1500", "--runs-dir", str(tmp_path), "--no-progress", "--seed", "2",
+                "--target-network-frequency", "200")
+    assert proc.returncode == 0, proc.stderr
+    (run_name,) = os.listdir(tmp_path)
+    assert run_name.startswith(f"{ENV_ID}__dqn_atari_modsel__d3rb__2__")
+    run_dir = tmp_path / run_name
+    summary = json.loads((run_dir / "summary.json").read_text())
+    s = _scalars(str(run_dir))
+
+    rounds = s["selector/agent"]
+    lengths = [v for _, v in s["charts/episodic_length"]]
+    returns = [v for _, v in s["charts/episodic_return"]]
+    n = len(rounds)
+    assert n == summary["rounds"] > 3
+    assert len(lengths) == len(returns) == n
+    for tag in ("charts/SPS", "selector/normalized_return"):
+        assert tag in s, tag
+    for i in range(3):
+        assert len(s[f"selector/fraction/{i}"]) == n
+    steps = [a["steps"] for a in summary["agents"]]
+    assert sum(steps) == summary["global_step"] == budget
+    chosen = [int(v) for _, v in rounds]
+    for i, agent in enumerate(summary["agents"]):
+        mine = [k for k, c in enumerate(chosen) if c == i]
+        assert agent["rounds"] == len(mine)
+        assert agent["label"] == ["shallow", "nature", "tiny"][i]
+        assert agent["fraction"] == pytest.approx(len(mine) / n)
+        if mine:
+            assert [v for _, v in s[f"agents/{i}/episodic_return"]] == [returns[k] for k in mine]
+            last10 = [returns[k] for k in mine][-10:]
+            assert agent["mean_return_last10"] == pytest.approx(np.mean(last10), rel=1e-5)
+        # every logged round is one full game: its steps are exactly the agent's steps
+        # between real resets; only the game cut by the budget is missing
+        played = sum(lengths[k] for k in mine)
+        games = summary["agent_games"][i]
+        if games == len(mine):
+            assert played == agent["steps"]
+        else:
+            assert games == len(mine) + 1 and played < agent["steps"]
+        if agent["steps"] > starts + 100:
+            for tag in ("losses/td_loss", "q_values"):
+                assert f"agents/{i}/{tag}" in s, (i, tag)
+        if agent["steps"] > 0:
+            assert f"agents/{i}/epsilon" in s
+    assert sum(1 for i in range(3) if summary["agent_games"][i] > summary["agents"][i]["rounds"]) <= 1
+    # a Breakout game is five lives: well over one life's steps, returns unclipped sums
+    assert min(lengths) >= 5 * 20
+    # fractions sum to 1 at every round and agree with the summary at the end
+    for k in range(n):
+        assert sum(s[f"selector/fraction/{i}"][k][1] for i in range(3)) == pytest.approx(1.0, abs=1e-5)
+    assert sum(a["fraction"] for a in summary["agents"]) == pytest.approx(1.0)
+    for i in range(3):
+        assert s[f"selector/fraction/{i}"][-1][1] == pytest.approx(summary["agents"][i]["fraction"], abs=1e-6)
+    # global steps of the rounds: increasing, and the last one no later than the budget
+    at = [step for step, _ in rounds]
+    assert at == sorted(at) and at[-1] <= budget
+    assert summary["selector_mean_return_last10"] == pytest.approx(np.mean(returns[-10:]), rel=1e-5)
+    assert summary["architectures"] == ["shallow", "nature", "tiny"]
+    assert summary["bytes_per_transition"] == 84 * 84 + dqn.FrameReplayBuffer.META_BYTES
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--architectures", "nature", "resnet"], "unknown architecture 'resnet'; valid: shallow, nature, tiny"),
+        (["--env-id", "NoSuchGameNoFrameskip-v4"], "cannot make environment"),
+        (["--buffer-size", "100000000", "--total-timesteps", "100000000"], "largest --buffer-size that fits is"),
+    ],
+)
+def test_bad_inputs_one_line(argv, needle, tmp_path):
+    proc = _run(*argv, "--runs-dir", str(tmp_path), "--no-progress", timeout=60)
+    assert proc.returncode != 0
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith(("A.L.E", "[Powered"))]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not os.listdir(tmp_path)  # failed before any run folder or agent
+
+
+def test_same_command_same_run_on_cpu(tmp_path):
+    argv = ["--architectures", "tiny", "tiny", "--total-timesteps", "900", "--learning-starts", "100",
+            "--buffer-size", "1000", "--no-progress", "--no-cuda", "--seed", "5"]
+    runs = []
+    for k in range(2):
+        proc = _run(*argv, "--runs-dir", str(tmp_path / str(k)))
+        assert proc.returncode == 0, proc.stderr
+        (run_name,) = os.listdir(tmp_path / str(k))
+        s = _scalars(str(tmp_path / str(k) / run_name))
+        runs.append((s["selector/agent"], s["charts/episodic_return"], s["agents/0/losses/td_loss"]))
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("game", ["Breakout", "MsPacman", "Asterix", "Pong"])
+def test_the_four_games_make_and_step(game):
+    env_id = f"{game}NoFrameskip-v4"
+    n_actions, max_steps = dqn.check_env(env_id)
+    assert max_steps == 108000 // 4
+    env = dqn.make_env(env_id, 0)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4, 84, 84) and obs.dtype == np.uint8
+    assert (obs[0] == obs[3]).all()  # a fresh stack repeats the first frame
+    fire = "FIRE" in env.unwrapped.get_action_meanings()
+    assert fire == (game in ("Breakout", "Pong"))
+    for _ in range(60):
+        obs, reward, terminated, truncated, _ = env.step(int(env.action_space.sample()))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    assert env.action_space.n == n_actions
+    env.close()
