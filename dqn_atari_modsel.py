@@ -40,7 +40,7 @@ import os
 import random
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -53,14 +53,8 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from model_selectors import SELECTORS, ReturnNormalizer
-from training_log import (
-    RoundLogger,
-    build_selector,
-    estimate_horizon,
-    fail,
-    write_hparams,
-)
+from model_selectors import SELECTORS
+from training_log import RoundLogger, fail, open_run, selector_from_args
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -747,33 +741,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
     num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
     m = len(args.architectures)
     replay_worst_case = preflight_memory(m, args.buffer_size, args.total_timesteps)
-    horizon = args.selector_horizon
-    if horizon is None:
-        horizon = estimate_horizon(args.total_timesteps, max_game_steps)
-    try:
-        selector = build_selector(
-            args.selector,
-            m,
-            seed=args.seed,
-            c=args.selector_c,
-            delta=args.selector_delta,
-            d_min=args.selector_d_min,
-            horizon=horizon,
-            fixed_agent=args.fixed_agent,
-        )
-    except ValueError as e:
-        fail(_one_line(e))
-    try:
-        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
-    except ValueError as e:
-        fail(_one_line(e))
-
-    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
-    writer = SummaryWriter(run_dir)
-    args_dict = asdict(args)
-    args_dict["selector_horizon_used"] = horizon
-    write_hparams(writer, args_dict)
+    selector, normalizer, horizon = selector_from_args(args, m, max_game_steps)
+    run_dir, writer, args_dict = open_run(args, horizon)
 
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -811,7 +780,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
             break  # cut short by the budget: not reported to the selector
         try:
             r = normalizer(score, i)
-        except ValueError as e:
+        except ValueError as e:  # a NaN/inf score: say which agent, no traceback
+            writer.close()  # keep every round logged so far on disk
             fail(_one_line(e))
         selector.update(i, r)
         logger.log_round(global_step, i, score, length, r)

@@ -38,7 +38,7 @@ import random
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Optional
 
 # One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
@@ -69,16 +69,9 @@ import torch
 import torch.nn as nn
 import torch.optim as optim
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
-from model_selectors import SELECTORS, ReturnNormalizer
-from training_log import (
-    RoundLogger,
-    build_selector,
-    estimate_horizon,
-    fail,
-    write_hparams,
-)
+from model_selectors import SELECTORS
+from training_log import RoundLogger, fail, open_run, selector_from_args
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -829,33 +822,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
         except ImportError:
             fail('--capture-video needs moviepy: pip install "gymnasium[other]"')
     m = len(args.learning_rates)
-    horizon = args.selector_horizon
-    if horizon is None:
-        horizon = estimate_horizon(args.total_timesteps, max_episode_steps)
-    try:
-        selector = build_selector(
-            args.selector,
-            m,
-            seed=args.seed,
-            c=args.selector_c,
-            delta=args.selector_delta,
-            d_min=args.selector_d_min,
-            horizon=horizon,
-            fixed_agent=args.fixed_agent,
-        )
-    except ValueError as e:
-        fail(_one_line(e))
-    try:
-        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
-    except ValueError as e:
-        fail(_one_line(e))
-
-    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
-    writer = SummaryWriter(run_dir)
-    args_dict = asdict(args)
-    args_dict["selector_horizon_used"] = horizon
-    write_hparams(writer, args_dict)
+    selector, normalizer, horizon = selector_from_args(args, m, max_episode_steps)
+    run_dir, writer, args_dict = open_run(args, horizon)
 
     # seeding (CleanRL's global seeds; each agent also seeds its own generators)
     random.seed(args.seed)

@@ -16,7 +16,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from model_selectors import Selector, make_selector, selector_param_names
+from model_selectors import ReturnNormalizer, Selector, make_selector, selector_param_names
 
 
 def fail(message: str) -> NoReturn:
@@ -51,6 +51,49 @@ def estimate_horizon(total_timesteps: int, episode_steps: int | None) -> int:
     """
     steps = episode_steps if episode_steps and episode_steps > 0 else 1000
     return max(2, math.ceil(total_timesteps / steps))
+
+
+def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tuple[Selector, ReturnNormalizer, int]:
+    """The selector, return normaliser and Corral horizon asked for by the flags both scripts
+    share (--selector, --fixed-agent, --selector-*, --return-range, --total-timesteps, --seed).
+    Exits with one line on a bad value, before anything is built or written."""
+    horizon = args.selector_horizon
+    if horizon is None:
+        horizon = estimate_horizon(args.total_timesteps, episode_steps)
+    try:
+        selector = build_selector(
+            args.selector,
+            num_agents,
+            seed=args.seed,
+            c=args.selector_c,
+            delta=args.selector_delta,
+            d_min=args.selector_d_min,
+            horizon=horizon,
+            fixed_agent=args.fixed_agent,
+        )
+        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
+    except ValueError as e:
+        fail(str(e))
+    return selector, normalizer, horizon
+
+
+def open_run(args, horizon: int):
+    """Create runs_dir/<run_name> with its TensorBoard writer and hyperparameter table.
+
+    run_name follows CleanRL's, with the selector in it. Returns (run_dir, writer, args_dict),
+    args_dict being what summary.json records as the arguments.
+    """
+    from dataclasses import asdict
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    args_dict = asdict(args)
+    args_dict["selector_horizon_used"] = horizon
+    write_hparams(writer, args_dict)
+    return run_dir, writer, args_dict
 
 
 def write_hparams(writer, args: dict) -> None:
