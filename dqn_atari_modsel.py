@@ -131,8 +131,8 @@ class Args:
     """own steps before an agent starts learning"""
     train_frequency: int = 4
     """own steps between two gradient steps"""
-    torch_threads: int = 1
-    """torch intra-op threads (see scripts/bench_throughput_dqn.py for the measurement)"""
+    torch_threads: int = os.cpu_count() or 1
+    """torch intra-op threads: all cores by default (the gradient step is compute-bound); 1 when several runs share the machine"""
 
 
 ARCHITECTURES = ("shallow", "nature", "tiny")

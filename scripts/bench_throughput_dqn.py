@@ -124,7 +124,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--learning-starts", type=int, default=5000)
     p.add_argument("--buffer-size", type=int, default=30000)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--torch-threads", type=int, default=os.cpu_count() or 1,
+                   help="torch threads of every run (default: all cores, the script's default)")
     p.add_argument("--cleanrl-sps", type=float, default=120.0, help="CleanRL dqn_atari.py's SPS here (reference)")
     p.add_argument("--skip-mix", action="store_true", help="skip the equal-mix baseline (m)")
     p.add_argument("--json", default=None, help="also write the figures to this file")
