@@ -205,7 +205,27 @@ class _ConfidenceSelector(Selector):
         return float(lower.max())
 
 
-class D3RB(_ConfidenceSelector):
+class _BalancingSelector(_ConfidenceSelector):
+    """Shared by D3RB and ED2RB: regret-coefficient estimates d̂_i (from `d_min`) and balancing
+    potentials φ_i; `sample` plays argmin_i φ_i, ties broken at random."""
+
+    _state_fields = ("d_hat", "potentials")
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0):
+        super().__init__(num_agents, seed=seed)
+        self._init_confidence(c, delta)
+        self.d_min = _check_positive("d_min", d_min)
+        self.d_hat = np.full(self.num_agents, self.d_min)
+        self.potentials = np.zeros(self.num_agents)
+
+    def sample(self) -> int:
+        return self._random_argmin(self.potentials)
+
+    def _extra_stats(self) -> dict:
+        return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
+
+
+class D3RB(_BalancingSelector):
     """Doubling Data-Driven Regret Balancing (Dann et al. 2024), the paper's Algorithm 1 (left).
 
     Keeps n_i, u_i, a regret-coefficient estimate d̂_i (starting at `d_min`) and the
@@ -220,17 +240,6 @@ class D3RB(_ConfidenceSelector):
     """
 
     name = "d3rb"
-    _state_fields = ("d_hat", "potentials")
-
-    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0):
-        super().__init__(num_agents, seed=seed)
-        self._init_confidence(c, delta)
-        self.d_min = _check_positive("d_min", d_min)
-        self.d_hat = np.full(self.num_agents, self.d_min)
-        self.potentials = np.zeros(self.num_agents)
-
-    def sample(self) -> int:
-        return self._random_argmin(self.potentials)
 
     def misspecified(self, agent: int) -> bool:
         """Eq. (missp_test) for `agent` with the current statistics."""
@@ -246,11 +255,8 @@ class D3RB(_ConfidenceSelector):
             self.d_hat[agent] *= 2.0
         self.potentials[agent] = self.d_hat[agent] * math.sqrt(self.counts[agent])
 
-    def _extra_stats(self) -> dict:
-        return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
 
-
-class ED2RB(_ConfidenceSelector):
+class ED2RB(_BalancingSelector):
     """Estimating Data-Driven Regret Balancing (Dann et al. 2024), appendix Algorithm "ED²RB".
 
     After each update of agent i it estimates the regret coefficient directly,
@@ -264,17 +270,6 @@ class ED2RB(_ConfidenceSelector):
     """
 
     name = "ed2rb"
-    _state_fields = ("d_hat", "potentials")
-
-    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0):
-        super().__init__(num_agents, seed=seed)
-        self._init_confidence(c, delta)
-        self.d_min = _check_positive("d_min", d_min)
-        self.d_hat = np.full(self.num_agents, self.d_min)
-        self.potentials = np.zeros(self.num_agents)
-
-    def sample(self) -> int:
-        return self._random_argmin(self.potentials)
 
     def _after_update(self, agent: int, reward: float) -> None:
         self._refresh_width(agent)
@@ -284,9 +279,6 @@ class ED2RB(_ConfidenceSelector):
         target = self.d_hat[agent] * root_n
         old = self.potentials[agent]
         self.potentials[agent] = target if self.counts[agent] == 1 else min(max(target, old), 2.0 * old)
-
-    def _extra_stats(self) -> dict:
-        return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
 
 
 class ClassicBalancing(_ConfidenceSelector):
