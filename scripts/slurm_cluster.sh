@@ -72,16 +72,21 @@ wait_for() {
     done
 }
 
+installed_version() {
+    dpkg-query -W -f='${Version}' "$1" 2>/dev/null || echo "(version unknown)"
+}
+
 do_install() {
     if command -v sbatch >/dev/null && command -v slurmctld >/dev/null && command -v slurmd >/dev/null \
         && command -v munged >/dev/null; then
-        echo "slurm and munge are already installed ($(sbatch --version))"
+        # not `sbatch --version`: with SLURM_CONF exported and no cluster yet it retries for 60 s
+        echo "slurm and munge are already installed (slurm-wlm $(installed_version slurm-wlm))"
         return
     fi
     command -v apt-get >/dev/null || die "apt-get not found: install slurm-wlm and munge with your package manager"
     as_root apt-get update -qq
     as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge >/dev/null
-    echo "installed $(sbatch --version) and $(munged --version 2>&1 | head -1)"
+    echo "installed slurm-wlm $(installed_version slurm-wlm) and munge $(installed_version munge)"
 }
 
 write_config() {
