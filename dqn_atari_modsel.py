@@ -54,7 +54,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 from model_selectors import SELECTORS
-from training_log import RoundLogger, fail, open_run, selector_from_args
+from training_log import RoundLogger, fail, one_line, open_run, selector_from_args
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -327,7 +327,7 @@ def check_env(env_id: str) -> tuple[int, int]:
     try:
         env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
     except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
     try:
         if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
             fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
@@ -340,10 +340,6 @@ def check_env(env_id: str) -> tuple[int, int]:
         return int(env.action_space.n), int(max_frames) // 4
     finally:
         env.close()
-
-
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
 
 
 # --------------------------------------------------------------------------------------
@@ -757,7 +753,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         try:
             agents.append(DQNBaseAgent(i, arch, args, device, num_actions, video))
         except gym.error.DependencyNotInstalled as e:
-            fail(_one_line(e))
+            fail(one_line(e))
     labels = list(args.architectures)
     logger = RoundLogger(
         writer,
@@ -782,7 +778,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
             r = normalizer(score, i)
         except ValueError as e:  # a NaN/inf score: say which agent, no traceback
             writer.close()  # keep every round logged so far on disk
-            fail(_one_line(e))
+            fail(one_line(e))
         selector.update(i, r)
         logger.log_round(global_step, i, score, length, r)
     logger.tick(global_step)

@@ -71,7 +71,7 @@ import torch.optim as optim
 import tyro
 
 from model_selectors import SELECTORS
-from training_log import RoundLogger, fail, open_run, selector_from_args
+from training_log import RoundLogger, fail, one_line, open_run, selector_from_args
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -176,9 +176,9 @@ def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
                 f"{env_id} needs mujoco<3, but mujoco {_mujoco_version()} is installed; "
                 f"use {env_id.rsplit('-v', 1)[0]}-v5 instead"
             )
-        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
     except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        fail(f"cannot make environment {env_id!r}: {_one_line(e)}")
+        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
     finally:
         _mujoco_quiet[0] = False
     try:
@@ -199,11 +199,6 @@ def _mujoco_version() -> str:
         return "(unknown)"
 
 
-def _one_line(e: BaseException) -> str:
-    msg = " ".join(str(e).split()) or type(e).__name__
-    return msg
-
-
 def _clip10(x):
     # np.clip(x, -10, 10) without np.clip's Python-level dispatch (same values)
     return np.minimum(np.maximum(x, -10.0), 10.0)
@@ -216,6 +211,18 @@ class FastClipAction(gym.wrappers.ClipAction):
         super().__init__(env)
         low, high = env.action_space.low, env.action_space.high
         self.func = lambda action: np.minimum(np.maximum(action, low), high)
+
+
+def _update_running_mean_one(rms, x) -> None:
+    """RunningMeanStd.update(np.array([x])) for one sample: the batch mean is x and its
+    variance 0, so the parallel-variance update reduces to these lines, with the same
+    operations in the same order (bit-identical results)."""
+    delta = x - rms.mean
+    count = rms.count
+    tot_count = count + 1
+    rms.mean = rms.mean + delta * 1 / tot_count
+    rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
+    rms.count = tot_count
 
 
 class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
@@ -231,13 +238,7 @@ class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
     def observation(self, observation):
         rms = self.obs_rms
         if self._update_running_mean:
-            x = np.asarray(observation)
-            delta = x - rms.mean
-            count = rms.count
-            tot_count = count + 1
-            rms.mean = rms.mean + delta * 1 / tot_count
-            rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
-            rms.count = tot_count
+            _update_running_mean_one(rms, np.asarray(observation))
         return np.float32((observation - rms.mean) / np.sqrt(rms.var + self.epsilon))
 
 
@@ -249,13 +250,7 @@ class FastNormalizeReward(gym.wrappers.NormalizeReward):
         self.discounted_reward = self.discounted_reward * self.gamma * (1 - terminated) + float(reward)
         rms = self.return_rms
         if self._update_running_mean:
-            x = self.discounted_reward[0]
-            delta = x - rms.mean
-            count = rms.count
-            tot_count = count + 1
-            rms.mean = rms.mean + delta * 1 / tot_count
-            rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
-            rms.count = tot_count
+            _update_running_mean_one(rms, self.discounted_reward[0])
         return obs, reward / np.sqrt(rms.var + self.epsilon), terminated, truncated, info
 
 
@@ -839,7 +834,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         try:
             agents.append(PPOBaseAgent(i, lr, args, device, video))
         except gym.error.DependencyNotInstalled as e:
-            fail(_one_line(e))
+            fail(one_line(e))
     labels = [f"lr={lr:g}" for lr in args.learning_rates]
     logger = RoundLogger(
         writer,
@@ -865,7 +860,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
             r = normalizer(ep_return, i)
         except ValueError as e:  # a NaN/inf return: say which agent, no traceback
             writer.close()  # keep every round logged so far on disk
-            fail(_one_line(e))
+            fail(one_line(e))
         selector.update(i, r)
         logger.log_round(global_step, i, ep_return, ep_len, r)
     logger.tick(global_step)

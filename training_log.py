@@ -19,6 +19,11 @@ import numpy as np
 from model_selectors import ReturnNormalizer, Selector, make_selector, selector_param_names
 
 
+def one_line(e: BaseException) -> str:
+    """An exception's message on one line (its type name if the message is empty)."""
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def fail(message: str) -> NoReturn:
     """Stop the run with one readable line on stderr (no traceback) and exit status 2."""
     print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
