@@ -846,13 +846,16 @@ def main(argv: Optional[list[str]] = None) -> dict:
     )
 
     global_step = 0
+    agent_seconds = [0.0] * len(agents)
     start_time = time.time()
     while global_step < args.total_timesteps:
         i = selector.sample()
         agent = agents[i]
+        t0 = time.perf_counter()
         finished, ep_return, ep_len, taken = agent.play_episode(
             global_step, args.total_timesteps - global_step, writer, logger.tick
         )
+        agent_seconds[i] += time.perf_counter() - t0
         global_step += taken
         if not finished:
             break  # cut short by the budget: not reported to the selector
@@ -879,6 +882,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         run_dir,
         args_dict,
         [a.steps for a in agents],
+        agent_seconds=agent_seconds,
         extra={
             "env_id": args.env_id,
             "learning_rates": list(args.learning_rates),

@@ -184,7 +184,11 @@ class RoundLogger:
                 f"round {self.rounds} | last {last} | mean10 {mean} | "
                 f"fractions {' '.join(f'{f:.2f}' for f in fractions)}")
 
-    def write_summary(self, run_dir: str, args: dict, agent_steps: list[int], extra: dict | None = None) -> dict:
+    def write_summary(self, run_dir: str, args: dict, agent_steps: list[int], extra: dict | None = None,
+                      agent_seconds: list[float] | None = None) -> dict:
+        """`agent_seconds`: wall time spent inside each agent's episodes (acting and learning),
+        which gives each agent's own SPS; with it a slow mechanism shows up as a gap between
+        an agent's SPS here and in its solo run."""
         wall = time.time() - self.start_time
         global_step = int(sum(agent_steps))
         fractions = self.agent_rounds / max(self.rounds, 1)
@@ -210,6 +214,10 @@ class RoundLogger:
                     "steps": int(agent_steps[i]),
                     "fraction": float(fractions[i]),
                     "mean_return_last10": mean_or_none(self.agent_returns[i]),
+                    **({} if agent_seconds is None else {
+                        "seconds": float(agent_seconds[i]),
+                        "sps": agent_steps[i] / agent_seconds[i] if agent_seconds[i] > 0 else None,
+                    }),
                 }
                 for i in range(self.num_agents)
             ],

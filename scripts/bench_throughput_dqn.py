@@ -9,10 +9,13 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       decay lasts the same 10% of the full budget) and the same learning start; its time
       is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
       (the selector, M agents in one process, switching between them) at equal work;
-  (c) CleanRL's dqn_atari.py figure on the same settings here, for reference (the issue's
-      measurement: about 120 SPS with torch 2.13 CPU on two cores; --cleanrl-sps to change).
+  (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
+      --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
+      the issue's figure (about 120 SPS with torch 2.13 CPU on two cores; --cleanrl-sps).
+      The README says how to set that copy up; it is not part of this repository.
 SPS is each run's own figure (summary.json: steps / wall time of the training loop, like
-CleanRL's SPS print).  It also measures the replay memory's bytes per stored transition:
+CleanRL's SPS print).  Per agent, (a)'s summary also gives the SPS inside that agent's games,
+set beside the same architecture's solo SPS in (m): where the mechanism loses time shows there.  It also measures the replay memory's bytes per stored transition:
 the resident-memory growth of a FrameReplayBuffer while it is filled with real Breakout
 frames, divided by the transitions stored.
 
@@ -63,6 +66,24 @@ def run_script(label: str, extra: list[str], opts, runs_dir: str) -> dict:
     print(f"  {label:<28} {summary['global_step']:>7,} steps  {summary['wall_time_s']:7.1f} s  "
           f"{summary['sps']:6.1f} SPS   (load before: {load})", flush=True)
     return summary
+
+
+def run_cleanrl(opts, workdir: str) -> float:
+    """CleanRL's dqn_atari.py on the same settings; returns its last `SPS:` print."""
+    cmd = [opts.cleanrl_python, opts.cleanrl_script, "--env-id", opts.env_id, "--seed", str(opts.seed),
+           "--total-timesteps", str(opts.steps), "--learning-starts", str(opts.learning_starts),
+           "--buffer-size", str(opts.buffer_size), "--no-cuda"]
+    # CleanRL leaves torch's thread count alone; give it the same count as our runs
+    env = {**os.environ, "OMP_NUM_THREADS": str(opts.torch_threads)}
+    load = load_average()
+    proc = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
+    sps = [line.split()[1] for line in proc.stdout.splitlines() if line.startswith("SPS:")]
+    if proc.returncode != 0 or not sps:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"error: CleanRL's run failed (rc {proc.returncode}): {tail}")
+    print(f"  {'(c) CleanRL dqn_atari.py':<28} {opts.steps:>7,} steps  {'':>9}  {float(sps[-1]):6.1f} SPS   "
+          f"(load before: {load})", flush=True)
+    return float(sps[-1])
 
 
 def measure_bytes_per_transition(capacity: int = 20000, env_id: str = "BreakoutNoFrameskip-v4") -> dict:
@@ -126,10 +147,17 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--torch-threads", type=int, default=os.cpu_count() or 1,
                    help="torch threads of every run (default: all cores, the script's default)")
-    p.add_argument("--cleanrl-sps", type=float, default=120.0, help="CleanRL dqn_atari.py's SPS here (reference)")
+    p.add_argument("--cleanrl-sps", type=float, default=120.0,
+                   help="CleanRL dqn_atari.py's SPS here when --cleanrl-script is not given (the issue's figure)")
+    p.add_argument("--cleanrl-script", default=None,
+                   help="a working copy of CleanRL's dqn_atari.py: run it on the same settings as (c)")
+    p.add_argument("--cleanrl-python", default=sys.executable,
+                   help="the Python that runs --cleanrl-script (a venv with its dependencies)")
     p.add_argument("--skip-mix", action="store_true", help="skip the equal-mix baseline (m)")
     p.add_argument("--json", default=None, help="also write the figures to this file")
     opts = p.parse_args(argv)
+    if opts.cleanrl_script and not os.path.isfile(opts.cleanrl_script):
+        p.error(f"--cleanrl-script {opts.cleanrl_script!r} is not a file; give the path of CleanRL's dqn_atari.py")
 
     print(f"DQN throughput: {opts.env_id}, {opts.steps:,} steps, learning starts {opts.learning_starts:,}, "
           f"buffer {opts.buffer_size:,}, torch threads {opts.torch_threads}, {os.cpu_count()} CPUs", flush=True)
@@ -143,6 +171,11 @@ def main(argv: list[str] | None = None) -> dict:
         out["a"]["agent_steps"] = [ag["steps"] for ag in a["agents"]]
         out["a"]["fractions"] = [ag["fraction"] for ag in a["agents"]]
         out["b"] = {k: b[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
+        out["a"]["agent_sps"] = [ag.get("sps") for ag in a["agents"]]
+        if opts.cleanrl_script:
+            cleanrl_dir = os.path.join(tmp, "cleanrl")
+            os.makedirs(cleanrl_dir)
+            out["cleanrl_sps"] = run_cleanrl(opts, cleanrl_dir)
         if not opts.skip_mix:
             mix_time = 0.0
             out["mix"] = []
@@ -155,7 +188,8 @@ def main(argv: list[str] | None = None) -> dict:
                                ["--total-timesteps", str(n), "--selector", "fixed", "--architectures", ag["label"],
                                 "--exploration-fraction", repr(frac)], opts, tmp)
                 mix_time += s["wall_time_s"]
-                out["mix"].append({"label": ag["label"], "steps": n, "wall_time_s": s["wall_time_s"], "sps": s["sps"]})
+                out["mix"].append({"index": ag["index"], "label": ag["label"], "steps": n,
+                                   "wall_time_s": s["wall_time_s"], "sps": s["sps"]})
             out["mix_sps"] = a["global_step"] / mix_time
     bpt = measure_bytes_per_transition(min(opts.buffer_size, 20000), opts.env_id)
     out["bytes"] = bpt
@@ -169,10 +203,20 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"(m) equal-mix baseline (solo runs of the same steps): {out['mix_sps']:.1f} SPS")
         print(f"    (a) / (m) = {r:.3f}   target >= 0.95  {'ok' if r >= 0.95 else 'MISSED'}")
         out["a_over_mix"] = r
+        for solo in out["mix"]:
+            ag = a["agents"][solo["index"]]
+            if ag.get("sps"):
+                print(f"    {ag['label']:<8} inside (a) {ag['sps']:6.1f} SPS   alone {solo['sps']:6.1f} SPS   "
+                      f"ratio {ag['sps'] / solo['sps']:.3f}")
     print(f"    (a) / (b) = {a['sps'] / b['sps']:.3f}   (the small networks are cheaper than nature)")
-    rb_ = b["sps"] / opts.cleanrl_sps
-    print(f"(c) CleanRL dqn_atari.py reference: {opts.cleanrl_sps:.0f} SPS;  (b) / (c) = {rb_:.2f}   "
-          f"target >= 1.2  {'ok' if rb_ >= 1.2 else 'MISSED'}")
+    measured = "cleanrl_sps" in out
+    cleanrl = out["cleanrl_sps"] if measured else opts.cleanrl_sps
+    rb_ = b["sps"] / cleanrl
+    print(f"(c) CleanRL dqn_atari.py: {cleanrl:.1f} SPS ({'measured in this run' if measured else 'given, not measured'});"
+          f"  (b) / (c) = {rb_:.2f}   target >= 1.2  {'ok' if rb_ >= 1.2 else 'MISSED'}")
+    if measured:
+        print(f"    against the issue's figure of {opts.cleanrl_sps:.0f} SPS: "
+              f"(b) / {opts.cleanrl_sps:.0f} = {b['sps'] / opts.cleanrl_sps:.2f}")
     out["a_over_b"] = a["sps"] / b["sps"]
     out["b_over_cleanrl"] = rb_
     print(f"replay memory: {bpt['measured_bytes_per_transition']:,.0f} bytes per stored transition, measured "

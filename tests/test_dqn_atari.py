@@ -211,6 +211,12 @@ def test_three_architecture_run(tmp_path):
     assert summary["selector_mean_return_last10"] == pytest.approx(np.mean(returns[-10:]), rel=1e-5)
     assert summary["architectures"] == ["shallow", "nature", "tiny"]
     assert summary["bytes_per_transition"] == 84 * 84 + dqn.FrameReplayBuffer.META_BYTES
+    # per-agent time inside its games: positive for every agent that played, and together
+    # no more than the training loop's wall time
+    seconds = [a["seconds"] for a in summary["agents"]]
+    assert all(sec > 0 for sec in seconds) and sum(seconds) <= summary["wall_time_s"]
+    for a in summary["agents"]:
+        assert a["sps"] == pytest.approx(a["steps"] / a["seconds"])
 
 
 @pytest.mark.parametrize(

@@ -131,6 +131,10 @@ def test_three_rate_run_summary_agrees_with_events(three_rate_run):
             assert a["mean_return_last10"] == pytest.approx(np.mean(mine[-10:]), rel=1e-5)
         else:
             assert a["mean_return_last10"] is None
+    seconds = [a["seconds"] for a in summary["agents"]]
+    assert sum(seconds) <= summary["wall_time_s"]
+    for a in summary["agents"]:
+        assert (a["sps"] is None) == (a["steps"] == 0)
     assert summary["args"]["learning_rates"] == [1e-3, 3e-4, 1e-4]
     assert summary["wall_time_s"] > 0 and summary["sps"] > 0
     assert os.path.basename(os.path.dirname(run_dir)).startswith("HalfCheetah-v4__ppo_mujoco_modsel__d3rb__3__")

@@ -51,6 +51,20 @@ def test_round_logger_tags_and_summary(tmp_path):
     assert on_disk["rounds"] == 30 and on_disk["global_step"] == 300
     assert [a["rounds"] for a in on_disk["agents"]] == [len(acc.Scalars(f"agents/{i}/episodic_return")) for i in range(3)]
     assert sum(a["fraction"] for a in on_disk["agents"]) == pytest.approx(1.0)
+    assert "seconds" not in on_disk["agents"][0]  # only when the script measured it
+
+
+def test_summary_per_agent_seconds_give_per_agent_sps(tmp_path):
+    sel = build_selector("round_robin", 3, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+    writer = SummaryWriter(str(tmp_path))
+    log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b", "c"], total_timesteps=10,
+                      progress=False)
+    summary = log.write_summary(str(tmp_path), {}, [100, 50, 0], agent_seconds=[2.0, 0.5, 0.0])
+    writer.close()
+    agents = json.loads((tmp_path / "summary.json").read_text())["agents"]
+    assert [a["seconds"] for a in agents] == [2.0, 0.5, 0.0]
+    assert [a["sps"] for a in agents] == [50.0, 100.0, None]  # an agent never played has no SPS
+    assert summary["agents"][1]["sps"] == 100.0
 
 
 def test_build_selector_passes_only_accepted_flags():
