@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -193,6 +194,17 @@ def panel_grid(count: int):
     return fig, axes.flat
 
 
+def step_axis(ax) -> None:
+    """Global steps as 50k / 1.5M: full integers run into each other on a small panel."""
+    def short(x, _pos):
+        if abs(x) >= 1e6:
+            return f"{x / 1e6:g}M"
+        return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
+
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(short))
+    ax.set_xlabel("global step")
+
+
 def plot_returns(groups, envs, config_names, args: Args, out_path: str) -> None:
     fig, axes = panel_grid(len(envs))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -211,7 +223,7 @@ def plot_returns(groups, envs, config_names, args: Args, out_path: str) -> None:
                     linewidth=1.2 if solo else 2.0, label=f"{config_names[config]} ({seeds} seeds)")
             ax.fill_between(grid, mean - std, mean + std, color=color_of[config], alpha=0.15, linewidth=0)
         ax.set_title(env)
-        ax.set_xlabel("global step")
+        step_axis(ax)
         ax.set_ylabel("episodic return")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -261,7 +273,7 @@ def plot_selection(groups, envs, config, name, args: Args, out_path: str) -> boo
             ax.stackplot(centers, values.T, labels=names, colors=[colors(i) for i in range(len(names))], alpha=0.85)
             drawn = True
         ax.set_title(f"{env} ({len(runs)} seeds)")
-        ax.set_xlabel("global step")
+        step_axis(ax)
         ax.set_ylabel("share of rounds")
         ax.set_ylim(0, 1)
         ax.margins(x=0)
