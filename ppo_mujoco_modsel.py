@@ -71,7 +71,7 @@ import torch.optim as optim
 import tyro
 
 from model_selectors import SELECTORS
-from training_log import RoundLogger, fail, one_line, open_run, selector_from_args
+from training_log import RoundLogger, fail, one_line, open_run, run_rounds, selector_from_args
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -845,30 +845,15 @@ def main(argv: Optional[list[str]] = None) -> dict:
         progress=args.progress,
     )
 
-    global_step = 0
-    agent_seconds = [0.0] * len(agents)
+    # Algorithm 2: each round the selector picks an agent, which plays one whole episode and
+    # learns from it (updating mid-episode whenever its buffer fills); the episode's return,
+    # normalised, updates the selector.
+    def play(i: int, global_step: int, steps_left: int):
+        return agents[i].play_episode(global_step, steps_left, writer, logger.tick)
+
     start_time = time.time()
-    while global_step < args.total_timesteps:
-        i = selector.sample()
-        agent = agents[i]
-        t0 = time.perf_counter()
-        finished, ep_return, ep_len, taken = agent.play_episode(
-            global_step, args.total_timesteps - global_step, writer, logger.tick
-        )
-        agent_seconds[i] += time.perf_counter() - t0
-        global_step += taken
-        if not finished:
-            break  # cut short by the budget: not reported to the selector
-        try:
-            r = normalizer(ep_return, i)
-        except ValueError as e:  # a NaN/inf return: say which agent, no traceback
-            writer.close()  # keep every round logged so far on disk
-            fail(one_line(e))
-        selector.update(i, r)
-        logger.log_round(global_step, i, ep_return, ep_len, r)
-    logger.tick(global_step)
+    global_step, agent_seconds = run_rounds(selector, normalizer, logger, args.total_timesteps, play)
     wall = time.time() - start_time
-    writer.add_scalar("charts/SPS", int(global_step / max(wall, 1e-9)), global_step)
 
     if args.save_model:
         model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")

@@ -107,6 +107,41 @@ def write_hparams(writer, args: dict) -> None:
     writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{rows}")
 
 
+def run_rounds(selector: Selector, normalizer: ReturnNormalizer, logger: "RoundLogger", total_timesteps: int,
+               play) -> tuple[int, list[float]]:
+    """The paper's Algorithm 2 over one step budget, shared by both scripts.
+
+    Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
+    episode of that agent (acting and learning) and returns (finished, return, length, steps
+    taken); the selector is updated with the return through `normalizer`. An episode cut short
+    by the budget ends the loop and is not reported. A NaN/inf return stops the run with one
+    line, after closing the writer so that every round logged so far stays on disk.
+
+    Returns (global step reached, seconds spent inside each agent's episodes).
+    """
+    writer = logger.writer
+    global_step = 0
+    agent_seconds = [0.0] * logger.num_agents
+    while global_step < total_timesteps:
+        i = selector.sample()
+        t0 = time.perf_counter()
+        finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
+        agent_seconds[i] += time.perf_counter() - t0
+        global_step += taken
+        if not finished:
+            break
+        try:
+            r = normalizer(ep_return, i)
+        except ValueError as e:
+            writer.close()
+            fail(one_line(e))
+        selector.update(i, r)
+        logger.log_round(global_step, i, ep_return, ep_len, r)
+    logger.tick(global_step)
+    writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
+    return global_step, agent_seconds
+
+
 class RoundLogger:
     """Writes the per-round tags, throttled SPS and progress, and the final summary.json."""
 

@@ -39,11 +39,7 @@ ARCHS = ["shallow", "nature", "tiny"]
 
 
 def load_average() -> str:
-    try:
-        with open("/proc/loadavg") as f:
-            return " ".join(f.read().split()[:3])
-    except OSError:
-        return "?"
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def run_script(label: str, extra: list[str], opts, runs_dir: str) -> dict:

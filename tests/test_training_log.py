@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from torch.utils.tensorboard import SummaryWriter
 
 from model_selectors import ReturnNormalizer
-from training_log import RoundLogger, build_selector, estimate_horizon
+from training_log import RoundLogger, build_selector, estimate_horizon, run_rounds
 
 
 def test_round_logger_tags_and_summary(tmp_path):
@@ -90,3 +90,49 @@ def test_fail_prints_one_line_and_exits_2(tmp_path):
                           cwd=str(tmp_path), env={"PYTHONPATH": str(Path(__file__).parents[1])})
     assert proc.returncode == 2
     assert proc.stderr == "error: bad thing second line\n"
+
+
+def test_run_rounds_nan_return_stops_with_one_line_and_keeps_logged_rounds(tmp_path):
+    """Algorithm 2's loop: rounds before a NaN return stay in the event file; the NaN ends the
+    run with one line naming the agent and exit status 2."""
+    code = f"""
+from torch.utils.tensorboard import SummaryWriter
+from model_selectors import ReturnNormalizer
+from training_log import RoundLogger, build_selector, run_rounds
+sel = build_selector("round_robin", 2, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+writer = SummaryWriter({str(tmp_path)!r})
+log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=100,
+                  progress=False)
+returns = iter([1.0, 2.0, 3.0, float("nan")])
+run_rounds(sel, ReturnNormalizer(), log, 100, lambda i, step, left: (True, next(returns), 10, 10))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(tmp_path),
+                          env={"PYTHONPATH": str(Path(__file__).parents[1])})
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ") and "agent 1" in proc.stderr
+    acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    acc.Reload()
+    assert [e.value for e in acc.Scalars("charts/episodic_return")] == [1.0, 2.0, 3.0]
+
+
+def test_run_rounds_budget_and_per_agent_seconds(tmp_path):
+    sel = build_selector("round_robin", 2, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+    writer = SummaryWriter(str(tmp_path))
+    log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=25,
+                      progress=False)
+    calls = []
+
+    def play(i, step, left):  # 10-step episodes; the one cut short by the budget is not finished
+        calls.append((i, step, left))
+        taken = min(10, left)
+        return taken == 10, float(i), taken, taken
+
+    global_step, seconds = run_rounds(sel, ReturnNormalizer(), log, 25, play)
+    writer.close()
+    assert global_step == 25
+    assert calls == [(0, 0, 25), (1, 10, 15), (0, 20, 5)]
+    assert log.rounds == 2 and sel.counts.tolist() == [1, 1]  # the cut-short episode is not reported
+    assert len(seconds) == 2 and all(s > 0 for s in seconds)
+    acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    acc.Reload()
+    assert acc.Scalars("charts/SPS")[-1].step == 25
