@@ -172,6 +172,14 @@ class RoundLogger:
         self.agent_returns = [deque(maxlen=10) for _ in range(self.num_agents)]
         self.recent_returns = deque(maxlen=10)
         self.last_round = None
+        # One line per round, so that a run's whole sequence of choices and returns can be read
+        # back exactly (TensorBoard's readers subsample long scalar series).
+        log_dir = getattr(writer, "log_dir", None)
+        self.rounds_file = None
+        if log_dir is not None:
+            os.makedirs(log_dir, exist_ok=True)
+            self.rounds_file = open(os.path.join(log_dir, "rounds.csv"), "w", buffering=1)
+            self.rounds_file.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n")
 
     def log_round(self, global_step: int, agent: int, episodic_return: float, episodic_length: int,
                   normalized_return: float) -> None:
@@ -180,6 +188,9 @@ class RoundLogger:
         self.agent_returns[agent].append(float(episodic_return))
         self.recent_returns.append(float(episodic_return))
         self.last_round = (agent, float(episodic_return))
+        if self.rounds_file is not None:
+            self.rounds_file.write(f"{self.rounds},{global_step},{agent},{float(episodic_return)!r},"
+                                   f"{int(episodic_length)},{float(normalized_return)!r}\n")
         add = self.writer.add_scalar
         add("charts/episodic_return", episodic_return, global_step)
         add("charts/episodic_length", episodic_length, global_step)
@@ -225,6 +236,8 @@ class RoundLogger:
         which gives each agent's own SPS; with it a slow mechanism shows up as a gap between
         an agent's SPS here and in its solo run."""
         wall = time.time() - self.start_time
+        if self.rounds_file is not None:
+            self.rounds_file.close()
         global_step = int(sum(agent_steps))
         fractions = self.agent_rounds / max(self.rounds, 1)
 
