@@ -18,6 +18,7 @@ Why the name: a top-level ``selectors.py`` would shadow the standard library's
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 from numbers import Integral, Real
@@ -27,17 +28,21 @@ import numpy as np
 __all__ = [
     "Selector",
     "D3RB",
+    "RecentD3RB",
     "ED2RB",
     "ClassicBalancing",
     "Corral",
     "EXP3",
     "UCB",
+    "SuccessiveHalving",
     "RoundRobin",
     "Fixed",
     "SELECTORS",
     "make_selector",
     "selector_param_names",
     "ReturnNormalizer",
+    "NORMALIZATIONS",
+    "observe_return",
 ]
 
 
@@ -89,6 +94,8 @@ class Selector:
         self.reward_sums = np.zeros(self.num_agents, dtype=np.float64)
         self.means = np.zeros(self.num_agents, dtype=np.float64)  # u_i / n_i, 0 while unplayed
         self.rounds = 0  # Σ_i n_i, as a python int because the hot paths read it every round
+        # every reward of every agent, in order, so that `resync` can put them on a new scale
+        self.history: list[list[float]] = [[] for _ in range(self.num_agents)]
 
     # -- interface -------------------------------------------------------------------
     def sample(self) -> int:
@@ -109,7 +116,23 @@ class Selector:
         self.rounds += 1
         self.reward_sums[agent] += reward
         self.means[agent] = self.reward_sums[agent] / self.counts[agent]
+        self.history[agent].append(reward)
         self._after_update(agent, reward)
+
+    def resync(self, rewards) -> None:
+        """Replace every reward seen so far by `rewards[i]` (agent i's rewards in play order, on
+        the scale that holds now), keeping the choices already made and the selector's own
+        decisions (d̂, eliminations, ...). `ReturnNormalizer` calls for it whenever its range
+        moves, so that u_i/n_i is a mean on one scale."""
+        rewards = [np.clip(np.asarray(r, dtype=np.float64), 0.0, 1.0) for r in rewards]
+        if len(rewards) != self.num_agents or any(len(r) != n for r, n in zip(rewards, self.counts)):
+            raise ValueError(f"resync needs each agent's {self.counts.tolist()} rewards, got "
+                             f"{[len(r) for r in rewards]}")
+        self.history = [r.tolist() for r in rewards]
+        self.reward_sums = np.array([math.fsum(r) for r in self.history], dtype=np.float64)
+        self.means = np.divide(self.reward_sums, self.counts, out=np.zeros(self.num_agents), where=self.counts > 0)
+        self._rebuild_caches()
+        self._after_resync()
 
     def stats(self) -> dict:
         """Per-agent arrays (length M) and scalars worth watching in TensorBoard."""
@@ -120,6 +143,15 @@ class Selector:
     def mean_rewards(self) -> np.ndarray:
         return self.means.copy()
 
+    recommend_window = 10
+
+    def recommend(self) -> int:
+        """The agent to keep at the end: the played agent whose last `recommend_window` rewards
+        have the highest mean (a learning agent's present, not its average past); ties go to
+        the lower index."""
+        recent = [np.mean(h[-self.recommend_window:]) if h else -np.inf for h in self.history]
+        return int(np.argmax(recent))
+
     def state_dict(self) -> dict:
         state = {
             "name": self.name,
@@ -127,10 +159,11 @@ class Selector:
             "rng": self.rng.bit_generator.state,
             "counts": self.counts.copy(),
             "reward_sums": self.reward_sums.copy(),
+            "history": [list(h) for h in self.history],
         }
         for field in self._state_fields:
             value = getattr(self, field)
-            state[field] = value.copy() if isinstance(value, np.ndarray) else value
+            state[field] = value.copy() if isinstance(value, np.ndarray) else copy.deepcopy(value)
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -142,9 +175,10 @@ class Selector:
         self.rng.bit_generator.state = state["rng"]
         self.counts = np.array(state["counts"], dtype=np.int64)
         self.reward_sums = np.array(state["reward_sums"], dtype=np.float64)
+        self.history = [list(h) for h in state["history"]]
         for field in self._state_fields:
             value = state[field]
-            setattr(self, field, np.array(value) if isinstance(value, np.ndarray) else value)
+            setattr(self, field, np.array(value) if isinstance(value, np.ndarray) else copy.deepcopy(value))
         self.means = np.divide(self.reward_sums, self.counts, out=np.zeros(self.num_agents), where=self.counts > 0)
         self.rounds = int(self.counts.sum())
         self._rebuild_caches()
@@ -154,7 +188,10 @@ class Selector:
         pass
 
     def _rebuild_caches(self) -> None:
-        """Recompute state derived from the saved fields, after `load_state_dict`."""
+        """Recompute state derived from the saved fields, after `load_state_dict` or `resync`."""
+
+    def _after_resync(self) -> None:
+        """Recompute the state that sums rewards in its own way, after `resync`."""
 
     def _extra_stats(self) -> dict:
         return {}
@@ -256,6 +293,115 @@ class D3RB(_BalancingSelector):
         self.potentials[agent] = self.d_hat[agent] * math.sqrt(self.counts[agent])
 
 
+class RecentD3RB(D3RB):
+    """D3RB whose misspecification test looks at each agent's last `window` episodes.
+
+    Identical to `D3RB` (potentials φ_i = d̂_i √n_i over all n_i plays, d̂_i doubling) except
+    that in eq. (missp_test) u_i/n_i and w(n_i) are replaced by the mean and the width of agent
+    i's most recent min(n_i, window) rewards. The paper's cumulative mean averages over a
+    learning agent's whole past, so it lags what the agent does now; a window tracks the
+    present at the price of a width that stops shrinking at w(window).
+    """
+
+    name = "d3rb_recent"
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0,
+                 window: int = 20):
+        super().__init__(num_agents, seed=seed, c=c, delta=delta, d_min=d_min)
+        if isinstance(window, bool) or not isinstance(window, Integral) or window < 1:
+            raise ValueError(f"window must be an integer >= 1 (episodes), got {window!r}")
+        self.window = int(window)
+        self.recent_means = np.zeros(self.num_agents)
+        self.recent_widths = np.full(self.num_agents, np.inf)
+
+    def _refresh_recent(self, agent: int) -> None:
+        recent = self.history[agent][-self.window:]
+        self.recent_means[agent] = math.fsum(recent) / len(recent) if recent else 0.0
+        self.recent_widths[agent] = _confidence_width(np.array([len(recent)]), self.num_agents, self.c, self.delta)[0]
+
+    def _rebuild_caches(self) -> None:
+        super()._rebuild_caches()
+        for agent in range(self.num_agents):
+            self._refresh_recent(agent)
+
+    def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
+        lower = self.recent_means - self.recent_widths
+        return float(lower.max())
+
+    def misspecified(self, agent: int) -> bool:
+        n = self.counts[agent]
+        if n == 0:
+            return False
+        upper = self.recent_means[agent] + self.recent_widths[agent] + self.d_hat[agent] / math.sqrt(n)
+        return bool(upper <= self.best_lower_bound())
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self._refresh_recent(agent)
+        super()._after_update(agent, reward)
+
+    def _extra_stats(self) -> dict:
+        return {**super()._extra_stats(), "recent_mean": self.recent_means.copy()}
+
+
+class SuccessiveHalving(Selector):
+    """Successive halving (Jamieson & Talwalkar 2016, Algorithm 1; the inner loop of Hyperband,
+    Li et al. 2018), with rungs counted in rounds (episodes) out of the horizon T.
+
+    The survivors of rung k = 0, 1, ..., K each play r_k = r_0 η^k episodes, in turn; at the end
+    of rung k < K only the best ⌈|S_k|/η⌉ survive, ranked by their mean normalised return over
+    the episodes of that rung (their most recent r_k). The agents left after K rungs (one, for
+    K = ⌈log_η M⌉) then play to the end of the budget. r_0 = T / Σ_k |S_k| η^k, so that the last
+    rung ends at round T; episodes cut short by the step budget make T an estimate, which only
+    moves when the last rung ends.
+    """
+
+    name = "successive_halving"
+    _state_fields = ("active", "rung", "rung_plays")
+
+    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: int = 2):
+        super().__init__(num_agents, seed=seed)
+        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1 (rounds), got {horizon!r}")
+        if isinstance(eta, bool) or not isinstance(eta, Integral) or eta < 2:
+            raise ValueError(f"eta must be an integer >= 2, got {eta!r}")
+        self.horizon, self.eta = int(horizon), int(eta)
+        sizes = [self.num_agents]
+        while sizes[-1] > 1:
+            sizes.append(math.ceil(sizes[-1] / self.eta))
+        self.rung_sizes = sizes
+        r0 = self.horizon / sum(size * self.eta**k for k, size in enumerate(sizes))
+        self.rung_lengths = [max(1, math.floor(r0 * self.eta**k)) for k in range(len(sizes))]
+        self.active = np.ones(self.num_agents, dtype=bool)
+        self.rung = 0
+        self.rung_plays = np.zeros(self.num_agents, dtype=np.int64)  # plays in the current rung
+
+    def sample(self) -> int:
+        return self._random_argmin(np.where(self.active, self.rung_plays, np.iinfo(np.int64).max).astype(np.float64))
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        self.rung_plays[agent] += 1
+        last_rung = self.rung == len(self.rung_sizes) - 1
+        if last_rung or np.any(self.rung_plays[self.active] < self.rung_lengths[self.rung]):
+            return
+        length = self.rung_lengths[self.rung]
+        survivors = np.flatnonzero(self.active)
+        score = {i: math.fsum(self.history[i][-length:]) / length for i in survivors}
+        keep = sorted(survivors, key=lambda i: (-score[i], i))[: self.rung_sizes[self.rung + 1]]
+        self.active[:] = False
+        self.active[keep] = True
+        self.rung += 1
+        self.rung_plays[:] = 0
+
+    def recommend(self) -> int:
+        """The best survivor by its last `recommend_window` rewards."""
+        recent = [np.mean(h[-self.recommend_window:]) if h and self.active[i] else -np.inf
+                  for i, h in enumerate(self.history)]
+        return int(np.argmax(recent))
+
+    def _extra_stats(self) -> dict:
+        return {"active": self.active.astype(np.float64), "rung": float(self.rung)}
+
+
 class ED2RB(_BalancingSelector):
     """Estimating Data-Driven Regret Balancing (Dann et al. 2024), appendix Algorithm "ED²RB".
 
@@ -336,6 +482,9 @@ class Corral(Selector):
     1/p'_j = 1/p_j + η_j (ℓ_j − λ), with the normaliser λ found by binary search so that
     Σ p'_j = 1. Whenever 1/p̄_j exceeds its threshold ρ_j (initially 2M), ρ_j = 2/p̄_j and
     η_j is multiplied by β = e^{1/ln T}. `horizon` is T in rounds; `eta` defaults to 1/√T.
+
+    `resync` puts its statistics (u_i, n_i) on the new scale but leaves p as it is: the OMD
+    iterate depends on the whole path of importance weights, which cannot be re-played.
     """
 
     name = "corral"
@@ -399,12 +548,13 @@ class EXP3(Selector):
     """
 
     name = "exp3"
-    _state_fields = ("loss_estimates", "probs")
+    _state_fields = ("loss_estimates", "probs", "play_probs")
 
     def __init__(self, num_agents: int, *, seed: int = 0):
         super().__init__(num_agents, seed=seed)
         self.loss_estimates = np.zeros(self.num_agents)
         self.probs = np.full(self.num_agents, 1.0 / self.num_agents)
+        self.play_probs: list[list[float]] = [[] for _ in range(self.num_agents)]  # p_{t,i} of each play
 
     def learning_rate(self) -> float:
         t = self.rounds + 1
@@ -414,10 +564,21 @@ class EXP3(Selector):
         return self._draw(self.probs)
 
     def _after_update(self, agent: int, reward: float) -> None:
+        self.play_probs[agent].append(float(self.probs[agent]))
         self.loss_estimates[agent] += (1.0 - reward) / self.probs[agent]
+        self._refresh_probs()
+
+    def _refresh_probs(self) -> None:
         logits = -self.learning_rate() * (self.loss_estimates - self.loss_estimates.min())
         weights = np.exp(logits)
         self.probs = weights / weights.sum()
+
+    def _after_resync(self) -> None:
+        # the estimates Σ (1 − r)/p over each agent's plays, with the rewards as they are now
+        self.loss_estimates = np.array([
+            math.fsum((1.0 - r) / p for r, p in zip(h, probs)) for h, probs in zip(self.history, self.play_probs)
+        ])
+        self._refresh_probs()
 
     def _extra_stats(self) -> dict:
         return {"prob": self.probs.copy()}
@@ -474,7 +635,8 @@ class Fixed(Selector):
 
 
 SELECTORS: dict[str, type[Selector]] = {
-    cls.name: cls for cls in (D3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, RoundRobin, Fixed)
+    cls.name: cls
+    for cls in (D3RB, RecentD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving, RoundRobin, Fixed)
 }
 
 
@@ -503,31 +665,72 @@ def make_selector(name: str, num_agents: int, *, seed: int = 0, **params) -> Sel
     return cls(num_agents, seed=seed, **params)
 
 
+def observe_return(selector: Selector, normalizer: "ReturnNormalizer", agent: int, raw_return: float) -> float:
+    """Algorithm 2's update step (arXiv 2512.02214): normalise agent's raw episodic return and
+    update the selector with it. When a one-scale normaliser's range moves, the selector's earlier
+    rewards are first re-normalised with the new range. Returns the reward passed to `update`."""
+    reward = normalizer(raw_return, agent)
+    if normalizer.rescaled:
+        selector.resync(normalizer.rewards(selector.num_agents, skip_last_of=agent))
+    selector.update(agent, reward)
+    return reward
+
+
+NORMALIZATIONS = ("minmax", "quantile", "arrival")
+
+
 class ReturnNormalizer:
     """Maps a raw episodic return to the [0, 1] reward the selectors take.
 
     - Fixed range, `ReturnNormalizer(low, high)`: (R − low)/(high − low), clipped to [0, 1].
-      The map never changes, so u_i/n_i stays an average on one scale over the whole run;
-      returns outside the range saturate at 0 or 1, hiding differences there.
-    - Adaptive (default): low and high are the min and max of all raw returns seen so far,
-      over all agents, this one included. Nothing is clipped, but each reward is normalised
-      with the range known when it arrived: early rewards were measured on a narrower range
-      and are not rescaled later, so over a long run u_i/n_i mixes scales. As the range
-      widens the effect fades, since the range can only grow. While the range is degenerate
-      (all returns so far equal) the reward is 0.5.
+      The map never changes, so every reward is on one scale; returns outside the range
+      saturate at 0 or 1, hiding differences there.
+    - Adaptive range (`mode`), from the raw returns of all agents seen so far, this one included:
+      - "minmax" (default): low, high = their min and max. Whenever the range moves, every
+        earlier reward is re-normalised with it (`rescaled` turns True and `rewards()` gives
+        them), so a selector's u_i/n_i is a mean on the scale that holds now. The map is
+        affine and nothing is clipped, so this equals normalising all raw returns with the
+        final range.
+      - "quantile": low, high = the `quantile` and 1 − `quantile` quantiles, so that one lucky
+        or disastrous episode does not stretch the range; returns outside are clipped. Also
+        re-normalised on one scale.
+      - "arrival": min/max, but each reward keeps the range known when it arrived; it is the
+        paper's normalisation (arXiv 2512.02214, Algorithm 2). Early rewards, scored against
+        a narrow range, stay in u_i on their own scale for ever.
+      While the range is degenerate (all returns so far equal) the reward is 0.5.
 
     Negative returns are fine. NaN or infinite returns raise ValueError naming the agent.
     """
 
-    def __init__(self, low: float | None = None, high: float | None = None):
+    def __init__(self, low: float | None = None, high: float | None = None, *, mode: str = "minmax",
+                 quantile: float = 0.05):
         if (low is None) != (high is None):
             raise ValueError("give both low and high for a fixed return range, or neither for an adaptive one")
         if low is not None:
             if not (math.isfinite(low) and math.isfinite(high)) or not low < high:
                 raise ValueError(f"return range needs finite low < high, got ({low!r}, {high!r})")
+        if mode not in NORMALIZATIONS:
+            raise ValueError(f"unknown return normalisation {mode!r}; valid choices: {', '.join(NORMALIZATIONS)}")
+        if not 0.0 <= quantile < 0.5:
+            raise ValueError(f"quantile must be in [0, 0.5), got {quantile!r}")
         self.fixed = low is not None
+        self.mode = "fixed" if self.fixed else mode
+        self.quantile = float(quantile)
         self.low = float(low) if low is not None else math.inf
         self.high = float(high) if high is not None else -math.inf
+        self.raw: list[list[float]] = []  # every agent's raw returns, in play order
+        self.rescaled = False  # the last call moved the range of a one-scale mode
+
+    @property
+    def one_scale(self) -> bool:
+        return self.mode in ("minmax", "quantile")
+
+    def _scale(self, values):
+        span = self.high - self.low
+        if span <= 0.0:
+            return np.full(np.shape(values), 0.5) if np.ndim(values) else 0.5
+        scaled = (np.asarray(values, dtype=np.float64) - self.low) / span
+        return np.clip(scaled, 0.0, 1.0) if np.ndim(values) else min(1.0, max(0.0, float(scaled)))
 
     def __call__(self, raw_return: float, agent: int) -> float:
         try:
@@ -536,16 +739,36 @@ class ReturnNormalizer:
             raise ValueError(f"agent {agent} returned a non-numeric episodic return {raw_return!r}") from None
         if not math.isfinite(value):
             raise ValueError(f"agent {agent} returned a non-finite episodic return ({value}); check the env and the agent")
-        if not self.fixed:
-            self.low = min(self.low, value)
-            self.high = max(self.high, value)
-        span = self.high - self.low
-        if span <= 0.0:
-            return 0.5
-        return min(1.0, max(0.0, (value - self.low) / span))
+        while len(self.raw) <= agent:
+            self.raw.append([])
+        had_returns = any(self.raw)
+        self.raw[agent].append(value)
+        old = (self.low, self.high)
+        if self.mode in ("minmax", "arrival"):
+            self.low, self.high = min(self.low, value), max(self.high, value)
+        elif self.mode == "quantile":
+            every = np.concatenate([np.asarray(r) for r in self.raw])
+            self.low, self.high = (float(q) for q in np.quantile(every, [self.quantile, 1.0 - self.quantile]))
+        self.rescaled = self.one_scale and had_returns and (self.low, self.high) != old
+        return self._scale(value)
+
+    def rewards(self, num_agents: int, skip_last_of: int | None = None) -> list[np.ndarray]:
+        """Each agent's rewards so far on the current scale, in play order; `skip_last_of`
+        leaves out that agent's newest one (the reward about to be passed to `update`)."""
+        out = []
+        for i in range(num_agents):
+            raw = self.raw[i] if i < len(self.raw) else []
+            if i == skip_last_of:
+                raw = raw[:-1]
+            out.append(self._scale(np.asarray(raw, dtype=np.float64)) if raw else np.zeros(0))
+        return out
 
     def state_dict(self) -> dict:
-        return {"fixed": self.fixed, "low": self.low, "high": self.high}
+        return {"fixed": self.fixed, "mode": self.mode, "quantile": self.quantile, "low": self.low,
+                "high": self.high, "raw": [list(r) for r in self.raw]}
 
     def load_state_dict(self, state: dict) -> None:
-        self.fixed, self.low, self.high = bool(state["fixed"]), float(state["low"]), float(state["high"])
+        self.fixed, self.mode = bool(state["fixed"]), str(state["mode"])
+        self.quantile, self.low, self.high = float(state["quantile"]), float(state["low"]), float(state["high"])
+        self.raw = [list(r) for r in state["raw"]]
+        self.rescaled = False

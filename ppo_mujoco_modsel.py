@@ -116,6 +116,10 @@ class Args:
     """number of rounds T (corral); None: estimated from the budget and the episode limit"""
     return_range: Optional[tuple[float, float]] = None
     """fixed LOW HIGH range for return normalisation; None: adaptive range"""
+    return_normalization: str = "minmax"
+    """adaptive return normalisation when no --return-range is given: minmax (min/max of the returns so far,
+    every reward re-normalised when the range moves), quantile (5%/95% quantiles instead), or arrival (the
+    paper's: each reward keeps the range known when it arrived)"""
 
     # algorithm specific arguments (CleanRL ppo_continuous_action defaults)
     env_id: str = "HalfCheetah-v4"

@@ -16,7 +16,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from model_selectors import ReturnNormalizer, Selector, make_selector, selector_param_names
+from model_selectors import ReturnNormalizer, Selector, make_selector, observe_return, selector_param_names
 
 
 def one_line(e: BaseException) -> str:
@@ -76,7 +76,10 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
             horizon=horizon,
             fixed_agent=args.fixed_agent,
         )
-        normalizer = ReturnNormalizer(*args.return_range) if args.return_range is not None else ReturnNormalizer()
+        if args.return_range is not None:
+            normalizer = ReturnNormalizer(*args.return_range)
+        else:
+            normalizer = ReturnNormalizer(mode=args.return_normalization)
     except ValueError as e:
         fail(str(e))
     return selector, normalizer, horizon
@@ -131,11 +134,10 @@ def run_rounds(selector: Selector, normalizer: ReturnNormalizer, logger: "RoundL
         if not finished:
             break
         try:
-            r = normalizer(ep_return, i)
+            r = observe_return(selector, normalizer, i, ep_return)
         except ValueError as e:
             writer.close()
             fail(one_line(e))
-        selector.update(i, r)
         logger.log_round(global_step, i, ep_return, ep_len, r)
     logger.tick(global_step)
     writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)

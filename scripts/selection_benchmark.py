@@ -41,6 +41,9 @@ import numpy as np
 import tyro
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+sys.path.insert(0, REPO)
+
 PPO_SCRIPT = os.path.join(REPO, "ppo_mujoco_modsel.py")
 
 
@@ -71,8 +74,27 @@ class Args:
     verify: list[str] = field(default_factory=list)
     """selector set-ups (names from the table) to also run for real on the first env and seed,
     checking that each real run's rounds equal its replay"""
+    setups: list[str] = field(default_factory=lambda: list(SETUPS))
+    """the selector set-ups to score, names from SETUPS (see --extra-setups)"""
+    extra_setups: list[str] = field(default_factory=list)
+    """more set-ups to score, each "NAME: FLAGS" with FLAGS the selector flags of ppo_mujoco_modsel.py,
+    e.g. 'c0.25: --selector d3rb --selector-c 0.25'"""
+    bootstrap: int = 2000
+    """bootstrap resamples for the intervals"""
     quick: bool = False
     """Pusher-v5, seeds 1 2, 3 rates, 6,000 steps, --num-steps 256: a few minutes, for the tests"""
+
+
+# Each set-up is the selector flags of ppo_mujoco_modsel.py; "default" is the script's own defaults.
+SETUPS = {
+    "round_robin": ["--selector", "round_robin"],
+    "successive_halving": ["--selector", "successive_halving"],
+    "ucb": ["--selector", "ucb", "--selector-delta", "0.01"],
+    "d3rb (paper)": ["--selector", "d3rb", "--selector-c", "1", "--selector-delta", "0.01", "--selector-d-min", "1",
+                     "--return-normalization", "arrival"],
+    "default": [],
+}
+LAST_FRACTION = 0.05  # a run's final return: its episodes that end in the last 5% of the budget
 
 
 def solo_run_dir(args: Args, env_id: str, seed: int, agent: int) -> str:
@@ -137,6 +159,211 @@ def read_rounds(run_dir: str) -> list[dict]:
                 for r in csv.DictReader(f)]
 
 
+def final_return(rounds: list[dict], total_timesteps: int) -> float:
+    """Mean return of the episodes that end in the last LAST_FRACTION of the budget (the last
+    episode that ends before it, if none does)."""
+    cutoff = (1.0 - LAST_FRACTION) * total_timesteps
+    late = [r["episodic_return"] for r in rounds if r["global_step"] > cutoff]
+    return float(np.mean(late)) if late else float(rounds[-1]["episodic_return"])
+
+
+def parse_setup(spec: str) -> tuple[str, list[str]]:
+    name, sep, flags = spec.partition(":")
+    if not sep or not name.strip():
+        sys.exit(f"error: --extra-setups takes \"NAME: FLAGS\", got {spec!r}")
+    return name.strip(), flags.split()
+
+
+def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
+    """The selector and normaliser that ppo_mujoco_modsel.py builds from these flags: the script's
+    own parse_args and selector_from_args."""
+    import gymnasium as gym
+
+    import ppo_mujoco_modsel as ppo
+    from training_log import selector_from_args
+
+    run_args = ppo.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
+                               str(args.total_timesteps), "--learning-rates",
+                               *[repr(lr) for lr in args.learning_rates], *flags])
+    selector, normalizer, _ = selector_from_args(run_args, len(args.learning_rates),
+                                                 gym.spec(env_id).max_episode_steps)
+    return selector, normalizer
+
+
+def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, args: Args):
+    """The selector run these flags give, re-played from the solo runs' episodes (exact: agent i's
+    k-th episode in any run is its solo run's k-th). Returns (its rounds, recommended agent)."""
+    from model_selectors import observe_return
+
+    selector, normalizer = build_from_flags(flags, env_id, seed, args)
+    played = [0] * len(traces)
+    rounds, global_step = [], 0
+    while global_step < args.total_timesteps:
+        i = selector.sample()
+        if played[i] == len(traces[i]):
+            break  # its next episode is the one the solo run's budget cut short: so is this run's
+        episode = traces[i][played[i]]
+        played[i] += 1
+        global_step += episode["episodic_length"]
+        if global_step > args.total_timesteps:
+            break  # cut short by the budget, not reported (training_log.run_rounds)
+        observe_return(selector, normalizer, i, episode["episodic_return"])
+        rounds.append({**episode, "agent": i, "global_step": global_step})
+    return rounds, selector.recommend()
+
+
+def iqm(values) -> float:
+    """Interquartile mean: the mean of the middle half, trimming int(n/4) from each end."""
+    v = np.sort(np.asarray(values, dtype=np.float64).ravel())
+    cut = int(0.25 * len(v))
+    return float(v[cut:len(v) - cut].mean())
+
+
+def bootstrap_interval(per_env: dict[str, list[float]], statistic, reps: int, seed: int = 0) -> tuple[float, float]:
+    """95% percentile interval of `statistic` over a stratified bootstrap: seeds are resampled
+    with replacement within each env."""
+    rng = np.random.default_rng(seed)
+    stats = []
+    for _ in range(reps):
+        sample = [np.asarray(v)[rng.integers(len(v), size=len(v))] for v in per_env.values()]
+        stats.append(statistic(np.concatenate(sample)))
+    low, high = np.percentile(stats, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
+    """Every set-up on every env and seed: final return, normalised score, shares, recommendation."""
+    cells = []
+    for env_id in args.envs:
+        for seed in args.seeds:
+            dirs = [finished_run(solo_run_dir(args, env_id, seed, i)) for i in range(len(args.learning_rates))]
+            if not all(dirs):
+                continue  # this cell's grid is not finished yet
+            traces = [read_rounds(d) for d in dirs]
+            solo = [final_return(t, args.total_timesteps) for t in traces]
+            best, worst = max(solo), min(solo)
+            span = best - worst if best > worst else 1.0
+            cell = {"env": env_id, "seed": seed, "solo_final": solo, "best_solo": int(np.argmax(solo)), "runs": {}}
+            for name, flags in setups.items():
+                rounds, rec = replay(flags, traces, env_id, seed, args)
+                final = final_return(rounds, args.total_timesteps)
+                agents = np.array([r["agent"] for r in rounds])
+                late = agents[[r["global_step"] > (1 - LAST_FRACTION) * args.total_timesteps for r in rounds]]
+                rec_returns = [r["episodic_return"] for r in rounds if r["agent"] == rec][-10:]
+                rec_final = float(np.mean(rec_returns))
+                cell["runs"][name] = {
+                    "final_return": final,
+                    "score": (final - worst) / span,
+                    "share": [float(np.mean(agents == i)) for i in range(len(traces))],
+                    "late_share": [float(np.mean(late == i)) if len(late) else 0.0 for i in range(len(traces))],
+                    "recommended": rec,
+                    "recommended_return": rec_final,
+                    "recommended_score": (rec_final - worst) / span,
+                    "rounds": len(rounds),
+                }
+            cells.append(cell)
+    return {"cells": cells, "setups": setups}
+
+
+def summarise(result: dict, args: Args) -> list[dict]:
+    """Per set-up: per-env mean score with its 95% bootstrap interval, and the IQM over all cells."""
+    rows = []
+    for name in result["setups"]:
+        per_env = {}
+        for cell in result["cells"]:
+            per_env.setdefault(cell["env"], []).append(cell["runs"][name]["score"])
+        if not per_env:
+            continue
+        every = [cell["runs"][name] for cell in result["cells"]]
+        row = {"setup": name, "envs": {}, "iqm": iqm(np.concatenate(list(per_env.values()))),
+               "iqm_ci": bootstrap_interval(per_env, iqm, args.bootstrap),
+               "best_share": float(np.mean([r["share"][c["best_solo"]] for r, c in zip(every, result["cells"])])),
+               "recommends_best": float(np.mean([r["recommended"] == c["best_solo"]
+                                                 for r, c in zip(every, result["cells"])])),
+               "recommended_score": float(np.mean([r["recommended_score"] for r in every]))}
+        for env_id, scores in per_env.items():
+            row["envs"][env_id] = {"mean": float(np.mean(scores)),
+                                   "ci": bootstrap_interval({env_id: scores}, np.mean, args.bootstrap),
+                                   "n": len(scores)}
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict], result: dict, args: Args) -> str:
+    envs = list(dict.fromkeys(c["env"] for c in result["cells"]))
+    seeds = sorted({c["seed"] for c in result["cells"]})
+    lines = [f"Score = (R − worst solo) / (best solo − worst solo), R = mean return of the episodes ending in the "
+             f"last {LAST_FRACTION:.0%} of {args.total_timesteps:,} steps; seeds {', '.join(map(str, seeds))}; "
+             f"mean [95% bootstrap interval].", "",
+             "| set-up | " + " | ".join(envs) + " | IQM, all cells | rounds to best solo | recommends best solo "
+             "| recommended agent's score |",
+             "|---|" + "---:|" * (len(envs) + 4)]
+    for row in rows:
+        env_cells = [f"{row['envs'][e]['mean']:.2f} [{row['envs'][e]['ci'][0]:.2f}, {row['envs'][e]['ci'][1]:.2f}]"
+                     if e in row["envs"] else "–" for e in envs]
+        lines.append(f"| {row['setup']} | " + " | ".join(env_cells) +
+                     f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] | {row['best_share']:.2f} "
+                     f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} |")
+    lines += ["", "Solo final returns (the grid), per cell:", "",
+              "| env | seed | " + " | ".join(f"lr={lr:g}" for lr in args.learning_rates) + " |",
+              "|---|---:|" + "---:|" * len(args.learning_rates)]
+    for c in result["cells"]:
+        lines.append(f"| {c['env']} | {c['seed']} | " + " | ".join(f"{r:.0f}" for r in c["solo_final"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(e for row in rows for e in row["envs"]))
+    panels = envs + ["IQM, all cells"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.45 * len(rows) + 1.6), sharey=True)
+    axes = np.atleast_1d(axes)
+    y = np.arange(len(rows))
+    for ax, panel in zip(axes, panels):
+        for k, row in enumerate(rows):
+            if panel in row["envs"]:
+                mean, (lo, hi) = row["envs"][panel]["mean"], row["envs"][panel]["ci"]
+            elif panel == panels[-1]:
+                mean, (lo, hi) = row["iqm"], row["iqm_ci"]
+            else:
+                continue
+            ax.errorbar(mean, k, xerr=[[mean - lo], [hi - mean]], fmt="o", color="C0" if k < len(rows) - 1 else "C3")
+        ax.axvline(1.0, color="grey", lw=0.8, ls="--")
+        ax.set_title(panel, fontsize=10)
+        ax.set_xlabel("score (1 = best solo)")
+    axes[0].set_yticks(y, [row["setup"] for row in rows])
+    axes[0].invert_yaxis()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def verify(args: Args, setups: dict[str, list[str]], names: list[str]) -> None:
+    """Run the named set-ups for real on the first env and seed; their rounds must equal the replay."""
+    env_id, seed = args.envs[0], args.seeds[0]
+    traces = [read_rounds(finished_run(solo_run_dir(args, env_id, seed, i))) for i in range(len(args.learning_rates))]
+    jobs = []
+    for name in names:
+        parent = os.path.join(args.runs_dir, env_id, f"seed{seed}", "verify", name.replace(" ", "_"))
+        if not finished_run(parent):
+            jobs.append((f"{env_id} seed {seed} {name} (real run)",
+                         ppo_command(args, env_id, seed, parent, setups[name]), os.path.join(parent, "log.txt")))
+    run_jobs(jobs, args.jobs)
+    for name in names:
+        parent = os.path.join(args.runs_dir, env_id, f"seed{seed}", "verify", name.replace(" ", "_"))
+        real = [(r["agent"], r["episodic_return"]) for r in read_rounds(finished_run(parent))]
+        replayed = [(r["agent"], r["episodic_return"]) for r in replay(setups[name], traces, env_id, seed, args)[0]]
+        same = real == replayed
+        print(f"verify {name}: real run {len(real)} rounds, replay {len(replayed)}: "
+              f"{'identical' if same else 'DIFFERENT'}", flush=True)
+        if not same:
+            sys.exit(f"error: the replay of {name!r} differs from its real run; the scores cannot be trusted")
+
+
 def main(args: Args) -> None:
     if args.quick:
         args.envs, args.seeds = ["Pusher-v5"], [1, 2]
@@ -147,6 +374,30 @@ def main(args: Args) -> None:
         make_solo_runs(args)
     if args.runs_only:
         return
+    setups = {}
+    for name in args.setups:
+        if name not in SETUPS:
+            sys.exit(f"error: unknown set-up {name!r}; valid: {', '.join(SETUPS)} (or use --extra-setups)")
+        setups[name] = SETUPS[name]
+    setups.update(parse_setup(spec) for spec in args.extra_setups)
+    unknown = [name for name in args.verify if name not in setups]
+    if unknown:
+        sys.exit(f"error: --verify {unknown[0]!r} is not a set-up being scored; valid: {', '.join(setups)}")
+    if args.verify:
+        verify(args, setups, args.verify)
+    result = score_all(args, setups)
+    if not result["cells"]:
+        sys.exit(f"error: no finished env/seed grid under {args.runs_dir}; run without --skip-runs first")
+    rows = summarise(result, args)
+    os.makedirs(args.out_dir, exist_ok=True)
+    table = markdown(rows, result, args)
+    with open(os.path.join(args.out_dir, "results.md"), "w") as f:
+        f.write(table)
+    with open(os.path.join(args.out_dir, "results.json"), "w") as f:
+        json.dump({"summary": rows, **result, "args": vars(args)}, f, indent=1)
+    plot(rows, os.path.join(args.out_dir, "selection_benchmark.png"))
+    print(table)
+    print(f"results in {args.out_dir}", flush=True)
 
 
 if __name__ == "__main__":
