@@ -29,6 +29,7 @@ __all__ = [
     "Selector",
     "D3RB",
     "RecentD3RB",
+    "BudgetedD3RB",
     "ED2RB",
     "ClassicBalancing",
     "Corral",
@@ -343,6 +344,46 @@ class RecentD3RB(D3RB):
         return {**super()._extra_stats(), "recent_mean": self.recent_means.copy()}
 
 
+class BudgetedD3RB(RecentD3RB):
+    """`RecentD3RB` after a warm-up that knows the budget: every agent first plays
+    ⌈warmup · T / M⌉ episodes in turn (T = `horizon` in rounds), and only then do the
+    misspecification test and the balancing start, on all the statistics so far.
+
+    The test compares an agent's present with the others'; during its first episodes an agent
+    that learns slowly looks hopeless, and D3RB's d̂_i, which only ever doubles, would keep it
+    starved after it has caught up. The warm-up is the budget-aware part, like successive
+    halving's first rung: a fixed share of the budget during which nobody is judged.
+    """
+
+    name = "d3rb_budget"
+
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0,
+                 window: int = 20, horizon: int = 1000, warmup: float = 0.1):
+        super().__init__(num_agents, seed=seed, c=c, delta=delta, d_min=d_min, window=window)
+        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1 (rounds), got {horizon!r}")
+        if not isinstance(warmup, Real) or not 0.0 <= float(warmup) < 1.0:
+            raise ValueError(f"warmup must be a fraction of the horizon in [0, 1), got {warmup!r}")
+        self.horizon, self.warmup = int(horizon), float(warmup)
+        self.warmup_plays = math.ceil(self.warmup * self.horizon / self.num_agents)
+
+    def warming_up(self) -> bool:
+        return int(self.counts.min()) < self.warmup_plays
+
+    def sample(self) -> int:
+        if self.warming_up():
+            return self._random_argmin(self.counts.astype(np.float64))
+        return super().sample()
+
+    def _after_update(self, agent: int, reward: float) -> None:
+        if self.counts[agent] <= self.warmup_plays:  # one of its warm-up episodes: not judged
+            self._refresh_width(agent)
+            self._refresh_recent(agent)
+            self.potentials[agent] = self.d_hat[agent] * math.sqrt(self.counts[agent])
+            return
+        super()._after_update(agent, reward)
+
+
 class SuccessiveHalving(Selector):
     """Successive halving (Jamieson & Talwalkar 2016, Algorithm 1; the inner loop of Hyperband,
     Li et al. 2018), with rungs counted in rounds (episodes) out of the horizon T.
@@ -636,7 +677,7 @@ class Fixed(Selector):
 
 SELECTORS: dict[str, type[Selector]] = {
     cls.name: cls
-    for cls in (D3RB, RecentD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving, RoundRobin, Fixed)
+    for cls in (D3RB, RecentD3RB, BudgetedD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving, RoundRobin, Fixed)
 }
 
 

@@ -113,7 +113,13 @@ class Args:
     selector_d_min: float = 1.0
     """initial regret coefficient d_min (d3rb, ed2rb)"""
     selector_horizon: Optional[int] = None
-    """number of rounds T (corral); None: estimated from the budget and the episode limit"""
+    """number of rounds T (corral, successive_halving, d3rb_budget); None: estimated from the budget and the episode limit"""
+    selector_window: int = 20
+    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget)"""
+    selector_warmup: float = 0.1
+    """share of the horizon played in turn before any agent is judged (d3rb_budget)"""
+    selector_eta: int = 2
+    """successive_halving keeps the best 1/eta of the agents at each rung"""
     return_range: Optional[tuple[float, float]] = None
     """fixed LOW HIGH range for return normalisation; None: adaptive range"""
     return_normalization: str = "minmax"

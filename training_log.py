@@ -40,10 +40,14 @@ def build_selector(
     d_min: float,
     horizon: int,
     fixed_agent: int,
+    window: int = 20,
+    warmup: float = 0.1,
+    eta: int = 2,
 ) -> Selector:
     """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only
     the parameters it takes. Raises ValueError with the valid choices on bad input."""
-    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent}
+    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent, "window": window,
+             "warmup": warmup, "eta": eta}
     accepted = selector_param_names(name)
     return make_selector(name, num_agents, seed=seed, **{k: v for k, v in flags.items() if k in accepted})
 
@@ -75,6 +79,9 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
             d_min=args.selector_d_min,
             horizon=horizon,
             fixed_agent=args.fixed_agent,
+            window=args.selector_window,
+            warmup=args.selector_warmup,
+            eta=args.selector_eta,
         )
         if args.return_range is not None:
             normalizer = ReturnNormalizer(*args.return_range)

@@ -61,6 +61,12 @@ class Args:
     """confidence parameter delta of d3rb, ed2rb, classic and ucb"""
     d_min: float = 1.0
     """initial / minimum regret coefficient of d3rb and ed2rb"""
+    window: int = 20
+    """episodes in the recent statistics of d3rb_recent and d3rb_budget"""
+    warmup: float = 0.1
+    """share of the horizon played in turn before d3rb_budget judges any agent"""
+    eta: int = 2
+    """successive_halving keeps the best 1/eta at each rung"""
 
 
 def fail(msg: str):
@@ -70,7 +76,8 @@ def fail(msg: str):
 
 def build_selector(name, num_agents, seed, horizon, args, fixed_agent=0):
     """make_selector with only the shared hyper-parameters this selector takes."""
-    offered = {"c": args.c, "delta": args.delta, "d_min": args.d_min, "horizon": horizon, "agent": fixed_agent}
+    offered = {"c": args.c, "delta": args.delta, "d_min": args.d_min, "horizon": horizon, "agent": fixed_agent,
+               "window": args.window, "warmup": args.warmup, "eta": args.eta}
     accepted = selector_param_names(name)
     return make_selector(name, num_agents, seed=seed, **{k: v for k, v in offered.items() if k in accepted})
 

@@ -6,7 +6,7 @@ import pickle
 import numpy as np
 import pytest
 
-from model_selectors import SELECTORS, ReturnNormalizer, make_selector, selector_param_names
+from model_selectors import SELECTORS, ReturnNormalizer, make_selector, observe_return, selector_param_names
 
 ROUNDS = 2000
 
@@ -91,7 +91,7 @@ def test_bad_updates_raise(name):
 
 
 def test_bad_construction_raises_with_choices():
-    with pytest.raises(ValueError, match="d3rb.*ed2rb.*classic.*corral.*exp3.*ucb.*round_robin.*fixed"):
+    with pytest.raises(ValueError, match="d3rb.*ed2rb.*classic.*corral.*exp3.*ucb.*successive_halving.*round_robin"):
         make_selector("thompson", 3)
     with pytest.raises(ValueError, match="valid: c, d_min, delta"):
         make_selector("d3rb", 3, horizon=10)
@@ -112,6 +112,15 @@ def test_bad_construction_raises_with_choices():
             make_selector("fixed", 3, agent=agent)
     with pytest.raises(ValueError, match="horizon"):
         make_selector("corral", 3, horizon=1)
+    for eta in (1, 2.5):
+        with pytest.raises(ValueError, match="eta"):
+            make_selector("successive_halving", 3, eta=eta)
+    for window in (0, 2.5):
+        with pytest.raises(ValueError, match="window"):
+            make_selector("d3rb_recent", 3, window=window)
+    for warmup in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="warmup"):
+            make_selector("d3rb_budget", 3, warmup=warmup)
     with pytest.raises(ValueError, match="multipliers"):
         make_selector("classic", 3, multipliers=[1.0, 2.0])
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -292,3 +301,121 @@ def test_normalizer_bad_range():
             ReturnNormalizer(low, high)
     with pytest.raises(ValueError, match="both"):
         ReturnNormalizer(0.0, None)
+
+
+def test_normalizer_unknown_mode_names_the_choices():
+    with pytest.raises(ValueError, match="minmax, quantile, arrival"):
+        ReturnNormalizer(mode="zscore")
+
+
+def _learning_returns(rounds=600, num_agents=4, seed=5):
+    """Raw returns that drift upwards at agent-specific speeds, so the adaptive range keeps moving."""
+    rng = np.random.default_rng(seed)
+    return rng, lambda i, n: 100.0 * (i + 1) * math.log1p(n) + 30.0 * rng.standard_normal()
+
+
+@pytest.mark.parametrize("mode", ["minmax", "quantile"])
+@pytest.mark.parametrize("name", ["d3rb", "d3rb_recent", "d3rb_budget", "ed2rb", "classic", "ucb", "exp3",
+                                  "successive_halving", "round_robin"])
+def test_one_scale_statistics_equal_those_recomputed_with_the_final_range(name, mode):
+    sel, norm = build(name, horizon=600) if name in ("successive_halving", "d3rb_budget") else build(name), \
+        ReturnNormalizer(mode=mode)
+    rng, curve = _learning_returns()
+    raw = [[] for _ in range(4)]
+    for _ in range(600):
+        i = sel.sample()
+        value = curve(i, len(raw[i]))
+        raw[i].append(value)
+        observe_return(sel, norm, i, value)
+    every = np.concatenate([np.asarray(r) for r in raw])
+    if mode == "minmax":
+        low, high = every.min(), every.max()
+    else:
+        low, high = np.quantile(every, [0.05, 0.95])
+    assert (norm.low, norm.high) == (pytest.approx(low), pytest.approx(high))
+    for i in range(4):
+        expected = np.clip((np.asarray(raw[i]) - low) / (high - low), 0.0, 1.0)
+        np.testing.assert_allclose(sel.history[i], expected, rtol=1e-12, atol=1e-12)
+        assert sel.reward_sums[i] == pytest.approx(expected.sum(), rel=1e-12, abs=1e-9)
+    if name == "exp3":
+        recomputed = [sum((1 - r) / p for r, p in zip(h, ps)) for h, ps in zip(sel.history, sel.play_probs)]
+        np.testing.assert_allclose(sel.loss_estimates, recomputed, rtol=1e-9)
+
+
+def test_arrival_normalisation_keeps_each_reward_on_its_own_scale():
+    """The paper's normalisation: an early mediocre return keeps the high reward it got then."""
+    sel, norm = build("d3rb", num_agents=2), ReturnNormalizer(mode="arrival")
+    for agent, value in [(0, 0.0), (1, 10.0), (0, 100.0), (1, 1000.0)]:
+        observe_return(sel, norm, agent, value)
+    assert sel.history[1] == [1.0, 1.0]  # 10 was the best yet when it arrived
+    one_scale, norm2 = build("d3rb", num_agents=2), ReturnNormalizer(mode="minmax")
+    for agent, value in [(0, 0.0), (1, 10.0), (0, 100.0), (1, 1000.0)]:
+        observe_return(one_scale, norm2, agent, value)
+    assert one_scale.history[1] == [0.01, 1.0]
+
+
+def test_successive_halving_schedule_and_eliminations():
+    sel = build("successive_halving", num_agents=5, horizon=1000)
+    assert sel.rung_sizes == [5, 3, 2, 1]
+    r0 = 1000 / (5 + 3 * 2 + 2 * 4 + 1 * 8)
+    assert sel.rung_lengths == [math.floor(r0 * 2**k) for k in range(4)]
+    quality = [0.1, 0.9, 0.5, 0.7, 0.3]  # agent 1 best, then 3, then 2
+    choices = play(sel, [0.0] * 0)
+    for _ in range(1000):
+        i = sel.sample()
+        choices.append(i)
+        sel.update(i, quality[i])
+    first = sel.rung_lengths[0]
+    assert sorted(choices[: 5 * first]) == sorted(list(range(5)) * first)  # rung 0 in turn
+    after_first = set(choices[5 * first: 5 * first + 3 * sel.rung_lengths[1]])
+    assert after_first == {1, 2, 3}
+    assert set(choices[-sel.rung_lengths[3]:]) == {1} and sel.recommend() == 1
+    assert sum(n * length for n, length in zip(sel.rung_sizes, sel.rung_lengths)) <= 1000
+
+
+def test_successive_halving_ranks_by_the_rung_not_the_past():
+    """An agent that was bad in rung 0 but is best in rung 1 must survive rung 1."""
+    sel = build("successive_halving", num_agents=3, horizon=300)  # sizes 3, 2, 1
+    played = [0, 0, 0]
+    for _ in range(300):
+        i = sel.sample()
+        played[i] += 1
+        in_rung_1 = sel.rung == 1
+        reward = {0: 0.6, 1: 0.0 if not in_rung_1 else 1.0, 2: 0.5}[i] if i != 1 or in_rung_1 else 0.55
+        sel.update(i, reward)
+    assert sel.active.tolist() == [False, True, False]
+
+
+def test_d3rb_budget_judges_nobody_during_the_warm_up():
+    sel = build("d3rb_budget", num_agents=3, horizon=300, warmup=0.3, c=0.1)
+    assert sel.warmup_plays == 30
+    quality = [0.0, 1.0, 0.5]
+    choices = []
+    for _ in range(90):
+        i = sel.sample()
+        choices.append(i)
+        sel.update(i, quality[i])
+    assert np.bincount(choices).tolist() == [30, 30, 30]
+    np.testing.assert_array_equal(sel.d_hat, [1.0, 1.0, 1.0])
+    for _ in range(200):
+        i = sel.sample()
+        sel.update(i, quality[i])
+    assert sel.d_hat[0] >= sel.d_hat[2] > 1.0 and sel.d_hat[1] == 1.0
+    assert sel.counts[1] > 150 > 40 > max(sel.counts[0], sel.counts[2])
+
+
+def test_d3rb_recent_follows_a_change_that_the_cumulative_mean_hides():
+    """Agent 0 is the best for 300 plays then collapses; the window notices, the cumulative mean
+    (the paper's D3RB) keeps favouring it far longer."""
+    def run(name):
+        sel = build(name, num_agents=2, c=0.25)
+        late = []
+        for t in range(1200):
+            i = sel.sample()
+            r = (0.9 if sel.counts[0] < 300 else 0.1) if i == 0 else 0.5
+            sel.update(i, r)
+            if t >= 900:
+                late.append(i)
+        return np.mean(np.array(late) == 1)
+    assert run("d3rb_recent") > 0.9
+    assert run("d3rb_recent") > run("d3rb") + 0.2
