@@ -53,8 +53,8 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from model_selectors import SELECTORS
-from training_log import RoundLogger, fail, one_line, open_run, run_rounds, selector_from_args
+from run_logging import RoundLogger, open_run
+from selection_loop import SelectionArgs, check_selection_args, fail, one_line, run_selection, selector_from_args
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -68,51 +68,13 @@ except ImportError:  # pragma: no cover - reported when the env is made
 
 
 @dataclass
-class Args:
+class Args(SelectionArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment; agent i derives its own seeds from (seed, i)"""
-    torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=True`"""
-    cuda: bool = True
-    """if toggled, the networks run on CUDA when it is available"""
-    capture_video: bool = False
-    """whether to capture videos of the agents' games (into the run folder)"""
-    save_model: bool = False
-    """whether to save the agents (and the selector) into the run folder at the end"""
-    runs_dir: str = "runs"
-    """the folder that holds the run folders"""
-    progress: bool = True
-    """print a compact progress line every few seconds"""
 
-    # model selection
+    # the base agents
     architectures: list[str] = field(default_factory=lambda: ["shallow", "nature", "tiny"])
     """the base agents' Q-network architectures (M = their number; repeats allowed; one gives plain DQN)"""
-    selector: str = "d3rb"
-    """the model selector, any name in model_selectors.SELECTORS"""
-    fixed_agent: int = 0
-    """the agent that `--selector fixed` always picks"""
-    selector_c: float = 1.0
-    """selector confidence-width constant c (d3rb, ed2rb, classic)"""
-    selector_delta: float = 0.01
-    """selector confidence delta (d3rb, ed2rb, classic, ucb)"""
-    selector_d_min: float = 1.0
-    """initial regret coefficient d_min (d3rb, ed2rb)"""
-    selector_horizon: Optional[int] = None
-    """number of rounds T (corral, successive_halving, d3rb_budget); None: estimated from the budget and the game's step limit"""
-    selector_window: int = 20
-    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget)"""
-    selector_warmup: float = 0.1
-    """share of the horizon played in turn before any agent is judged (d3rb_budget)"""
-    selector_eta: int = 2
-    """successive_halving keeps the best 1/eta of the agents at each rung"""
-    return_range: Optional[tuple[float, float]] = None
-    """fixed LOW HIGH range for return normalisation; None: adaptive range"""
-    return_normalization: str = "minmax"
-    """adaptive return normalisation when no --return-range is given: minmax (min/max of the returns so far,
-    every reward re-normalised when the range moves), quantile (5%/95% quantiles instead), or arrival (the
-    paper's: each reward keeps the range known when it arrived)"""
 
     # algorithm specific arguments (CleanRL dqn_atari defaults)
     env_id: str = "BreakoutNoFrameskip-v4"
@@ -575,7 +537,7 @@ class DQNBaseAgent:
         a = self.args
         return linear_schedule(a.start_e, a.end_e, self.eps_duration, self.steps)
 
-    def play_game(self, global_step: int, max_steps: int, writer: SummaryWriter, tick) -> tuple[bool, float, int, int]:
+    def play_round(self, global_step: int, max_steps: int, writer: SummaryWriter, tick) -> tuple[bool, float, int, int]:
         """Play one whole game (all lives) from a real reset, at most `max_steps` steps.
 
         Returns (finished, unclipped game score, game length, steps taken).  Learning
@@ -718,15 +680,8 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     bad = [a for a in args.architectures if a not in ARCHITECTURES]
     if bad:
         fail(f"unknown architecture {bad[0]!r}; valid: {', '.join(ARCHITECTURES)}")
-    if args.selector not in SELECTORS:
-        fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
-    m = len(args.architectures)
-    if args.selector == "fixed" and not 0 <= args.fixed_agent < m:
-        fail(f"--fixed-agent {args.fixed_agent} is out of range for {m} agent(s) (0..{m - 1})")
-    if args.seed < 0:
-        fail(f"--seed must be >= 0, got {args.seed}")
-    for name in ("total_timesteps", "buffer_size", "batch_size", "target_network_frequency", "train_frequency",
-                 "torch_threads"):
+    check_selection_args(args, len(args.architectures))
+    for name in ("buffer_size", "batch_size", "target_network_frequency", "train_frequency"):
         if getattr(args, name) <= 0:
             fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
     if args.learning_starts < 0:
@@ -737,8 +692,6 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
         fail(f"--exploration-fraction must be positive, got {args.exploration_fraction}")
     if not 0.0 < args.tau <= 1.0:
         fail(f"--tau must be in (0, 1], got {args.tau}")
-    if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
-        fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
     return args
 
 
@@ -777,10 +730,10 @@ def main(argv: Optional[list[str]] = None) -> dict:
     # Algorithm 2: each round the selector picks an agent, which plays one whole game (all
     # lives) and learns on its own steps; its unclipped score, normalised, updates the selector.
     def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_game(global_step, steps_left, writer, logger.tick)
+        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
 
     start_time = time.time()
-    global_step, agent_seconds = run_rounds(selector, normalizer, logger, args.total_timesteps, play)
+    global_step, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
     wall = time.time() - start_time
 
     if args.save_model:

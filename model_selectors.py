@@ -144,6 +144,10 @@ class Selector:
     def mean_rewards(self) -> np.ndarray:
         return self.means.copy()
 
+    def set_progress(self, fraction: float) -> None:
+        """The fraction of the step budget used so far, told before each `sample`. Only the
+        budget-aware selectors (`BudgetedD3RB`) use it."""
+
     recommend_window = 10
 
     def recommend(self) -> int:
@@ -345,43 +349,63 @@ class RecentD3RB(D3RB):
 
 
 class BudgetedD3RB(RecentD3RB):
-    """`RecentD3RB` after a warm-up that knows the budget: every agent first plays
-    ⌈warmup · T / M⌉ episodes in turn (T = `horizon` in rounds), and only then do the
-    misspecification test and the balancing start, on all the statistics so far.
+    """`RecentD3RB` inside a schedule that knows the step budget: warm-up, balance, commit.
 
-    The test compares an agent's present with the others'; during its first episodes an agent
-    that learns slowly looks hopeless, and D3RB's d̂_i, which only ever doubles, would keep it
-    starved after it has caught up. The warm-up is the budget-aware part, like successive
-    halving's first rung: a fixed share of the budget during which nobody is judged.
+    - Warm-up, the first `warmup` fraction of the budget: the agents play in turn and nobody is
+      judged. During its first episodes an agent that learns slowly looks hopeless, and d̂_i,
+      which only ever doubles, would keep it starved after it has caught up.
+    - Balancing: `RecentD3RB` (the paper's Algorithm 1 with recent statistics), on all the
+      statistics so far.
+    - Commit, the last `commit` fraction: the agent with the best recent mean plays (re-checked
+      every round, so a collapsing agent loses its place). D3RB minimises regret over the whole
+      run and keeps giving misspecified agents about √T plays to the end; a user who keeps one
+      agent wants that agent trained for the rest of the budget instead.
+
+    The loop reports the fraction of the budget used through `set_progress` before each
+    `sample`; without it (progress 0) this is `RecentD3RB` after a warm-up that never ends... so
+    callers that do not track a budget should use `RecentD3RB` itself.
     """
 
     name = "d3rb_budget"
+    _state_fields = RecentD3RB._state_fields + ("progress",)
 
     def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0,
-                 window: int = 20, horizon: int = 1000, warmup: float = 0.1):
+                 window: int = 20, warmup: float = 0.1, commit: float = 0.2):
         super().__init__(num_agents, seed=seed, c=c, delta=delta, d_min=d_min, window=window)
-        if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
-            raise ValueError(f"horizon must be an integer >= 1 (rounds), got {horizon!r}")
-        if not isinstance(warmup, Real) or not 0.0 <= float(warmup) < 1.0:
-            raise ValueError(f"warmup must be a fraction of the horizon in [0, 1), got {warmup!r}")
-        self.horizon, self.warmup = int(horizon), float(warmup)
-        self.warmup_plays = math.ceil(self.warmup * self.horizon / self.num_agents)
+        for label, value in (("warmup", warmup), ("commit", commit)):
+            if isinstance(value, bool) or not isinstance(value, Real) or not 0.0 <= float(value) < 1.0:
+                raise ValueError(f"{label} must be a fraction of the budget in [0, 1), got {value!r}")
+        if float(warmup) + float(commit) >= 1.0:
+            raise ValueError(f"warmup + commit must leave part of the budget to balance, got {warmup} + {commit}")
+        self.warmup, self.commit = float(warmup), float(commit)
+        self.progress = 0.0
 
-    def warming_up(self) -> bool:
-        return int(self.counts.min()) < self.warmup_plays
+    def set_progress(self, fraction: float) -> None:
+        self.progress = float(fraction)
+
+    def phase(self) -> str:
+        if self.progress < self.warmup:
+            return "warmup"
+        return "commit" if self.progress >= 1.0 - self.commit else "balance"
 
     def sample(self) -> int:
-        if self.warming_up():
+        phase = self.phase()
+        if phase == "warmup":
             return self._random_argmin(self.counts.astype(np.float64))
+        if phase == "commit":
+            return self.recommend()
         return super().sample()
 
     def _after_update(self, agent: int, reward: float) -> None:
-        if self.counts[agent] <= self.warmup_plays:  # one of its warm-up episodes: not judged
+        if self.phase() == "warmup":  # nobody is judged: keep the statistics, not the test
             self._refresh_width(agent)
             self._refresh_recent(agent)
             self.potentials[agent] = self.d_hat[agent] * math.sqrt(self.counts[agent])
             return
         super()._after_update(agent, reward)
+
+    def _extra_stats(self) -> dict:
+        return {**super()._extra_stats(), "phase": float(("warmup", "balance", "commit").index(self.phase()))}
 
 
 class SuccessiveHalving(Selector):

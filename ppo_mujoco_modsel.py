@@ -70,8 +70,8 @@ import torch.nn as nn
 import torch.optim as optim
 import tyro
 
-from model_selectors import SELECTORS
-from training_log import RoundLogger, fail, one_line, open_run, run_rounds, selector_from_args
+from run_logging import RoundLogger, open_run
+from selection_loop import SelectionArgs, check_selection_args, fail, one_line, run_selection, selector_from_args
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -81,51 +81,13 @@ LOG_2PI = math.log(2.0 * math.pi)
 
 
 @dataclass
-class Args:
+class Args(SelectionArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment; agent i derives its own seeds from (seed, i)"""
-    torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=True`"""
-    cuda: bool = True
-    """if toggled, the PPO updates run on CUDA when it is available"""
-    capture_video: bool = False
-    """whether to capture videos of the agents' episodes (into the run folder)"""
-    save_model: bool = False
-    """whether to save the agents (and the selector) into the run folder at the end"""
-    runs_dir: str = "runs"
-    """the folder that holds the run folders"""
-    progress: bool = True
-    """print a compact progress line every few seconds"""
 
-    # model selection
+    # the base agents
     learning_rates: list[float] = field(default_factory=lambda: [1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
     """the base agents' learning rates (M = their number; one rate gives a plain PPO run)"""
-    selector: str = "d3rb"
-    """the model selector, any name in model_selectors.SELECTORS"""
-    fixed_agent: int = 0
-    """the agent that `--selector fixed` always picks"""
-    selector_c: float = 1.0
-    """selector confidence-width constant c (d3rb, ed2rb, classic)"""
-    selector_delta: float = 0.01
-    """selector confidence delta (d3rb, ed2rb, classic, ucb)"""
-    selector_d_min: float = 1.0
-    """initial regret coefficient d_min (d3rb, ed2rb)"""
-    selector_horizon: Optional[int] = None
-    """number of rounds T (corral, successive_halving, d3rb_budget); None: estimated from the budget and the episode limit"""
-    selector_window: int = 20
-    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget)"""
-    selector_warmup: float = 0.1
-    """share of the horizon played in turn before any agent is judged (d3rb_budget)"""
-    selector_eta: int = 2
-    """successive_halving keeps the best 1/eta of the agents at each rung"""
-    return_range: Optional[tuple[float, float]] = None
-    """fixed LOW HIGH range for return normalisation; None: adaptive range"""
-    return_normalization: str = "minmax"
-    """adaptive return normalisation when no --return-range is given: minmax (min/max of the returns so far,
-    every reward re-normalised when the range moves), quantile (5%/95% quantiles instead), or arrival (the
-    paper's: each reward keeps the range known when it arrived)"""
 
     # algorithm specific arguments (CleanRL ppo_continuous_action defaults)
     env_id: str = "HalfCheetah-v4"
@@ -664,7 +626,7 @@ class PPOBaseAgent:
         mean = h @ w[2] + b[2]
         return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
 
-    def play_episode(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
+    def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
         """Play one episode from a fresh reset, at most `max_steps` steps.
 
         Returns (finished, raw episodic return, episode length, steps taken).  PPO
@@ -794,25 +756,13 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     bad = [lr for lr in args.learning_rates if not (math.isfinite(lr) and lr > 0)]
     if bad:
         fail(f"--learning-rates must all be positive and finite, got {bad}")
-    if args.selector not in SELECTORS:
-        fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
-    m = len(args.learning_rates)
-    if args.selector == "fixed" and not 0 <= args.fixed_agent < m:
-        fail(f"--fixed-agent {args.fixed_agent} is out of range for {m} agent(s) (0..{m - 1})")
-    if args.seed < 0:
-        fail(f"--seed must be >= 0, got {args.seed}")
-    if args.total_timesteps <= 0:
-        fail(f"--total-timesteps must be positive, got {args.total_timesteps}")
+    check_selection_args(args, len(args.learning_rates))
     if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
         fail(
             f"--num-steps ({args.num_steps}) must be a positive multiple of --num-minibatches ({args.num_minibatches})"
         )
     if args.update_epochs <= 0:
         fail(f"--update-epochs must be positive, got {args.update_epochs}")
-    if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
-        fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
-    if args.torch_threads <= 0:
-        fail(f"--torch-threads must be positive, got {args.torch_threads}")
     args.batch_size = args.num_steps
     args.minibatch_size = args.num_steps // args.num_minibatches
     return args
@@ -859,10 +809,10 @@ def main(argv: Optional[list[str]] = None) -> dict:
     # learns from it (updating mid-episode whenever its buffer fills); the episode's return,
     # normalised, updates the selector.
     def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_episode(global_step, steps_left, writer, logger.tick)
+        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
 
     start_time = time.time()
-    global_step, agent_seconds = run_rounds(selector, normalizer, logger, args.total_timesteps, play)
+    global_step, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
     wall = time.time() - start_time
 
     if args.save_model:

@@ -180,7 +180,7 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
     import gymnasium as gym
 
     import ppo_mujoco_modsel as ppo
-    from training_log import selector_from_args
+    from selection_loop import selector_from_args
 
     run_args = ppo.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
                                str(args.total_timesteps), "--learning-rates",
@@ -199,6 +199,7 @@ def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, a
     played = [0] * len(traces)
     rounds, global_step = [], 0
     while global_step < args.total_timesteps:
+        selector.set_progress(global_step / args.total_timesteps)
         i = selector.sample()
         if played[i] == len(traces[i]):
             break  # its next episode is the one the solo run's budget cut short: so is this run's
@@ -206,7 +207,7 @@ def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, a
         played[i] += 1
         global_step += episode["episodic_length"]
         if global_step > args.total_timesteps:
-            break  # cut short by the budget, not reported (training_log.run_rounds)
+            break  # cut short by the budget, not reported (selection_loop.run_selection)
         observe_return(selector, normalizer, i, episode["episodic_return"])
         rounds.append({**episode, "agent": i, "global_step": global_step})
     return rounds, selector.recommend()

@@ -65,6 +65,8 @@ class Args:
     """episodes in the recent statistics of d3rb_recent and d3rb_budget"""
     warmup: float = 0.1
     """share of the horizon played in turn before d3rb_budget judges any agent"""
+    commit: float = 0.2
+    """last share of the horizon d3rb_budget gives to its best recent agent"""
     eta: int = 2
     """successive_halving keeps the best 1/eta at each rung"""
 
@@ -77,7 +79,7 @@ def fail(msg: str):
 def build_selector(name, num_agents, seed, horizon, args, fixed_agent=0):
     """make_selector with only the shared hyper-parameters this selector takes."""
     offered = {"c": args.c, "delta": args.delta, "d_min": args.d_min, "horizon": horizon, "agent": fixed_agent,
-               "window": args.window, "warmup": args.warmup, "eta": args.eta}
+               "window": args.window, "warmup": args.warmup, "commit": args.commit, "eta": args.eta}
     accepted = selector_param_names(name)
     return make_selector(name, num_agents, seed=seed, **{k: v for k, v in offered.items() if k in accepted})
 
@@ -92,6 +94,7 @@ def simulate(selector_name, learners, horizon, seed, args, fixed_agent=0):
     choices = np.empty(horizon, dtype=np.int64)
     expected = np.empty(horizon)
     for t in range(horizon):
+        selector.set_progress(t / horizon)
         agent = selector.sample()
         reward = learners[agent].play(rng)
         selector.update(agent, reward)

@@ -121,7 +121,7 @@ def test_a_round_is_one_whole_game():
     total = 0
     for _ in range(3):
         calls.clear()
-        finished, score, length, taken = agent.play_game(0, 10_000, writer, lambda step: None)
+        finished, score, length, taken = agent.play_round(0, 10_000, writer, lambda step: None)
         assert finished and length == taken == len(calls)
         ale = agent.env.unwrapped.ale
         assert ale.game_over() and ale.lives() == 0  # the real game over, not a lost life

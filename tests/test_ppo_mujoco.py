@@ -252,8 +252,14 @@ def _toy_args(**kw) -> "ppo.Args":
     return args
 
 
-def test_numpy_learner_matches_torch_autograd():
-    args = _toy_args(num_steps=256, num_minibatches=4)
+@pytest.mark.parametrize("ent_coef", [0.0, 0.01])
+@pytest.mark.parametrize("clip_vloss", [True, False])
+@pytest.mark.parametrize("norm_adv", [True, False])
+@pytest.mark.parametrize("max_grad_norm", [0.5, 1e9], ids=["grad-clip", "no-grad-clip"])
+def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm):
+    """Every combination of the loss flags, so that neither learner can drift from the other."""
+    args = _toy_args(num_steps=256, num_minibatches=4, ent_coef=ent_coef, clip_vloss=clip_vloss, norm_adv=norm_adv,
+                     max_grad_norm=max_grad_norm)
     torch.manual_seed(0)
     net = ppo.Agent(11, 3)
     with torch.no_grad():

@@ -1,95 +1,20 @@
-"""What both experiment scripts log per round: TensorBoard tags, progress lines, summary.json.
+"""What both experiment scripts log: the run folder, TensorBoard tags, progress lines,
+rounds.csv and summary.json.
 
-Kept out of the scripts so that `ppo_mujoco_modsel.py` and `dqn_atari_modsel.py` write the
-same tags and summary keys, which the sweep and plotting scripts read.
+Kept in one place so that `ppo_mujoco_modsel.py` and `dqn_atari_modsel.py` write the same tags
+and files, which the sweep, benchmark and plotting scripts read.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
-import sys
 import time
 from collections import deque
-from typing import NoReturn
 
 import numpy as np
 
-from model_selectors import ReturnNormalizer, Selector, make_selector, observe_return, selector_param_names
-
-
-def one_line(e: BaseException) -> str:
-    """An exception's message on one line (its type name if the message is empty)."""
-    return " ".join(str(e).split()) or type(e).__name__
-
-
-def fail(message: str) -> NoReturn:
-    """Stop the run with one readable line on stderr (no traceback) and exit status 2."""
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
-    sys.exit(2)
-
-
-def build_selector(
-    name: str,
-    num_agents: int,
-    *,
-    seed: int,
-    c: float,
-    delta: float,
-    d_min: float,
-    horizon: int,
-    fixed_agent: int,
-    window: int = 20,
-    warmup: float = 0.1,
-    eta: int = 2,
-) -> Selector:
-    """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only
-    the parameters it takes. Raises ValueError with the valid choices on bad input."""
-    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent, "window": window,
-             "warmup": warmup, "eta": eta}
-    accepted = selector_param_names(name)
-    return make_selector(name, num_agents, seed=seed, **{k: v for k, v in flags.items() if k in accepted})
-
-
-def estimate_horizon(total_timesteps: int, episode_steps: int | None) -> int:
-    """Rounds a budget of `total_timesteps` allows if episodes last `episode_steps` steps.
-
-    Episodes that end early mean more rounds, so with the env's step limit this is a lower
-    bound; it is what Corral's γ = 1/T and β = e^{1/ln T} need, and it is never below 2.
-    """
-    steps = episode_steps if episode_steps and episode_steps > 0 else 1000
-    return max(2, math.ceil(total_timesteps / steps))
-
-
-def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tuple[Selector, ReturnNormalizer, int]:
-    """The selector, return normaliser and Corral horizon asked for by the flags both scripts
-    share (--selector, --fixed-agent, --selector-*, --return-range, --total-timesteps, --seed).
-    Exits with one line on a bad value, before anything is built or written."""
-    horizon = args.selector_horizon
-    if horizon is None:
-        horizon = estimate_horizon(args.total_timesteps, episode_steps)
-    try:
-        selector = build_selector(
-            args.selector,
-            num_agents,
-            seed=args.seed,
-            c=args.selector_c,
-            delta=args.selector_delta,
-            d_min=args.selector_d_min,
-            horizon=horizon,
-            fixed_agent=args.fixed_agent,
-            window=args.selector_window,
-            warmup=args.selector_warmup,
-            eta=args.selector_eta,
-        )
-        if args.return_range is not None:
-            normalizer = ReturnNormalizer(*args.return_range)
-        else:
-            normalizer = ReturnNormalizer(mode=args.return_normalization)
-    except ValueError as e:
-        fail(str(e))
-    return selector, normalizer, horizon
+from model_selectors import Selector
 
 
 def open_run(args, horizon: int):
@@ -115,40 +40,6 @@ def write_hparams(writer, args: dict) -> None:
     """The hyperparameter table CleanRL writes, as TensorBoard text."""
     rows = "\n".join(f"|{key}|{value}|" for key, value in args.items())
     writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{rows}")
-
-
-def run_rounds(selector: Selector, normalizer: ReturnNormalizer, logger: "RoundLogger", total_timesteps: int,
-               play) -> tuple[int, list[float]]:
-    """The paper's Algorithm 2 over one step budget, shared by both scripts.
-
-    Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
-    episode of that agent (acting and learning) and returns (finished, return, length, steps
-    taken); the selector is updated with the return through `normalizer`. An episode cut short
-    by the budget ends the loop and is not reported. A NaN/inf return stops the run with one
-    line, after closing the writer so that every round logged so far stays on disk.
-
-    Returns (global step reached, seconds spent inside each agent's episodes).
-    """
-    writer = logger.writer
-    global_step = 0
-    agent_seconds = [0.0] * logger.num_agents
-    while global_step < total_timesteps:
-        i = selector.sample()
-        t0 = time.perf_counter()
-        finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
-        agent_seconds[i] += time.perf_counter() - t0
-        global_step += taken
-        if not finished:
-            break
-        try:
-            r = observe_return(selector, normalizer, i, ep_return)
-        except ValueError as e:
-            writer.close()
-            fail(one_line(e))
-        logger.log_round(global_step, i, ep_return, ep_len, r)
-    logger.tick(global_step)
-    writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
-    return global_step, agent_seconds
 
 
 class RoundLogger:

@@ -1,4 +1,4 @@
-"""training_log.py against real TensorBoard event files."""
+"""selection_loop.py and run_logging.py against real TensorBoard event files."""
 
 import json
 import subprocess
@@ -11,7 +11,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from torch.utils.tensorboard import SummaryWriter
 
 from model_selectors import ReturnNormalizer
-from training_log import RoundLogger, build_selector, estimate_horizon, run_rounds
+from run_logging import RoundLogger
+from selection_loop import build_selector, estimate_horizon, run_selection
 
 
 def test_round_logger_tags_and_summary(tmp_path):
@@ -85,7 +86,7 @@ def test_estimate_horizon():
 
 
 def test_fail_prints_one_line_and_exits_2(tmp_path):
-    code = "from training_log import fail; fail('bad thing\\nsecond line')"
+    code = "from selection_loop import fail; fail('bad thing\\nsecond line')"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=str(tmp_path), env={"PYTHONPATH": str(Path(__file__).parents[1])})
     assert proc.returncode == 2
@@ -98,13 +99,14 @@ def test_run_rounds_nan_return_stops_with_one_line_and_keeps_logged_rounds(tmp_p
     code = f"""
 from torch.utils.tensorboard import SummaryWriter
 from model_selectors import ReturnNormalizer
-from training_log import RoundLogger, build_selector, run_rounds
+from run_logging import RoundLogger
+from selection_loop import build_selector, run_selection
 sel = build_selector("round_robin", 2, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
 writer = SummaryWriter({str(tmp_path)!r})
 log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=100,
                   progress=False)
 returns = iter([1.0, 2.0, 3.0, float("nan")])
-run_rounds(sel, ReturnNormalizer(), log, 100, lambda i, step, left: (True, next(returns), 10, 10))
+run_selection(sel, ReturnNormalizer(), log, 100, lambda i, step, left: (True, next(returns), 10, 10))
 """
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(tmp_path),
                           env={"PYTHONPATH": str(Path(__file__).parents[1])})
@@ -127,7 +129,7 @@ def test_run_rounds_budget_and_per_agent_seconds(tmp_path):
         taken = min(10, left)
         return taken == 10, float(i), taken, taken
 
-    global_step, seconds = run_rounds(sel, ReturnNormalizer(), log, 25, play)
+    global_step, seconds = run_selection(sel, ReturnNormalizer(), log, 25, play)
     writer.close()
     assert global_step == 25
     assert calls == [(0, 0, 25), (1, 10, 15), (0, 20, 5)]

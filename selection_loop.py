@@ -1,0 +1,212 @@
+"""The selection loop both experiment scripts run (arXiv 2512.02214, Algorithm 2) and the flags
+it takes.
+
+- `SelectionArgs`: the run-level and selector flags both scripts' `Args` inherit;
+- `check_selection_args`: their one validation, before anything is built;
+- `selector_from_args`: the selector and return normaliser those flags ask for;
+- `run_selection`: the loop itself. Each round the selector picks an agent, that agent plays
+  one whole episode and learns from it, and the episode's normalised return updates the
+  selector.
+
+What the loop logs lives in `run_logging.py`; the agents live in the scripts.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import NoReturn, Optional
+
+from model_selectors import (
+    NORMALIZATIONS,
+    SELECTORS,
+    ReturnNormalizer,
+    Selector,
+    make_selector,
+    observe_return,
+    selector_param_names,
+)
+
+
+@dataclass
+class SelectionArgs:
+    """Flags shared by ppo_mujoco_modsel.py and dqn_atari_modsel.py (their `Args` extend it)."""
+
+    exp_name: str = "modsel"
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment; agent i derives its own seeds from (seed, i)"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, the networks run on CUDA when it is available (else on the CPU)"""
+    capture_video: bool = False
+    """whether to capture videos of the agents' episodes (into the run folder)"""
+    save_model: bool = False
+    """whether to save the agents and the selector into the run folder at the end"""
+    runs_dir: str = "runs"
+    """the folder that holds the run folders"""
+    progress: bool = True
+    """print a compact progress line every few seconds"""
+
+    # model selection
+    selector: str = "d3rb"
+    """the model selector, any name in model_selectors.SELECTORS"""
+    fixed_agent: int = 0
+    """the agent that `--selector fixed` always picks"""
+    selector_c: float = 1.0
+    """confidence-width constant c (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic)"""
+    selector_delta: float = 0.01
+    """confidence delta (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic, ucb)"""
+    selector_d_min: float = 1.0
+    """initial regret coefficient d_min (d3rb, d3rb_recent, d3rb_budget, ed2rb)"""
+    selector_horizon: Optional[int] = None
+    """number of rounds T (corral, successive_halving); None: estimated from the budget and the
+    episode step limit"""
+    selector_window: int = 20
+    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget)"""
+    selector_warmup: float = 0.1
+    """share of the step budget played in turn before any agent is judged (d3rb_budget)"""
+    selector_commit: float = 0.2
+    """last share of the step budget given to the agent with the best recent mean (d3rb_budget)"""
+    selector_eta: int = 2
+    """successive_halving keeps the best 1/eta of the agents at each rung"""
+    return_range: Optional[tuple[float, float]] = None
+    """fixed LOW HIGH range for return normalisation; None: the adaptive --return-normalization"""
+    return_normalization: str = "minmax"
+    """adaptive return normalisation: minmax (min/max of the returns so far, every reward re-normalised when
+    the range moves), quantile (5%/95% quantiles instead), or arrival (the paper's: each reward keeps the
+    range known when it arrived)"""
+
+
+def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
+    """Exit with one line on a bad shared flag, before anything is built or written."""
+    if args.selector not in SELECTORS:
+        fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
+    if args.selector == "fixed" and not 0 <= args.fixed_agent < num_agents:
+        fail(f"--fixed-agent {args.fixed_agent} is out of range for {num_agents} agent(s) (0..{num_agents - 1})")
+    if args.seed < 0:
+        fail(f"--seed must be >= 0, got {args.seed}")
+    if args.total_timesteps <= 0:
+        fail(f"--total-timesteps must be positive, got {args.total_timesteps}")
+    if args.torch_threads <= 0:
+        fail(f"--torch-threads must be positive, got {args.torch_threads}")
+    if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
+        fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
+    if args.return_normalization not in NORMALIZATIONS:
+        fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
+             f"{', '.join(NORMALIZATIONS)}")
+
+
+def one_line(e: BaseException) -> str:
+    """An exception's message on one line (its type name if the message is empty)."""
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def fail(message: str) -> NoReturn:
+    """Stop the run with one readable line on stderr (no traceback) and exit status 2."""
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    sys.exit(2)
+
+
+def build_selector(
+    name: str,
+    num_agents: int,
+    *,
+    seed: int,
+    c: float,
+    delta: float,
+    d_min: float,
+    horizon: int,
+    fixed_agent: int,
+    window: int = 20,
+    warmup: float = 0.1,
+    commit: float = 0.2,
+    eta: int = 2,
+) -> Selector:
+    """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only
+    the parameters it takes. Raises ValueError with the valid choices on bad input."""
+    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent, "window": window,
+             "warmup": warmup, "commit": commit, "eta": eta}
+    accepted = selector_param_names(name)
+    return make_selector(name, num_agents, seed=seed, **{k: v for k, v in flags.items() if k in accepted})
+
+
+def estimate_horizon(total_timesteps: int, episode_steps: int | None) -> int:
+    """Rounds a budget of `total_timesteps` allows if episodes last `episode_steps` steps.
+
+    Episodes that end early mean more rounds, so with the env's step limit this is a lower
+    bound; it is what Corral's γ = 1/T and β = e^{1/ln T} need, and it is never below 2.
+    """
+    steps = episode_steps if episode_steps and episode_steps > 0 else 1000
+    return max(2, math.ceil(total_timesteps / steps))
+
+
+def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tuple[Selector, ReturnNormalizer, int]:
+    """The selector, return normaliser and horizon T asked for by the flags both scripts share
+    (--selector, --fixed-agent, --selector-*, --return-*, --total-timesteps, --seed).
+    Exits with one line on a bad value, before anything is built or written."""
+    horizon = args.selector_horizon
+    if horizon is None:
+        horizon = estimate_horizon(args.total_timesteps, episode_steps)
+    try:
+        selector = build_selector(
+            args.selector,
+            num_agents,
+            seed=args.seed,
+            c=args.selector_c,
+            delta=args.selector_delta,
+            d_min=args.selector_d_min,
+            horizon=horizon,
+            fixed_agent=args.fixed_agent,
+            window=args.selector_window,
+            warmup=args.selector_warmup,
+            commit=args.selector_commit,
+            eta=args.selector_eta,
+        )
+        if args.return_range is not None:
+            normalizer = ReturnNormalizer(*args.return_range)
+        else:
+            normalizer = ReturnNormalizer(mode=args.return_normalization)
+    except ValueError as e:
+        fail(str(e))
+    return selector, normalizer, horizon
+
+
+def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
+               play) -> tuple[int, list[float]]:
+    """The paper's Algorithm 2 over one step budget, shared by both scripts.
+
+    Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
+    episode of that agent (acting and learning) and returns (finished, return, length, steps
+    taken); the selector is updated with the return through `normalizer`. An episode cut short
+    by the budget ends the loop and is not reported. A NaN/inf return stops the run with one
+    line, after closing the writer so that every round logged so far stays on disk.
+
+    Returns (global step reached, seconds spent inside each agent's episodes).
+    """
+    writer = logger.writer
+    global_step = 0
+    agent_seconds = [0.0] * logger.num_agents
+    while global_step < total_timesteps:
+        selector.set_progress(global_step / total_timesteps)
+        i = selector.sample()
+        t0 = time.perf_counter()
+        finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
+        agent_seconds[i] += time.perf_counter() - t0
+        global_step += taken
+        if not finished:
+            break
+        try:
+            r = observe_return(selector, normalizer, i, ep_return)
+        except ValueError as e:
+            writer.close()
+            fail(one_line(e))
+        logger.log_round(global_step, i, ep_return, ep_len, r)
+    logger.tick(global_step)
+    writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
+    return global_step, agent_seconds
+
+
