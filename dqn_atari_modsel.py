@@ -54,7 +54,15 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 from run_logging import RoundLogger, open_run
-from selection_loop import SelectionArgs, check_selection_args, fail, one_line, run_selection, selector_from_args
+from selection_loop import (
+    SelectionArgs,
+    base_agents,
+    check_selection_args,
+    fail,
+    one_line,
+    run_selection,
+    selector_from_args,
+)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -73,14 +81,21 @@ class Args(SelectionArgs):
     """the name of this experiment"""
 
     # the base agents
-    architectures: list[str] = field(default_factory=lambda: ["shallow", "nature", "tiny"])
-    """the base agents' Q-network architectures (M = their number; repeats allowed; one gives plain DQN)"""
+    architectures: Optional[list[str]] = None
+    """the base agents' Q-network architectures, the paper's task (M = their number; repeats allowed; one gives
+    plain DQN); default: shallow nature tiny unless --agents is given"""
+    agents: Optional[list[str]] = None
+    """base agents as overrides of the flags below, one "key=value,key=value" entry per agent (keys: the
+    per-agent hyperparameters, e.g. architecture, learning_rate, target_network_frequency, buffer_size); an
+    agent takes the flag value for every key it does not override"""
 
     # algorithm specific arguments (CleanRL dqn_atari defaults)
     env_id: str = "BreakoutNoFrameskip-v4"
     """the id of the environment"""
     total_timesteps: int = 10000000
     """total agent steps of all agents together"""
+    architecture: str = "nature"
+    """each agent's Q-network, where neither --architectures nor --agents sets it"""
     learning_rate: float = 1e-4
     """the learning rate of the optimizer"""
     buffer_size: int = 1000000
@@ -496,10 +511,11 @@ def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> fl
 class DQNBaseAgent:
     """CleanRL's DQN learner for one env, driven one whole game at a time."""
 
-    def __init__(self, index: int, arch: str, args: Args, device: torch.device, num_actions: int,
+    def __init__(self, index: int, args: Args, device: torch.device, num_actions: int,
                  video_folder: Optional[str] = None):
+        """`args` are this agent's own: the run's flags with its --agents overrides."""
         self.index = index
-        self.arch = arch
+        self.arch = arch = args.architecture
         self.args = args
         self.device = device
         # All of this agent's randomness comes from (seed, index).
@@ -649,22 +665,25 @@ def mem_available_bytes() -> Optional[int]:
 MEM_RESERVE_BYTES = 1 << 30  # interpreter, torch, envs, networks
 
 
-def preflight_memory(num_agents: int, buffer_size: int, total_timesteps: int) -> int:
-    """Worst case of the replay memories; exits with one line if it cannot fit."""
+def preflight_memory(buffer_sizes: list[int], total_timesteps: int) -> int:
+    """Worst case of the replay memories, each agent with its own buffer size (all agents' steps
+    add up to the budget, so together they never hold more than it); exits with one line if it
+    cannot fit."""
     bpt = FrameReplayBuffer.bytes_per_transition()
-    transitions = min(num_agents * buffer_size, total_timesteps)
+    transitions = min(sum(min(size, total_timesteps) for size in buffer_sizes), total_timesteps)
     need = transitions * bpt
     avail = mem_available_bytes()
     if avail is None:
         return need
     usable = avail - MEM_RESERVE_BYTES
     if need > usable:
-        largest = max(0, usable // (num_agents * bpt))
+        largest = max(0, usable // (len(buffer_sizes) * bpt))
         fit = f"the largest --buffer-size that fits is {largest:,}" if largest > 0 else "no --buffer-size fits"
+        sizes = " + ".join(f"{size:,}" for size in buffer_sizes)
         fail(
-            f"replay memory needs up to {need / 2**30:.1f} GiB (min({num_agents} x {buffer_size:,}, "
-            f"{total_timesteps:,}) transitions x {bpt:,} bytes) but only {avail / 2**30:.1f} GiB is available "
-            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit}"
+            f"replay memory needs up to {need / 2**30:.1f} GiB (min({sizes}, {total_timesteps:,}) transitions x "
+            f"{bpt:,} bytes) but only {avail / 2**30:.1f} GiB is available "
+            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit} for every agent"
         )
     return need
 
@@ -673,33 +692,45 @@ def preflight_memory(num_agents: int, buffer_size: int, total_timesteps: int) ->
 # main
 
 
-def parse_args(argv: Optional[list[str]] = None) -> Args:
-    args = tyro.cli(Args, args=argv)
-    if len(args.architectures) == 0:
-        fail(f"--architectures needs at least one name; valid: {', '.join(ARCHITECTURES)}")
-    bad = [a for a in args.architectures if a not in ARCHITECTURES]
-    if bad:
-        fail(f"unknown architecture {bad[0]!r}; valid: {', '.join(ARCHITECTURES)}")
-    check_selection_args(args, len(args.architectures))
+PAPER_ARCHITECTURES = ["shallow", "nature", "tiny"]
+# The Args fields that belong to one base agent (what --agents may override).
+AGENT_KEYS = ("architecture", "learning_rate", "buffer_size", "gamma", "tau", "target_network_frequency", "batch_size",
+              "start_e", "end_e", "exploration_fraction", "learning_starts", "train_frequency")
+
+
+def check_agent_args(args: Args, where: str) -> None:
+    """One line and exit on a bad per-agent hyperparameter."""
+    if args.architecture not in ARCHITECTURES:
+        fail(f"{where}unknown architecture {args.architecture!r}; valid: {', '.join(ARCHITECTURES)}")
     for name in ("buffer_size", "batch_size", "target_network_frequency", "train_frequency"):
         if getattr(args, name) <= 0:
-            fail(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+            fail(f"{where}{name} must be positive, got {getattr(args, name)}")
     if args.learning_starts < 0:
-        fail(f"--learning-starts must be >= 0, got {args.learning_starts}")
+        fail(f"{where}learning_starts must be >= 0, got {args.learning_starts}")
     if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
-        fail(f"--learning-rate must be positive and finite, got {args.learning_rate}")
+        fail(f"{where}learning_rate must be positive and finite, got {args.learning_rate}")
     if not 0.0 < args.exploration_fraction:
-        fail(f"--exploration-fraction must be positive, got {args.exploration_fraction}")
+        fail(f"{where}exploration_fraction must be positive, got {args.exploration_fraction}")
     if not 0.0 < args.tau <= 1.0:
-        fail(f"--tau must be in (0, 1], got {args.tau}")
-    return args
+        fail(f"{where}tau must be in (0, 1], got {args.tau}")
+
+
+def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
+    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
+    args = tyro.cli(Args, args=argv)
+    agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", PAPER_ARCHITECTURES)
+    check_selection_args(args, len(agents))
+    check_agent_args(args, "")
+    for i, (label, _, agent_args) in enumerate(agents):
+        check_agent_args(agent_args, f"agent {i} ({label}): ")
+    return args, agents
 
 
 def main(argv: Optional[list[str]] = None) -> dict:
-    args = parse_args(argv)
+    args, agent_specs = parse_args(argv)
     num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
-    m = len(args.architectures)
-    replay_worst_case = preflight_memory(m, args.buffer_size, args.total_timesteps)
+    m = len(agent_specs)
+    replay_worst_case = preflight_memory([a.buffer_size for _, _, a in agent_specs], args.total_timesteps)
     selector, normalizer, horizon = selector_from_args(args, m, max_game_steps)
     run_dir, writer, args_dict = open_run(args, horizon)
 
@@ -711,13 +742,13 @@ def main(argv: Optional[list[str]] = None) -> dict:
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     agents = []
-    for i, arch in enumerate(args.architectures):
+    for i, (_, _, agent_args) in enumerate(agent_specs):
         video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
         try:
-            agents.append(DQNBaseAgent(i, arch, args, device, num_actions, video))
+            agents.append(DQNBaseAgent(i, agent_args, device, num_actions, video))
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
-    labels = list(args.architectures)
+    labels = [label for label, _, _ in agent_specs]
     logger = RoundLogger(
         writer,
         selector,
@@ -751,7 +782,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
         agent_seconds=agent_seconds,
         extra={
             "env_id": args.env_id,
-            "architectures": list(args.architectures),
+            "architectures": [a.arch for a in agents],
+            "agent_overrides": [overrides for _, overrides, _ in agent_specs],
             "agent_updates": [a.updates for a in agents],
             "agent_games": [a.games for a in agents],
             "replay_transitions": [len(a.rb) for a in agents],

@@ -1,7 +1,12 @@
 """Online model selectors for RL training (Afshar & Pacchiano, "Improved Training
-Mechanism for Reinforcement Learning via Online Model Selection").
+Mechanism for Reinforcement Learning via Online Model Selection", arXiv 2512.02214).
 
-Every selector follows the interface of the paper's Algorithm 1 (left):
+Equation and algorithm numbers below are the paper's: Algorithm 1 is the D3RB selector,
+Algorithm 2 the training loop (selection_loop.run_selection), eq. (10) the event E that sets
+the confidence width, eq. (12) D3RB's misspecification test, eq. (26) (appendix) the test of
+Classic balancing.
+
+Every selector follows the interface of Algorithm 1:
 
     sel = make_selector("d3rb", num_agents=3, seed=0)
     i = sel.sample()          # which base agent plays the next episode
@@ -60,10 +65,10 @@ def _check_positive(name: str, value: float) -> float:
 
 
 def _confidence_width(counts: np.ndarray, num_agents: int, c: float, delta: float) -> np.ndarray:
-    """c * sqrt(ln(M * max(1, ln n) / delta) / n), the width of event E (eq. good_event).
+    """c * sqrt(ln(M * max(1, ln n) / delta) / n), the width of event E (eq. (10) of arXiv 2512.02214).
 
     The paper prints the log-term as a nested fraction; this is the reading that makes
-    event E, eq. (missp_test) and the appendix derivation agree. ln n is 0 at n = 1 (and
+    event E, eq. (12) of arXiv 2512.02214 and the appendix derivation agree. ln n is 0 at n = 1 (and
     negative inside the log's argument would make no sense), so it is floored at 1.
     Entries with n = 0 get +inf: an agent never played has no estimate.
     """
@@ -268,11 +273,11 @@ class _BalancingSelector(_ConfidenceSelector):
 
 
 class D3RB(_BalancingSelector):
-    """Doubling Data-Driven Regret Balancing (Dann et al. 2024), the paper's Algorithm 1 (left).
+    """Doubling Data-Driven Regret Balancing (Dann et al. 2024), Algorithm 1 of arXiv 2512.02214.
 
     Keeps n_i, u_i, a regret-coefficient estimate d̂_i (starting at `d_min`) and the
     balancing potential φ_i = d̂_i √n_i. `sample` plays argmin_i φ_i. `update(i, r)`
-    adds r to u_i, increments n_i, then runs the misspecification test, eq. (missp_test):
+    adds r to u_i, increments n_i, then runs the misspecification test, eq. (12) of arXiv 2512.02214:
 
         u_i/n_i + w(n_i) + d̂_i √n_i / n_i  <=  max_j ( u_j/n_j - w(n_j) )
 
@@ -284,7 +289,7 @@ class D3RB(_BalancingSelector):
     name = "d3rb"
 
     def misspecified(self, agent: int) -> bool:
-        """Eq. (missp_test) for `agent` with the current statistics."""
+        """Eq. (12) for `agent` with the current statistics."""
         n = self.counts[agent]
         if n == 0:
             return False
@@ -302,7 +307,7 @@ class RecentD3RB(D3RB):
     """D3RB whose misspecification test looks at each agent's last `window` episodes.
 
     Identical to `D3RB` (potentials φ_i = d̂_i √n_i over all n_i plays, d̂_i doubling) except
-    that in eq. (missp_test) u_i/n_i and w(n_i) are replaced by the mean and the width of agent
+    that in eq. (12) of arXiv 2512.02214 u_i/n_i and w(n_i) are replaced by the mean and the width of agent
     i's most recent min(n_i, window) rewards. The paper's cumulative mean averages over a
     learning agent's whole past, so it lags what the agent does now; a window tracks the
     present at the price of a width that stops shrinking at w(window).
@@ -354,16 +359,16 @@ class BudgetedD3RB(RecentD3RB):
     - Warm-up, the first `warmup` fraction of the budget: the agents play in turn and nobody is
       judged. During its first episodes an agent that learns slowly looks hopeless, and d̂_i,
       which only ever doubles, would keep it starved after it has caught up.
-    - Balancing: `RecentD3RB` (the paper's Algorithm 1 with recent statistics), on all the
+    - Balancing: `RecentD3RB` (Algorithm 1 with recent statistics), on all the
       statistics so far.
     - Commit, the last `commit` fraction: the agent with the best recent mean plays (re-checked
       every round, so a collapsing agent loses its place). D3RB minimises regret over the whole
       run and keeps giving misspecified agents about √T plays to the end; a user who keeps one
       agent wants that agent trained for the rest of the budget instead.
 
-    The loop reports the fraction of the budget used through `set_progress` before each
-    `sample`; without it (progress 0) this is `RecentD3RB` after a warm-up that never ends... so
-    callers that do not track a budget should use `RecentD3RB` itself.
+    The loop reports the fraction of the step budget used through `set_progress` before each
+    `sample` (selection_loop.run_selection does); a caller that never reports progress stays in
+    the warm-up, i.e. round robin, so without a budget use `RecentD3RB`.
     """
 
     name = "d3rb_budget"
@@ -468,7 +473,7 @@ class SuccessiveHalving(Selector):
 
 
 class ED2RB(_BalancingSelector):
-    """Estimating Data-Driven Regret Balancing (Dann et al. 2024), appendix Algorithm "ED²RB".
+    """Estimating Data-Driven Regret Balancing (Dann et al. 2024), Algorithm 3 of arXiv 2512.02214.
 
     After each update of agent i it estimates the regret coefficient directly,
 
@@ -493,11 +498,11 @@ class ED2RB(_BalancingSelector):
 
 
 class ClassicBalancing(_ConfidenceSelector):
-    """Regret bound balancing and elimination (Pacchiano et al. 2020), appendix "Classic Balancing".
+    """Regret bound balancing and elimination (Pacchiano et al. 2020), Algorithm 4 of arXiv 2512.02214.
 
     Each agent carries a putative regret bound R_i(n) = d_i √n with user-given multipliers
     d_i (default 1). `sample` plays the active agent with the smallest bound. After every
-    update each active agent k is tested with its theoretical bound, eq. (theoretical_missp_test):
+    update each active agent k is tested with its theoretical bound, eq. (26) of arXiv 2512.02214:
 
         u_k/n_k + R_k(n_k)/n_k + w(n_k)  <=  max_j ( u_j/n_j − w(n_j) )
 
@@ -540,7 +545,8 @@ class ClassicBalancing(_ConfidenceSelector):
 
 
 class Corral(Selector):
-    """CORRAL (Agarwal et al. 2017, Algorithm 1) with its Log-Barrier-OMD step (their Algorithm 2).
+    """CORRAL (Agarwal et al. 2017, Algorithm 1) with its Log-Barrier-OMD step (their Algorithm 2);
+    Algorithm 6 of arXiv 2512.02214.
 
     Plays i ~ p̄, where p̄ = (1 − γ) p + γ/M with γ = 1/T. The played agent's loss 1 − r
     is importance weighted, ℓ = (1 − r)/p̄_i e_i, and p is updated by log-barrier OMD:
@@ -605,7 +611,7 @@ class Corral(Selector):
 
 class EXP3(Selector):
     """EXP3 with loss-based importance-weighted estimates and an anytime learning rate
-    (Bubeck & Cesa-Bianchi 2012, Section 3.1, Theorem 3.1), appendix "EXP3".
+    (Bubeck & Cesa-Bianchi 2012, Section 3.1, Theorem 3.1), Algorithm 5 of arXiv 2512.02214.
 
     p_t ∝ exp(−η_t L̃_i) with L̃_i the cumulative estimated loss, ℓ̃_i = (1 − r)/p_{t,i} for
     the played agent, and η_t = √(ln M / (t M)). It samples i ~ p_t: the appendix
@@ -650,7 +656,7 @@ class EXP3(Selector):
 
 
 class UCB(Selector):
-    """UCB as in the paper's appendix: index μ_i + √(2 ln(1/δ) / n_i), play the argmax.
+    """UCB, Algorithm 7 of arXiv 2512.02214: index μ_i + √(2 ln(1/δ) / n_i), play the argmax.
     Every agent is played once first (unplayed agents have an infinite index)."""
 
     name = "ucb"

@@ -71,7 +71,15 @@ import torch.optim as optim
 import tyro
 
 from run_logging import RoundLogger, open_run
-from selection_loop import SelectionArgs, check_selection_args, fail, one_line, run_selection, selector_from_args
+from selection_loop import (
+    SelectionArgs,
+    base_agents,
+    check_selection_args,
+    fail,
+    one_line,
+    run_selection,
+    selector_from_args,
+)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -86,14 +94,21 @@ class Args(SelectionArgs):
     """the name of this experiment"""
 
     # the base agents
-    learning_rates: list[float] = field(default_factory=lambda: [1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
-    """the base agents' learning rates (M = their number; one rate gives a plain PPO run)"""
+    learning_rates: Optional[list[float]] = None
+    """the base agents' learning rates, the paper's task (M = their number; one rate gives a plain PPO run);
+    default: 1e-2 1e-3 1e-4 1e-5 1e-6 unless --agents is given"""
+    agents: Optional[list[str]] = None
+    """base agents as overrides of the flags below, one "key=value,key=value" entry per agent (keys: the
+    per-agent hyperparameters, e.g. learning_rate, ent_coef, clip_coef, num_steps, hidden_size); an agent
+    takes the flag value for every key it does not override"""
 
     # algorithm specific arguments (CleanRL ppo_continuous_action defaults)
     env_id: str = "HalfCheetah-v4"
     """the id of the environment"""
     total_timesteps: int = 1000000
     """total environment steps of all agents together"""
+    learning_rate: float = 3e-4
+    """each agent's learning rate, where neither --learning-rates nor --agents sets it"""
     anneal_lr: bool = False
     """anneal each agent's rate linearly over its own progress (its updates out of total_timesteps // num_steps)"""
     num_steps: int = 2048
@@ -120,6 +135,8 @@ class Args(SelectionArgs):
     """the maximum norm for the gradient clipping"""
     target_kl: Optional[float] = None
     """the target KL divergence threshold"""
+    hidden_size: int = 64
+    """the width of the actor's and the critic's two hidden layers"""
     numpy_update: bool = True
     """on CPU, run the PPO update with the numpy learner (same math as torch's, several times faster
     for these tiny networks); --no-numpy-update uses torch autograd.  CUDA always uses torch."""
@@ -260,21 +277,21 @@ def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.
 
 
 class Agent(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64):
         super().__init__()
         self.critic = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)),
+            layer_init(nn.Linear(obs_dim, hidden)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 64)),
+            layer_init(nn.Linear(hidden, hidden)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 1), std=1.0),
+            layer_init(nn.Linear(hidden, 1), std=1.0),
         )
         self.actor_mean = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, 64)),
+            layer_init(nn.Linear(obs_dim, hidden)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, 64)),
+            layer_init(nn.Linear(hidden, hidden)),
             nn.Tanh(),
-            layer_init(nn.Linear(64, act_dim), std=0.01),
+            layer_init(nn.Linear(hidden, act_dim), std=0.01),
         )
         self.actor_logstd = nn.Parameter(torch.zeros(1, act_dim))
 
@@ -580,9 +597,10 @@ class TorchPPOLearner:
 class PPOBaseAgent:
     """CleanRL's PPO learner for one env, driven one episode at a time."""
 
-    def __init__(self, index: int, lr: float, args: Args, device: torch.device, video_folder: Optional[str] = None):
+    def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
+        """`args` are this agent's own: the run's flags with its --agents overrides."""
         self.index = index
-        self.lr = lr
+        self.lr = lr = args.learning_rate
         self.args = args
         # All of this agent's randomness comes from (seed, index).
         net_seed, env_seed, noise_seed, shuffle_seed = np.random.SeedSequence(
@@ -595,7 +613,7 @@ class PPOBaseAgent:
 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(net_seed))
-            net = Agent(self.obs_dim, self.act_dim)  # CleanRL's init, whichever learner runs it
+            net = Agent(self.obs_dim, self.act_dim, args.hidden_size)  # CleanRL's init, whichever learner runs it
         if device.type == "cpu" and args.numpy_update:
             self.learner = NumpyPPOLearner(net, lr, args)
         else:
@@ -749,34 +767,47 @@ class PPOBaseAgent:
 # main
 
 
-def parse_args(argv: Optional[list[str]] = None) -> Args:
-    args = tyro.cli(Args, args=argv)
-    if len(args.learning_rates) == 0:
-        fail("--learning-rates needs at least one rate")
-    bad = [lr for lr in args.learning_rates if not (math.isfinite(lr) and lr > 0)]
-    if bad:
-        fail(f"--learning-rates must all be positive and finite, got {bad}")
-    check_selection_args(args, len(args.learning_rates))
+PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
+# The Args fields that belong to one base agent (what --agents may override).
+AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
+              "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "hidden_size")
+
+
+def check_agent_args(args: Args, label: str) -> None:
+    """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
+    where = "" if label is None else f"agent {label}: "
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        fail(f"{where}the learning rate must be positive and finite, got {args.learning_rate}")
     if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
-        fail(
-            f"--num-steps ({args.num_steps}) must be a positive multiple of --num-minibatches ({args.num_minibatches})"
-        )
-    if args.update_epochs <= 0:
-        fail(f"--update-epochs must be positive, got {args.update_epochs}")
+        fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
+             f"({args.num_minibatches})")
+    for key in ("update_epochs", "hidden_size"):
+        if getattr(args, key) <= 0:
+            fail(f"{where}{key} must be positive, got {getattr(args, key)}")
     args.batch_size = args.num_steps
     args.minibatch_size = args.num_steps // args.num_minibatches
-    return args
+
+
+def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
+    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
+    args = tyro.cli(Args, args=argv)
+    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
+    check_selection_args(args, len(agents))
+    check_agent_args(args, None)
+    for i, (label, _, agent_args) in enumerate(agents):
+        check_agent_args(agent_args, f"{i} ({label})")
+    return args, agents
 
 
 def main(argv: Optional[list[str]] = None) -> dict:
-    args = parse_args(argv)
+    args, agent_specs = parse_args(argv)
     _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
     if args.capture_video:
         try:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
         except ImportError:
             fail('--capture-video needs moviepy: pip install "gymnasium[other]"')
-    m = len(args.learning_rates)
+    m = len(agent_specs)
     selector, normalizer, horizon = selector_from_args(args, m, max_episode_steps)
     run_dir, writer, args_dict = open_run(args, horizon)
 
@@ -789,13 +820,13 @@ def main(argv: Optional[list[str]] = None) -> dict:
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     agents = []
-    for i, lr in enumerate(args.learning_rates):
+    for i, (_, _, agent_args) in enumerate(agent_specs):
         video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
         try:
-            agents.append(PPOBaseAgent(i, lr, args, device, video))
+            agents.append(PPOBaseAgent(i, agent_args, device, video))
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
-    labels = [f"lr={lr:g}" for lr in args.learning_rates]
+    labels = [label for label, _, _ in agent_specs]
     logger = RoundLogger(
         writer,
         selector,
@@ -830,7 +861,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
         agent_seconds=agent_seconds,
         extra={
             "env_id": args.env_id,
-            "learning_rates": list(args.learning_rates),
+            "learning_rates": [a.lr for a in agents],
+            "agent_overrides": [overrides for _, overrides, _ in agent_specs],
             "agent_updates": [a.updates for a in agents],
             "device": str(device),
         },

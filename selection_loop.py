@@ -13,9 +13,11 @@ What the loop logs lives in `run_logging.py`; the agents live in the scripts.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
+import typing
 from dataclasses import dataclass
 from typing import NoReturn, Optional
 
@@ -98,6 +100,95 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
     if args.return_normalization not in NORMALIZATIONS:
         fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
              f"{', '.join(NORMALIZATIONS)}")
+
+
+# Short names for agent labels; a key not listed keeps its own name.
+LABEL_NAMES = {
+    "learning_rate": "lr", "ent_coef": "ent", "clip_coef": "clip", "vf_coef": "vf", "num_steps": "steps",
+    "num_minibatches": "minibatches", "update_epochs": "epochs", "gae_lambda": "lambda", "max_grad_norm": "grad_norm",
+    "target_kl": "kl", "hidden_size": "width", "target_network_frequency": "target_freq",
+    "exploration_fraction": "explore", "learning_starts": "starts", "train_frequency": "train_freq",
+    "buffer_size": "buffer", "batch_size": "batch", "architecture": "",
+}
+
+
+def _parse_value(text: str, kind, what: str):
+    """`text` as a value of type `kind` (int, float, bool, str or Optional of one), as tyro reads it."""
+    if typing.get_origin(kind) is typing.Union:
+        if text == "None":
+            return None
+        kind = next(k for k in typing.get_args(kind) if k is not type(None))
+    if kind is bool:
+        if text in ("True", "true", "1"):
+            return True
+        if text in ("False", "false", "0"):
+            return False
+        raise ValueError(f"{what} takes True or False, got {text!r}")
+    if kind is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError(f"{what} takes an integer, got {text!r}") from None
+    if kind is float:
+        try:
+            return float(text)
+        except ValueError:
+            raise ValueError(f"{what} takes a number, got {text!r}") from None
+    return text
+
+
+def agent_label(overrides: dict) -> str:
+    """A short label from an agent's overrides, e.g. `lr=1e-4,ent=0.01` or `nature,lr=2.5e-4`."""
+    parts = []
+    for key, value in overrides.items():
+        shown = f"{value:g}" if isinstance(value, float) else str(value)
+        name = LABEL_NAMES.get(key, key)
+        parts.append(f"{name}={shown}" if name else shown)
+    return ",".join(parts) or "defaults"
+
+
+def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: str, paper_default: list) -> list:
+    """Each base agent's (label, overrides, args), from `--agents` or the `shortcut` list flag.
+
+    `--agents` entries are "key=value,key=value" over `agent_keys` (the fields of `args` that
+    belong to one base agent), each value parsed with its field's type. Without either flag the
+    agents are `paper_default` through the shortcut. An agent's args are `args` with its
+    overrides. Exits with one line naming the agent, the key and the valid keys on bad input.
+    """
+    shortcut_values = getattr(args, shortcut)
+    if args.agents is not None and shortcut_values is not None:
+        fail(f"give either --agents or --{shortcut.replace('_', '-')}, not both "
+             f"(--{shortcut.replace('_', '-')} X Y is --agents {shortcut_key}=X {shortcut_key}=Y)")
+    if args.agents is None:
+        values = paper_default if shortcut_values is None else shortcut_values
+        if len(values) == 0:
+            fail(f"--{shortcut.replace('_', '-')} needs at least one value")
+        specs = [{shortcut_key: v} for v in values]
+    else:
+        if len(args.agents) == 0:
+            fail("--agents needs at least one agent, e.g. --agents learning_rate=3e-4")
+        hints = typing.get_type_hints(type(args))
+        specs = []
+        for index, entry in enumerate(args.agents):
+            overrides = {}
+            for item in filter(None, (part.strip() for part in entry.split(","))):
+                key, sep, text = item.partition("=")
+                key = key.strip().replace("-", "_")
+                where = f"--agents entry {index} ({entry!r})"
+                if not sep or not key:
+                    fail(f"{where}: {item!r} is not key=value; valid keys: {', '.join(agent_keys)}")
+                if key not in agent_keys:
+                    kind = "a run-level setting, the same for every agent" if hasattr(args, key) else "unknown"
+                    fail(f"{where}: {key!r} is {kind}; valid keys: {', '.join(agent_keys)}")
+                if key in overrides:
+                    fail(f"{where}: {key!r} is given twice")
+                try:
+                    overrides[key] = _parse_value(text.strip(), hints[key], f"{where}: {key}")
+                except ValueError as e:
+                    fail(str(e))
+            specs.append(overrides)
+    return [(agent_label(o) if args.agents is not None else agent_label({shortcut_key: o[shortcut_key]}), o,
+             dataclasses.replace(args, **o)) for o in specs]
 
 
 def one_line(e: BaseException) -> str:

@@ -182,7 +182,7 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
     import ppo_mujoco_modsel as ppo
     from selection_loop import selector_from_args
 
-    run_args = ppo.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
+    run_args, _ = ppo.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
                                str(args.total_timesteps), "--learning-rates",
                                *[repr(lr) for lr in args.learning_rates], *flags])
     selector, normalizer, _ = selector_from_args(run_args, len(args.learning_rates),

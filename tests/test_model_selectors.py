@@ -118,9 +118,10 @@ def test_bad_construction_raises_with_choices():
     for window in (0, 2.5):
         with pytest.raises(ValueError, match="window"):
             make_selector("d3rb_recent", 3, window=window)
-    for warmup in (-0.1, 1.0):
-        with pytest.raises(ValueError, match="warmup"):
-            make_selector("d3rb_budget", 3, warmup=warmup)
+    for key in ("warmup", "commit"):
+        for value in (-0.1, 1.0, True):
+            with pytest.raises(ValueError, match=key):
+                make_selector("d3rb_budget", 3, **{key: value})
     with pytest.raises(ValueError, match="multipliers"):
         make_selector("classic", 3, multipliers=[1.0, 2.0])
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -318,11 +319,12 @@ def _learning_returns(rounds=600, num_agents=4, seed=5):
 @pytest.mark.parametrize("name", ["d3rb", "d3rb_recent", "d3rb_budget", "ed2rb", "classic", "ucb", "exp3",
                                   "successive_halving", "round_robin"])
 def test_one_scale_statistics_equal_those_recomputed_with_the_final_range(name, mode):
-    sel, norm = build(name, horizon=600) if name in ("successive_halving", "d3rb_budget") else build(name), \
-        ReturnNormalizer(mode=mode)
+    sel = build(name, horizon=600) if name == "successive_halving" else build(name)
+    norm = ReturnNormalizer(mode=mode)
     rng, curve = _learning_returns()
     raw = [[] for _ in range(4)]
-    for _ in range(600):
+    for t in range(600):
+        sel.set_progress(t / 600)
         i = sel.sample()
         value = curve(i, len(raw[i]))
         raw[i].append(value)
@@ -386,22 +388,42 @@ def test_successive_halving_ranks_by_the_rung_not_the_past():
     assert sel.active.tolist() == [False, True, False]
 
 
-def test_d3rb_budget_judges_nobody_during_the_warm_up():
-    sel = build("d3rb_budget", num_agents=3, horizon=300, warmup=0.3, c=0.1)
-    assert sel.warmup_plays == 30
+def test_d3rb_budget_warm_up_balance_commit():
+    """In turn and unjudged for the first 30% of the budget, D3RB after, the best recent agent
+    alone in the last 20%."""
+    sel = build("d3rb_budget", num_agents=3, warmup=0.3, commit=0.2, c=0.1)
     quality = [0.0, 1.0, 0.5]
     choices = []
-    for _ in range(90):
+    for t in range(300):
+        sel.set_progress(t / 300)
         i = sel.sample()
         choices.append(i)
         sel.update(i, quality[i])
-    assert np.bincount(choices).tolist() == [30, 30, 30]
-    np.testing.assert_array_equal(sel.d_hat, [1.0, 1.0, 1.0])
-    for _ in range(200):
-        i = sel.sample()
-        sel.update(i, quality[i])
+        if t == 89:
+            assert np.bincount(choices).tolist() == [30, 30, 30]
+            np.testing.assert_array_equal(sel.d_hat, [1.0, 1.0, 1.0])
     assert sel.d_hat[0] >= sel.d_hat[2] > 1.0 and sel.d_hat[1] == 1.0
-    assert sel.counts[1] > 150 > 40 > max(sel.counts[0], sel.counts[2])
+    assert set(choices[240:]) == {1}
+    assert np.bincount(choices[90:240], minlength=3)[1] > 100
+
+
+def test_d3rb_budget_commit_follows_the_present_leader():
+    """If the committed agent collapses, another one with a better recent mean takes over."""
+    sel = build("d3rb_budget", num_agents=2, warmup=0.1, commit=0.5, window=5)
+    choices = []
+    for t in range(200):
+        sel.set_progress(t / 200)
+        i = sel.sample()
+        choices.append(i)
+        late = t >= 150
+        sel.update(i, {0: 0.9 if not late else 0.0, 1: 0.5}[i])
+    assert choices[110:150] == [0] * 40
+    assert set(choices[-30:]) == {1}
+
+
+def test_d3rb_budget_rejects_schedules_without_a_balancing_phase():
+    with pytest.raises(ValueError, match="warmup \\+ commit"):
+        make_selector("d3rb_budget", 3, warmup=0.5, commit=0.5)
 
 
 def test_d3rb_recent_follows_a_change_that_the_cumulative_mean_hides():
