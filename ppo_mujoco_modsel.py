@@ -852,7 +852,11 @@ def main(argv: Optional[list[str]] = None) -> dict:
             {"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
             model_path,
         )
-        print(f"model saved to {model_path}")
+        best = selector.recommend()
+        best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
+        torch.save({"args": args_dict, "label": logger.agent_labels[best], **agents[best].state_dict()}, best_path)
+        print(f"model saved to {model_path}; the recommended agent, {best} ({logger.agent_labels[best]}), alone in "
+              f"{best_path}")
 
     summary = logger.write_summary(
         run_dir,

@@ -130,6 +130,15 @@ class RoundLogger:
                 f"round {self.rounds} | last {last} | mean10 {mean} | "
                 f"fractions {' '.join(f'{f:.2f}' for f in fractions)}")
 
+    def recommended_agent(self) -> int:
+        return self.selector.recommend()
+
+    def recommended_by(self) -> str:
+        window = self.selector.recommend_window
+        among = "surviving " if self.selector.name == "successive_halving" else ""
+        return (f"the {among}agent with the highest mean normalised return over its last {window} episodes, "
+                f"on the selector's final scale")
+
     def write_summary(self, run_dir: str, args: dict, agent_steps: list[int], extra: dict | None = None,
                       agent_seconds: list[float] | None = None) -> dict:
         """`agent_seconds`: wall time spent inside each agent's episodes (acting and learning),
@@ -154,6 +163,9 @@ class RoundLogger:
             "wall_time_s": wall,
             "sps": global_step / max(wall, 1e-9),
             "selector_mean_return_last10": mean_or_none(self.recent_returns),
+            "recommended_agent": self.recommended_agent(),
+            "recommended_label": self.agent_labels[self.recommended_agent()],
+            "recommended_by": self.recommended_by(),
             "agents": [
                 {
                     "index": i,

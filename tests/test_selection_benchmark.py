@@ -1,0 +1,47 @@
+"""scripts/selection_benchmark.py --quick end to end: real Pusher-v5 solo runs, the exact replay of
+every selector set-up checked against real selector runs, and the scored table."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "scripts", "selection_benchmark.py")
+
+
+def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
+    runs, report = tmp_path / "runs", tmp_path / "report"
+    cmd = [sys.executable, SCRIPT, "--quick", "--runs-dir", str(runs), "--out-dir", str(report),
+           "--verify", "default", "successive_halving", "--bootstrap", "200"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "verify default: real run" in proc.stdout and "identical" in proc.stdout
+    assert "DIFFERENT" not in proc.stdout
+    result = json.loads((report / "results.json").read_text())
+    assert len(result["cells"]) == 2  # Pusher-v5, seeds 1 and 2
+    names = [row["setup"] for row in result["summary"]]
+    assert names == ["round_robin", "successive_halving", "ucb", "d3rb (paper)", "default"]
+    for cell in result["cells"]:
+        solo = cell["solo_final"]
+        assert len(solo) == 3 and cell["best_solo"] == int(np.argmax(solo))
+        for run in cell["runs"].values():
+            assert abs(sum(run["share"]) - 1.0) < 1e-9
+            assert 0 <= run["recommended"] < 3
+            # a run's final return is a mix of the solo agents' episodes, never far outside their range
+            assert -1.0 < run["score"] < 2.0
+    # the real selector run records its recommendation in summary.json, as the replay does
+    real_dir = runs / "Pusher-v5" / "seed1" / "verify" / "default"
+    (summary_path,) = list(real_dir.glob("*/summary.json"))
+    summary = json.loads(summary_path.read_text())
+    assert summary["recommended_agent"] == result["cells"][0]["runs"]["default"]["recommended"]
+    assert "last 10 episodes" in summary["recommended_by"]
+    table = (report / "results.md").read_text()
+    assert "| default |" in table and "IQM" in table
+    assert (report / "selection_benchmark.png").stat().st_size > 10_000
+
+    # a second call finds the solo runs done and only re-scores them
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert again.returncode == 0 and "run(s), 2 at a time" not in again.stdout
