@@ -548,6 +548,7 @@ class DQNBaseAgent:
         self.steps = 0  # this agent's own steps
         self.games = 0  # games started (real resets)
         self.updates = 0
+        self.target_updates = 0
 
     def epsilon(self) -> float:
         a = self.args
@@ -583,6 +584,8 @@ class DQNBaseAgent:
                     self.train(global_step + t + 1, writer, log=(s % 100 == 0))
                 if s % args.target_network_frequency == 0:
                     self.update_target()
+                    self.target_updates += 1
+                    writer.add_scalar(f"agents/{i}/target_updates", self.target_updates, global_step + t + 1)
             if s % 100 == 0:
                 writer.add_scalar(f"agents/{i}/epsilon", eps, global_step + t + 1)
             if (t & 127) == 127:
@@ -790,6 +793,8 @@ def main(argv: Optional[list[str]] = None) -> dict:
             "agent_overrides": [overrides for _, overrides, _ in agent_specs],
             "agent_updates": [a.updates for a in agents],
             "agent_games": [a.games for a in agents],
+            "agent_target_updates": [a.target_updates for a in agents],
+            "learning_rates": [a.args.learning_rate for a in agents],
             "replay_transitions": [len(a.rb) for a in agents],
             "replay_bytes": [a.rb.nbytes for a in agents],
             "replay_worst_case_bytes": replay_worst_case,

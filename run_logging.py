@@ -72,6 +72,8 @@ class RoundLogger:
         self.agent_returns = [deque(maxlen=10) for _ in range(self.num_agents)]
         self.recent_returns = deque(maxlen=10)
         self.last_round = None
+        rows = "\n".join(f"|{i}|{label}|" for i, label in enumerate(self.agent_labels))
+        writer.add_text("agents", f"|agent|label|\n|-|-|\n{rows}")
         # One line per round, so that a run's whole sequence of choices and returns can be read
         # back exactly (TensorBoard's readers subsample long scalar series).
         log_dir = getattr(writer, "log_dir", None)
@@ -128,7 +130,7 @@ class RoundLogger:
         mean = f"{np.mean(self.recent_returns):.1f}" if self.recent_returns else "-"
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
                 f"round {self.rounds} | last {last} | mean10 {mean} | "
-                f"fractions {' '.join(f'{f:.2f}' for f in fractions)}")
+                f"fractions {' '.join(f'{label} {f:.2f}' for label, f in zip(self.agent_labels, fractions))}")
 
     def recommended_agent(self) -> int:
         return self.selector.recommend()

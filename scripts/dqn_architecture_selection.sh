@@ -16,21 +16,24 @@ SWEEP_DEFAULT_CPUS=4
 # shellcheck source=sweep_lib.sh
 source "$(dirname "${BASH_SOURCE[0]}")/sweep_lib.sh"
 sweep_list_option architectures ARCHITECTURES "Q-network architectures of the base agents (shallow nature tiny)" shallow nature tiny
+sweep_list_option agents AGENTS "base agents as dqn_atari_modsel.py --agents entries, instead of --architectures"
 sweep_parse_args "$@"
 sweep_check_choices architecture "shallow nature tiny" "${ARCHITECTURES[@]}"
+sweep_agent_flags architectures "" ARCHITECTURES
 
 for env_id in "${ENVS[@]}"; do
     for seed in "${SEEDS[@]}"; do
         for selector in "${SELECTORS[@]}"; do
             sweep_add_job "$env_id-$selector-seed$seed" dqn_atari_modsel.py \
                 --env-id "$env_id" --seed "$seed" --selector "$selector" \
-                --architectures "${ARCHITECTURES[@]}" --exp-name archsel
+                "${AGENT_FLAGS[@]}" --exp-name archsel
         done
         ((NO_SOLO)) && continue
-        for architecture in "${ARCHITECTURES[@]}"; do
-            sweep_add_job "$env_id-solo-$architecture-seed$seed" dqn_atari_modsel.py \
+        for k in "${!SOLO_FLAGS[@]}"; do
+            read -r -a solo <<<"${SOLO_FLAGS[$k]}"
+            sweep_add_job "$env_id-solo-${SOLO_NAMES[$k]}-seed$seed" dqn_atari_modsel.py \
                 --env-id "$env_id" --seed "$seed" --selector fixed \
-                --architectures "$architecture" --exp-name "archsel-solo-$architecture"
+                "${solo[@]}" --exp-name "archsel-solo-${SOLO_NAMES[$k]}"
         done
     done
 done

@@ -15,23 +15,27 @@ SWEEP_DEFAULT_CPUS=2
 # shellcheck source=sweep_lib.sh
 source "$(dirname "${BASH_SOURCE[0]}")/sweep_lib.sh"
 sweep_list_option learning-rates LEARNING_RATES "learning rates of the base agents" 1e-2 1e-3 1e-4 1e-5 1e-6
+sweep_list_option agents AGENTS "base agents as ppo_mujoco_modsel.py --agents entries, instead of --learning-rates"
 sweep_parse_args "$@"
 for rate in "${LEARNING_RATES[@]}"; do
     [[ $rate =~ ^[0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?$ ]] || sweep_die "--learning-rates takes positive numbers, got '$rate'"
 done
+
+sweep_agent_flags learning-rates lr LEARNING_RATES
 
 for env_id in "${ENVS[@]}"; do
     for seed in "${SEEDS[@]}"; do
         for selector in "${SELECTORS[@]}"; do
             sweep_add_job "$env_id-$selector-seed$seed" ppo_mujoco_modsel.py \
                 --env-id "$env_id" --seed "$seed" --selector "$selector" \
-                --learning-rates "${LEARNING_RATES[@]}" --exp-name stepsel
+                "${AGENT_FLAGS[@]}" --exp-name stepsel
         done
         ((NO_SOLO)) && continue
-        for rate in "${LEARNING_RATES[@]}"; do
-            sweep_add_job "$env_id-solo-lr$rate-seed$seed" ppo_mujoco_modsel.py \
+        for k in "${!SOLO_FLAGS[@]}"; do
+            read -r -a solo <<<"${SOLO_FLAGS[$k]}"
+            sweep_add_job "$env_id-solo-${SOLO_NAMES[$k]}-seed$seed" ppo_mujoco_modsel.py \
                 --env-id "$env_id" --seed "$seed" --selector fixed \
-                --learning-rates "$rate" --exp-name "stepsel-solo-lr$rate"
+                "${solo[@]}" --exp-name "stepsel-solo-${SOLO_NAMES[$k]}"
         done
     done
 done

@@ -27,7 +27,7 @@ sweep_die() { echo "error: $*" >&2; exit 2; }
 #   sweep_value_option NAME VAR HELP DEFAULT      (--NAME takes exactly one value)
 SWEEP_LIST_OPTS=()
 SWEEP_VALUE_OPTS=()
-declare -A SWEEP_OPT_VAR=() SWEEP_OPT_HELP=()
+declare -A SWEEP_OPT_VAR=() SWEEP_OPT_HELP=() SWEEP_GIVEN=()
 
 sweep_list_option() {
     local name=$1 var=$2 help=$3; shift 3
@@ -94,6 +94,25 @@ Backends:
 
 Everything after '--' is appended to every run's command line.
 EOF
+}
+
+# The base agents of a sweep: the script's shortcut list (--learning-rates, --architectures) unless
+# --agents gives them as the experiment scripts' --agents entries. Sets AGENT_FLAGS (the flags of
+# a selector run) and SOLO_FLAGS[k] (the flags of agent k alone).
+sweep_agent_flags() {
+    local shortcut=$1 key=$2; shift 2
+    local -n _values=$1
+    AGENT_FLAGS=() SOLO_FLAGS=() SOLO_NAMES=()
+    if ((${#AGENTS[@]})); then
+        [[ -z ${SWEEP_GIVEN[$shortcut]:-} ]] || sweep_die "give either --agents or --$shortcut, not both"
+        AGENT_FLAGS=(--agents "${AGENTS[@]}")
+        local k
+        for k in "${!AGENTS[@]}"; do SOLO_FLAGS+=("--agents ${AGENTS[$k]}"); SOLO_NAMES+=("agent$k"); done
+    else
+        AGENT_FLAGS=(--"$shortcut" "${_values[@]}")
+        local v
+        for v in "${_values[@]}"; do SOLO_FLAGS+=("--$shortcut $v"); SOLO_NAMES+=("$key$v"); done
+    fi
 }
 
 sweep_ncores() { nproc 2>/dev/null || getconf _NPROCESSORS_ONLN 2>/dev/null || echo 1; }
@@ -164,6 +183,7 @@ sweep_parse_args() {
                 if sweep_is_list_option "$name"; then
                     local -n _list=${SWEEP_OPT_VAR[$name]}
                     _list=()
+                    SWEEP_GIVEN[$name]=1
                     shift
                     while (($#)) && [[ $1 != --* && $1 != -j ]]; do _list+=("$1"); shift; done
                     ((${#_list[@]})) || sweep_die "$opt needs at least one value (an empty list runs nothing)"

@@ -106,8 +106,8 @@ def test_frame_ring_single_chunk_and_not_full():
 
 
 def test_a_round_is_one_whole_game():
-    args = dqn.Args(total_timesteps=100_000, learning_starts=10**9, buffer_size=5000)
-    agent = dqn.DQNBaseAgent(0, "tiny", args, dqn.torch.device("cpu"), 4)
+    args = dqn.Args(total_timesteps=100_000, learning_starts=10**9, buffer_size=5000, architecture="tiny")
+    agent = dqn.DQNBaseAgent(0, args, dqn.torch.device("cpu"), 4)
     calls = []
     inner_step = agent.env.step
 
@@ -225,6 +225,14 @@ def test_three_architecture_run(tmp_path):
         (["--architectures", "nature", "resnet"], "unknown architecture 'resnet'; valid: shallow, nature, tiny"),
         (["--env-id", "NoSuchGameNoFrameskip-v4"], "cannot make environment"),
         (["--buffer-size", "100000000", "--total-timesteps", "100000000"], "largest --buffer-size that fits is"),
+        (["--agents", "architecture=nature", "architecture=nature,buffer_size=100000000", "--total-timesteps",
+          "100000000"], "min(1,000,000 + 100,000,000, 100,000,000)"),
+        (["--agents", "architecture=resnet"], "agent 0 (resnet): unknown architecture 'resnet'"),
+        (["--agents", "gamma=0.9,width=3"], "'width' is unknown; valid keys: architecture, learning_rate"),
+        (["--agents", "env_id=PongNoFrameskip-v4"], "'env_id' is a run-level setting"),
+        (["--agents", "target_network_frequency=often"], "target_network_frequency takes an integer"),
+        (["--agents", "tau=0"], "agent 0 (tau=0): tau must be in (0, 1]"),
+        (["--agents", "architecture=tiny", "--architectures", "tiny"], "either --agents or --architectures"),
     ],
 )
 def test_bad_inputs_one_line(argv, needle, tmp_path):
@@ -267,3 +275,29 @@ def test_the_four_games_make_and_step(game):
             obs, _ = env.reset()
     assert env.action_space.n == n_actions
     env.close()
+
+
+def test_mixed_agent_set_two_architectures_by_two_target_periods(tmp_path):
+    agents = ["architecture=tiny,target_network_frequency=20", "architecture=tiny,target_network_frequency=60",
+              "architecture=shallow,target_network_frequency=20",
+              "architecture=shallow,target_network_frequency=60,buffer_size=150,learning_rate=2.5e-4"]
+    proc = _run("--agents", *agents, "--total-timesteps", "1200", "--learning-starts", "50", "--buffer-size", "1000",
+                "--train-frequency", "8", "--selector", "round_robin", "--runs-dir", str(tmp_path), "--no-progress",
+                "--no-cuda", "--seed", "3", "--torch-threads", "1", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (run_name,) = os.listdir(tmp_path)
+    summary = json.loads((tmp_path / run_name / "summary.json").read_text())
+    s = _scalars(str(tmp_path / run_name))
+    assert summary["agent_labels"] == ["tiny,target_freq=20", "tiny,target_freq=60", "shallow,target_freq=20",
+                                       "shallow,target_freq=60,buffer=150,lr=0.00025"]
+    assert summary["architectures"] == ["tiny", "tiny", "shallow", "shallow"]
+    assert summary["learning_rates"] == [1e-4, 1e-4, 1e-4, 2.5e-4]
+    for i, (agent, period) in enumerate(zip(summary["agents"], [20, 60, 20, 60])):
+        steps = agent["steps"]
+        # a target update at every own step s in (learning_starts, steps) with s % period == 0
+        expected = sum(1 for s_ in range(51, steps) if s_ % period == 0)
+        assert summary["agent_target_updates"][i] == expected > 0
+        assert [v for _, v in s[f"agents/{i}/target_updates"]] == list(range(1, expected + 1))
+    assert summary["replay_transitions"][3] <= 150 < summary["replay_transitions"][2]
+    for i in (0, 2):
+        assert sum(p.numel() for p in dqn.QNetwork(summary["architectures"][i], 4).parameters()) > 0

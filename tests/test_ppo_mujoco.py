@@ -190,13 +190,29 @@ def scalars_equal(a, b, tag) -> bool:
 BAD_INPUTS = [
     (["--selector", "nope"], "unknown selector"),
     (["--learning-rates"], "--learning-rates"),
-    (["--learning-rates", "1e-3", "0"], "--learning-rates"),
-    (["--learning-rates", "-1e-3"], "--learning-rates"),
+    (["--learning-rates", "1e-3", "0"], "agent 1 (lr=0): the learning rate must be positive"),
+    (["--learning-rates", "-1e-3"], "agent 0 (lr=-0.001): the learning rate must be positive"),
     (["--env-id", "Pusher-v4"], "Pusher-v5"),
     (["--env-id", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
     (["--env-id", "CartPole-v1"], "Box"),
     (["--selector", "fixed", "--fixed-agent", "5"], "--fixed-agent"),
     (["--learning-rates", "1e-3", "1e-4", "--selector", "fixed", "--fixed-agent", "-1"], "--fixed-agent"),
+]
+
+
+BAD_INPUTS += [
+    (["--agents", "foo=1"], "'foo' is unknown; valid keys: learning_rate"),
+    (["--agents", "learning_rate=1e-3", "seed=2"], "'seed' is a run-level setting"),
+    (["--agents", "env_id=Hopper-v4"], "--agents entry 0"),
+    (["--agents", "ent_coef=lots"], "ent_coef takes a number"),
+    (["--agents", "num_steps=2.5"], "num_steps takes an integer"),
+    (["--agents", "norm_adv=maybe"], "norm_adv takes True or False"),
+    (["--agents", "learning_rate"], "is not key=value"),
+    (["--agents", "learning_rate=1e-3,learning_rate=1e-4"], "given twice"),
+    (["--agents", "num_steps=100"], "agent 0 (steps=100)"),
+    (["--agents", "learning_rate=-1"], "learning rate must be positive"),
+    (["--agents", "learning_rate=1e-3", "--learning-rates", "1e-3"], "either --agents or --learning-rates"),
+    (["--return-normalization", "zscore"], "minmax, quantile, arrival"),
 ]
 
 
@@ -332,8 +348,8 @@ class _LinearValue:
 
 
 def test_gae_episode_boundaries_and_truncation_bootstrap():
-    args = _toy_args(num_steps=8, num_minibatches=2, gamma=0.9, gae_lambda=0.8, env_id="HalfCheetah-v4")
-    agent = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
+    args = _toy_args(num_steps=8, num_minibatches=2, gamma=0.9, gae_lambda=0.8, env_id="HalfCheetah-v4", learning_rate=1e-3)
+    agent = ppo.PPOBaseAgent(0, args, torch.device("cpu"))
     agent.learner = _LinearValue()
     rng = np.random.default_rng(0)
     n = 8
@@ -369,13 +385,61 @@ def test_gae_episode_boundaries_and_truncation_bootstrap():
 
 
 def test_agent_seeds_differ_by_index_and_repeat():
-    args = _toy_args(num_steps=64, num_minibatches=2)
-    a0 = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
-    a0b = ppo.PPOBaseAgent(0, 1e-3, args, torch.device("cpu"))
-    a1 = ppo.PPOBaseAgent(1, 1e-3, args, torch.device("cpu"))
+    args = _toy_args(num_steps=64, num_minibatches=2, learning_rate=1e-3)
+    a0 = ppo.PPOBaseAgent(0, args, torch.device("cpu"))
+    a0b = ppo.PPOBaseAgent(0, args, torch.device("cpu"))
+    a1 = ppo.PPOBaseAgent(1, args, torch.device("cpu"))
     w0, w0b, w1 = (a.learner.actor_arrays()[0][0] for a in (a0, a0b, a1))
     assert np.array_equal(w0, w0b) and not np.array_equal(w0, w1)
     assert a0.env_seed == a0b.env_seed != a1.env_seed
     assert math.isfinite(a0.noise_rng.standard_normal())
     for a in (a0, a0b, a1):
         a.env.close()
+
+
+# ----------------------------------------------------------------------------------
+# --agents: any per-agent hyperparameter
+
+
+def test_mixed_agent_set_runs_each_agent_with_its_own_values(tmp_path):
+    """ent_coef x lr, a different rollout length and a narrower network, end to end."""
+    agents = ["learning_rate=1e-3,ent_coef=0.01", "learning_rate=1e-4", "num_steps=128,hidden_size=32",
+              "learning_rate=1e-4,ent_coef=0.01,anneal_lr=True"]
+    proc = run_script(["--env-id", "Pusher-v5", "--agents", *agents, "--learning-rate", "5e-4",
+                       "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2",
+                       "--total-timesteps", "4000", "--selector", "round_robin", "--seed", "2"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    _, scalars, _, summary = load_run(tmp_path)
+    assert summary["agent_labels"] == ["lr=0.001,ent=0.01", "lr=0.0001", "steps=128,width=32",
+                                       "lr=0.0001,ent=0.01,anneal_lr=True"]
+    assert summary["learning_rates"] == [1e-3, 1e-4, 5e-4, 1e-4]
+    assert summary["agent_overrides"][2] == {"num_steps": 128, "hidden_size": 32}
+    own_steps = [256, 256, 128, 256]
+    for i, agent in enumerate(summary["agents"]):
+        assert summary["agent_updates"][i] == agent["steps"] // own_steps[i] > 0
+        lrs = values(scalars, f"agents/{i}/charts/learning_rate")
+        assert len(lrs) == summary["agent_updates"][i]
+        if i < 3:
+            assert lrs == pytest.approx([summary["learning_rates"][i]] * len(lrs), rel=1e-6)
+        else:  # annealed over its own solo schedule: 1e-4 * (1 - k / (4000 // 256))
+            assert lrs == pytest.approx([1e-4 * (1 - k / (4000 // 256)) for k in range(len(lrs))], rel=1e-5)
+    import run_logging  # noqa: F401  (the label table is TensorBoard text)
+    acc = ea.EventAccumulator(glob.glob(os.path.join(str(tmp_path), "*", ""))[0])
+    acc.Reload()
+    text = acc.Tensors("agents/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert "|2|steps=128,width=32|" in text
+
+
+def test_learning_rates_shortcut_is_the_same_run_as_agents(tmp_path):
+    common = ["--env-id", "Pusher-v5", "--num-steps", "128", "--num-minibatches", "4", "--update-epochs", "1",
+              "--total-timesteps", "1500", "--seed", "4", "--selector", "ucb"]
+    runs = []
+    for k, agents in enumerate((["--learning-rates", "1e-3", "1e-4"],
+                                ["--agents", "learning_rate=1e-3", "learning_rate=1e-4"])):
+        (tmp_path / str(k)).mkdir()
+        proc = run_script([*common, *agents], tmp_path / str(k))
+        assert proc.returncode == 0, proc.stderr
+        _, scalars, _, summary = load_run(tmp_path / str(k))
+        runs.append((scalars["selector/agent"], scalars["charts/episodic_return"],
+                     scalars["agents/1/losses/value_loss"], summary["agent_labels"]))
+    assert runs[0] == runs[1]
