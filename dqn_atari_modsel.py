@@ -37,10 +37,8 @@ from __future__ import annotations
 
 import math
 import os
-import random
-import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -53,16 +51,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from run_logging import RoundLogger, open_run
-from selection_loop import (
-    SelectionArgs,
-    base_agents,
-    check_selection_args,
-    fail,
-    one_line,
-    run_selection,
-    selector_from_args,
-)
+from selection_loop import SelectionArgs, base_agents, check_selection_args, fail, one_line, run_experiment
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -732,84 +721,25 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
 def main(argv: Optional[list[str]] = None) -> dict:
     args, agent_specs = parse_args(argv)
     num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
-    m = len(agent_specs)
     replay_worst_case = preflight_memory([a.buffer_size for _, _, a in agent_specs], args.total_timesteps)
-    selector, normalizer, horizon = selector_from_args(args, m, max_game_steps)
-    run_dir, writer, args_dict = open_run(args, horizon)
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    def make_agent(i, agent_args, device, video):
+        return DQNBaseAgent(i, agent_args, device, num_actions, video)
 
-    agents = []
-    for i, (_, _, agent_args) in enumerate(agent_specs):
-        video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
-        try:
-            agents.append(DQNBaseAgent(i, agent_args, device, num_actions, video))
-        except gym.error.DependencyNotInstalled as e:
-            fail(one_line(e))
-    labels = [label for label, _, _ in agent_specs]
-    logger = RoundLogger(
-        writer,
-        selector,
-        selector_name=args.selector,
-        agent_labels=labels,
-        total_timesteps=args.total_timesteps,
-        progress=args.progress,
-    )
-
-    # Algorithm 2: each round the selector picks an agent, which plays one whole game (all
-    # lives) and learns on its own steps; its unclipped score, normalised, updates the selector.
-    def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
-
-    start_time = time.time()
-    global_step, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
-    wall = time.time() - start_time
-
-    if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        torch.save(
-            {"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
-            model_path,
-        )
-        best = selector.recommend()
-        best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
-        torch.save({"args": args_dict, "label": logger.agent_labels[best], **agents[best].state_dict()}, best_path)
-        print(f"model saved to {model_path}; the recommended agent, {best} ({logger.agent_labels[best]}), alone in "
-              f"{best_path}")
-
-    summary = logger.write_summary(
-        run_dir,
-        args_dict,
-        [a.steps for a in agents],
-        agent_seconds=agent_seconds,
-        extra={
-            "env_id": args.env_id,
+    def summary_extra(agents, device):
+        return {
             "architectures": [a.arch for a in agents],
-            "agent_overrides": [overrides for _, overrides, _ in agent_specs],
+            "learning_rates": [a.args.learning_rate for a in agents],
             "agent_updates": [a.updates for a in agents],
             "agent_games": [a.games for a in agents],
             "agent_target_updates": [a.target_updates for a in agents],
-            "learning_rates": [a.args.learning_rate for a in agents],
             "replay_transitions": [len(a.rb) for a in agents],
             "replay_bytes": [a.rb.nbytes for a in agents],
             "replay_worst_case_bytes": replay_worst_case,
             "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(),
-            "device": str(device),
-        },
-    )
-    for a in agents:
-        a.env.close()
-    writer.close()
-    if args.progress:
-        best = summary.get("selector_mean_return_last10")
-        print(f"done: {global_step} steps in {wall:.1f}s ({global_step / max(wall, 1e-9):.0f} SPS); "
-              f"selector mean return (last 10 rounds) {best}; run folder {run_dir}")
-    return summary
+        }
+
+    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra)
 
 
 if __name__ == "__main__":

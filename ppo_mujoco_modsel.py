@@ -34,11 +34,9 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import sys
-import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 # One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
@@ -70,16 +68,7 @@ import torch.nn as nn
 import torch.optim as optim
 import tyro
 
-from run_logging import RoundLogger, open_run
-from selection_loop import (
-    SelectionArgs,
-    base_agents,
-    check_selection_args,
-    fail,
-    one_line,
-    run_selection,
-    selector_from_args,
-)
+from selection_loop import SelectionArgs, base_agents, check_selection_args, fail, one_line, run_experiment
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -807,78 +796,11 @@ def main(argv: Optional[list[str]] = None) -> dict:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
         except ImportError:
             fail('--capture-video needs moviepy: pip install "gymnasium[other]"')
-    m = len(agent_specs)
-    selector, normalizer, horizon = selector_from_args(args, m, max_episode_steps)
-    run_dir, writer, args_dict = open_run(args, horizon)
 
-    # seeding (CleanRL's global seeds; each agent also seeds its own generators)
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    def summary_extra(agents, device):
+        return {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
 
-    agents = []
-    for i, (_, _, agent_args) in enumerate(agent_specs):
-        video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
-        try:
-            agents.append(PPOBaseAgent(i, agent_args, device, video))
-        except gym.error.DependencyNotInstalled as e:
-            fail(one_line(e))
-    labels = [label for label, _, _ in agent_specs]
-    logger = RoundLogger(
-        writer,
-        selector,
-        selector_name=args.selector,
-        agent_labels=labels,
-        total_timesteps=args.total_timesteps,
-        progress=args.progress,
-    )
-
-    # Algorithm 2: each round the selector picks an agent, which plays one whole episode and
-    # learns from it (updating mid-episode whenever its buffer fills); the episode's return,
-    # normalised, updates the selector.
-    def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
-
-    start_time = time.time()
-    global_step, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
-    wall = time.time() - start_time
-
-    if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        torch.save(
-            {"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
-            model_path,
-        )
-        best = selector.recommend()
-        best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
-        torch.save({"args": args_dict, "label": logger.agent_labels[best], **agents[best].state_dict()}, best_path)
-        print(f"model saved to {model_path}; the recommended agent, {best} ({logger.agent_labels[best]}), alone in "
-              f"{best_path}")
-
-    summary = logger.write_summary(
-        run_dir,
-        args_dict,
-        [a.steps for a in agents],
-        agent_seconds=agent_seconds,
-        extra={
-            "env_id": args.env_id,
-            "learning_rates": [a.lr for a in agents],
-            "agent_overrides": [overrides for _, overrides, _ in agent_specs],
-            "agent_updates": [a.updates for a in agents],
-            "device": str(device),
-        },
-    )
-    for a in agents:
-        a.env.close()
-    writer.close()
-    if args.progress:
-        best = summary.get("selector_mean_return_last10")
-        print(f"done: {global_step} steps in {wall:.1f}s ({global_step / max(wall, 1e-9):.0f} SPS); "
-              f"selector mean return (last 10 rounds) {best}; run folder {run_dir}")
-    return summary
+    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra)
 
 
 if __name__ == "__main__":

@@ -42,8 +42,29 @@ def write_hparams(writer, args: dict) -> None:
     writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{rows}")
 
 
+def save_agents(run_dir: str, args_dict: dict, agents: list, selector: Selector, labels: list[str],
+                exp_name: str) -> None:
+    """--save-model: every agent and the selector in one file (CleanRL's name), and the agent the
+    selector recommends alone in recommended_agent.cleanrl_model. Each agent has `state_dict()`."""
+    import torch
+
+    model_path = os.path.join(run_dir, f"{exp_name}.cleanrl_model")
+    torch.save({"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
+               model_path)
+    best = selector.recommend()
+    best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
+    torch.save({"args": args_dict, "label": labels[best], **agents[best].state_dict()}, best_path)
+    print(f"model saved to {model_path}; the recommended agent, {best} ({labels[best]}), alone in {best_path}")
+
+
 class RoundLogger:
     """Writes the per-round tags, throttled SPS and progress, and the final summary.json."""
+
+    @classmethod
+    def for_run(cls, writer, selector: Selector, args, agent_labels: list[str]) -> "RoundLogger":
+        """The logger for a script's run, from its --selector, --total-timesteps and --progress."""
+        return cls(writer, selector, selector_name=args.selector, agent_labels=agent_labels,
+                   total_timesteps=args.total_timesteps, progress=args.progress)
 
     def __init__(
         self,
@@ -131,6 +152,15 @@ class RoundLogger:
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
                 f"round {self.rounds} | last {last} | mean10 {mean} | "
                 f"fractions {' '.join(f'{label} {f:.2f}' for label, f in zip(self.agent_labels, fractions))}")
+
+    def finish(self, summary: dict, run_dir: str) -> None:
+        """Close the writer and, with --progress, say how the run went and where it is."""
+        self.writer.close()
+        if self.progress:
+            wall, steps = summary["wall_time_s"], summary["global_step"]
+            print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
+                  f"(last 10 rounds) {summary['selector_mean_return_last10']}; recommended agent "
+                  f"{summary['recommended_agent']} ({summary['recommended_label']}); run folder {run_dir}")
 
     def recommended_agent(self) -> int:
         return self.selector.recommend()

@@ -191,6 +191,23 @@ def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: 
              dataclasses.replace(args, **o)) for o in specs]
 
 
+def seed_and_device(args: SelectionArgs):
+    """CleanRL's global seeding and device choice: python, numpy and torch seeded with --seed
+    (each agent also seeds its own generators from (seed, index)), --torch-threads, and CUDA
+    when asked for and present, else the CPU."""
+    import random
+
+    import numpy as np
+    import torch
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.torch_threads)
+    return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+
 def one_line(e: BaseException) -> str:
     """An exception's message on one line (its type name if the message is empty)."""
     return " ".join(str(e).split()) or type(e).__name__
@@ -301,3 +318,47 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     return global_step, agent_seconds
 
 
+
+
+def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
+                   summary_extra) -> dict:
+    """One whole run of a script, around its base agents: selector and normaliser, run folder,
+    seeding, the agents, `run_selection`, --save-model, summary.json. Returns the summary.
+
+    `make_agent(i, agent_args, device, video_folder)` builds base agent i, which has
+    `play_round(global_step, steps_left, writer, tick)`, `steps`, `env` and `state_dict()`;
+    `summary_extra(agents, device)` gives the script's own summary.json entries.
+    """
+    import os
+
+    import gymnasium as gym
+
+    from run_logging import RoundLogger, open_run, save_agents
+
+    selector, normalizer, horizon = selector_from_args(args, len(agent_specs), episode_steps)
+    run_dir, writer, args_dict = open_run(args, horizon)
+    device = seed_and_device(args)
+    agents = []
+    for i, (_, _, agent_args) in enumerate(agent_specs):
+        video = os.path.join(run_dir, "videos", f"agent_{i}") if args.capture_video else None
+        try:
+            agents.append(make_agent(i, agent_args, device, video))
+        except gym.error.DependencyNotInstalled as e:
+            fail(one_line(e))
+    labels = [label for label, _, _ in agent_specs]
+    logger = RoundLogger.for_run(writer, selector, args, labels)
+
+    def play(i: int, global_step: int, steps_left: int):
+        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
+
+    _, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
+    if args.save_model:
+        save_agents(run_dir, args_dict, agents, selector, labels, args.exp_name)
+    extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
+             "device": str(device), **summary_extra(agents, device)}
+    summary = logger.write_summary(run_dir, args_dict, [a.steps for a in agents], agent_seconds=agent_seconds,
+                                   extra=extra)
+    for a in agents:
+        a.env.close()
+    logger.finish(summary, run_dir)
+    return summary

@@ -423,7 +423,6 @@ def test_mixed_agent_set_runs_each_agent_with_its_own_values(tmp_path):
             assert lrs == pytest.approx([summary["learning_rates"][i]] * len(lrs), rel=1e-6)
         else:  # annealed over its own solo schedule: 1e-4 * (1 - k / (4000 // 256))
             assert lrs == pytest.approx([1e-4 * (1 - k / (4000 // 256)) for k in range(len(lrs))], rel=1e-5)
-    import run_logging  # noqa: F401  (the label table is TensorBoard text)
     acc = ea.EventAccumulator(glob.glob(os.path.join(str(tmp_path), "*", ""))[0])
     acc.Reload()
     text = acc.Tensors("agents/text_summary")[0].tensor_proto.string_val[0].decode()
