@@ -1,12 +1,13 @@
-# DQN neural-architecture selection on Atari (the paper's first task), CleanRL style.
+# DQN architecture selection on Atari (arXiv 2512.02214, the paper's first task), CleanRL style.
 #
-# M DQN base agents, identical except for their Q-network architecture, are run under
-# one step budget by an online model selector (paper, Algorithm 2):
+# M DQN base agents share one step budget. The selection loop is selection_loop.run_selection
+# (the paper's Algorithm 2), started by selection_loop.run_experiment at the end of main():
 #
 #     each round:  i = selector.sample()
-#                  agent i plays one whole GAME (all lives) in its own environment
-#                  r = ReturnNormalizer(unclipped game score)
-#                  selector.update(i, r)
+#                  agent i plays one whole GAME, all lives, in its own env (DQNBaseAgent.play_round)
+#                  selector.update(i, unclipped game score normalised to [0, 1])
+#
+# Agents differ by --architectures (the paper's task) or by any per-agent flag via --agents.
 #
 # Each base agent is CleanRL's dqn_atari learner with its defaults and behaves exactly
 # like its solo run, paused while it is not selected: it owns its environment, its Q and
@@ -520,10 +521,9 @@ class DQNBaseAgent:
             self.q_network = QNetwork(arch, num_actions).to(device)
             self.target_network = QNetwork(arch, num_actions).to(device)
         self.target_network.load_state_dict(self.q_network.state_dict())
-        # Speed (measured, scripts/bench_throughput_dqn.py): on CPU the learning network runs
-        # channels-last (its backward pass is ~30% faster there; the target's forward is not),
-        # and Adam is the fused kernel: the same update as torch's default per-parameter loop
-        # up to float rounding, ~4x cheaper.
+        # On CPU the learning network runs channels-last (its backward pass is faster there; the
+        # target's forward is not) and Adam is the fused kernel: the same update as torch's
+        # default per-parameter loop up to float rounding, at a fraction of the cost.
         self.channels_last = device.type == "cpu"
         if self.channels_last:
             self.q_network = self.q_network.to(memory_format=torch.channels_last)

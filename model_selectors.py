@@ -361,10 +361,12 @@ class BudgetedD3RB(RecentD3RB):
       which only ever doubles, would keep it starved after it has caught up.
     - Balancing: `RecentD3RB` (Algorithm 1 with recent statistics), on all the
       statistics so far.
-    - Commit, the last `commit` fraction: the agent with the best recent mean plays (re-checked
-      every round, so a collapsing agent loses its place). D3RB minimises regret over the whole
-      run and keeps giving misspecified agents about √T plays to the end; a user who keeps one
-      agent wants that agent trained for the rest of the budget instead.
+    - Commit, the last `commit` fraction: the agent with the best recent mean when the phase
+      starts (`recommend`) plays to the end. D3RB minimises regret over the whole run and keeps
+      giving misspecified agents about √T plays to the end; a user who keeps one agent wants
+      that agent trained for the rest of the budget instead. The choice is not revisited: the
+      other agents' recent means stop moving once they stop playing, and a passing dip of the
+      committed agent would otherwise hand the budget to a stale one.
 
     The loop reports the fraction of the step budget used through `set_progress` before each
     `sample` (selection_loop.run_selection does); a caller that never reports progress stays in
@@ -372,10 +374,10 @@ class BudgetedD3RB(RecentD3RB):
     """
 
     name = "d3rb_budget"
-    _state_fields = RecentD3RB._state_fields + ("progress",)
+    _state_fields = RecentD3RB._state_fields + ("progress", "committed")
 
-    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 1.0, delta: float = 0.01, d_min: float = 1.0,
-                 window: int = 20, warmup: float = 0.1, commit: float = 0.2):
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 0.35, delta: float = 0.01, d_min: float = 1.0,
+                 window: int = 20, warmup: float = 0.1, commit: float = 0.3):
         super().__init__(num_agents, seed=seed, c=c, delta=delta, d_min=d_min, window=window)
         for label, value in (("warmup", warmup), ("commit", commit)):
             if isinstance(value, bool) or not isinstance(value, Real) or not 0.0 <= float(value) < 1.0:
@@ -384,6 +386,7 @@ class BudgetedD3RB(RecentD3RB):
             raise ValueError(f"warmup + commit must leave part of the budget to balance, got {warmup} + {commit}")
         self.warmup, self.commit = float(warmup), float(commit)
         self.progress = 0.0
+        self.committed = -1  # the agent chosen when the commit phase started
 
     def set_progress(self, fraction: float) -> None:
         self.progress = float(fraction)
@@ -398,7 +401,9 @@ class BudgetedD3RB(RecentD3RB):
         if phase == "warmup":
             return self._random_argmin(self.counts.astype(np.float64))
         if phase == "commit":
-            return self.recommend()
+            if self.committed < 0:
+                self.committed = self.recommend()
+            return self.committed
         return super().sample()
 
     def _after_update(self, agent: int, reward: float) -> None:

@@ -1,34 +1,33 @@
-# PPO step-size selection on MuJoCo (the paper's second task), CleanRL style.
+# PPO step-size selection on MuJoCo (arXiv 2512.02214, the paper's second task), CleanRL style.
 #
-# M PPO base agents, identical except for their learning rate, are run under one
-# environment-step budget by an online model selector (paper, Algorithm 2):
+# M PPO base agents share one step budget. The selection loop is selection_loop.run_selection
+# (the paper's Algorithm 2), started by selection_loop.run_experiment at the end of main():
 #
 #     each round:  i = selector.sample()
-#                  agent i resets its own environment and plays one whole episode
-#                  r = ReturnNormalizer(raw undiscounted episodic return)
-#                  selector.update(i, r)
+#                  agent i plays one whole episode in its own env (PPOBaseAgent.play_round)
+#                  selector.update(i, return normalised to [0, 1])
 #
-# Each base agent is CleanRL's ppo_continuous_action learner with its defaults and
-# behaves exactly like its solo run, paused while it is not selected: it owns its
-# environment (and the normalisation statistics inside its wrappers), its network,
-# its Adam optimizer, its rollout buffer and its step counter.  Its PPO update runs
-# whenever its own buffer holds `num_steps` transitions, possibly in the middle of an
-# episode, which then goes on under the updated policy.
+# Each base agent is CleanRL's ppo_continuous_action learner and behaves exactly like its solo
+# run, paused while it is not selected: it owns its environment (and the normalisation
+# statistics in its wrappers), network, Adam optimizer, rollout buffer and step counter. Its
+# update runs whenever its own buffer holds num_steps transitions, possibly mid-episode.
 #
-# Speed notes (measured with scripts/bench_throughput_ppo.py; the machine has 2 slow cores):
-#  - acting runs the actor's mean network in numpy on the single observation: no torch
-#    call per environment step;
-#  - on CPU the PPO update runs in NumpyPPOLearner, CleanRL's exact minibatch step with
-#    the backward pass written out (torch's per-op and autograd overhead dominates for
-#    64-unit networks and 64-sample minibatches: ~4x faster).  TorchPPOLearner is the
-#    autograd version; it runs on CUDA or with --no-numpy-update, and the tests check
-#    that both give the same gradients and parameters;
-#  - the observation/reward normalisation wrappers are gymnasium's, with their
-#    single-sample update written out (bit-identical; tested): ~100 us less per step;
-#  - one BLAS and torch thread: tiny matrices, and several runs often share the cores.
+# Agents differ by --learning-rates (the paper's task) or by any per-agent flag via --agents.
+#
+# Why the code looks the way it does:
+#  - acting runs the actor's mean network in numpy on the single observation, and on CPU the
+#    update runs in NumpyPPOLearner, CleanRL's minibatch step with the backward pass written
+#    out: for 64-unit networks torch's per-op overhead dominates. TorchPPOLearner is the
+#    autograd version; it runs on CUDA or with --no-numpy-update, and the tests check that
+#    both give the same gradients and parameters under every loss flag;
+#  - the observation/reward normalisation wrappers are gymnasium's with their single-sample
+#    update written out (bit-identical; tested);
+#  - one BLAS and torch thread: the matrices are tiny and runs often share the cores.
+#  Measured speeds are in docs/results.md.
 #
 # Usage:  python ppo_mujoco_modsel.py --env-id HalfCheetah-v4 --total-timesteps 1000000
 #         python ppo_mujoco_modsel.py --learning-rates 3e-4            # plain PPO
+#         python ppo_mujoco_modsel.py --agents "ent_coef=0" "ent_coef=0.01"
 #         python ppo_mujoco_modsel.py --selector fixed --fixed-agent 1  # solo rate 1e-3
 from __future__ import annotations
 
@@ -91,7 +90,9 @@ class Args(SelectionArgs):
     per-agent hyperparameters, e.g. learning_rate, ent_coef, clip_coef, num_steps, hidden_size); an agent
     takes the flag value for every key it does not override"""
 
-    # algorithm specific arguments (CleanRL ppo_continuous_action defaults)
+    # algorithm specific arguments: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
+    # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
+    # schedule set by the whole budget)
     env_id: str = "HalfCheetah-v4"
     """the id of the environment"""
     total_timesteps: int = 1000000
@@ -308,7 +309,7 @@ class Agent(nn.Module):
 # entropy bonus, advantage normalisation per minibatch, global grad-norm clipping and
 # torch's Adam (eps 1e-5).  The numpy one writes the backward pass of the two tanh MLPs
 # out by hand: for 64-unit networks and 64-sample minibatches torch's per-op and
-# autograd overhead dominates, and the numpy step is several times faster on a CPU.
+# autograd overhead dominates, so the numpy step is much cheaper on a CPU.
 # tests/test_ppo_mujoco.py checks that both give the same gradients and parameters.
 
 
@@ -397,8 +398,8 @@ class NumpyPPOLearner:
         g1 = np.tanh(x @ p["V1"] + p["c1"])
         g2 = np.tanh(g1 @ p["V2"] + p["c2"])
         newvalue = (g2 @ p["V3"])[:, 0] + p["c3"][0]
-        # ---- policy loss  (np.add.reduce instead of .mean(): numpy's mean has ~10 us of
-        # Python overhead, which matters 320 times per update)
+        # ---- policy loss  (np.add.reduce instead of .mean(): numpy's mean has a Python-level
+        # overhead that adds up over the update's hundreds of minibatches)
         inv_b = np.float32(1.0 / B)
         logratio = newlogprob - b_logp[idx]
         ratio = np.exp(logratio)

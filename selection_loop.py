@@ -54,27 +54,30 @@ class SelectionArgs:
     """print a compact progress line every few seconds"""
 
     # model selection
-    selector: str = "d3rb"
-    """the model selector, any name in model_selectors.SELECTORS"""
+    selector: str = "d3rb_budget"
+    """the model selector, any name in model_selectors.SELECTORS; d3rb_budget is D3RB with a warm-up, recent
+    statistics and a final commit (docs/results.md says why it is the default); `--selector d3rb
+    --return-normalization arrival` is the paper's D3RB exactly"""
     fixed_agent: int = 0
     """the agent that `--selector fixed` always picks"""
-    selector_c: float = 1.0
-    """confidence-width constant c (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic)"""
-    selector_delta: float = 0.01
-    """confidence delta (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic, ucb)"""
-    selector_d_min: float = 1.0
-    """initial regret coefficient d_min (d3rb, d3rb_recent, d3rb_budget, ed2rb)"""
+    selector_c: Optional[float] = None
+    """confidence-width constant c (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic); None: the selector's own
+    default (1, the paper's; 0.35 for d3rb_budget)"""
+    selector_delta: Optional[float] = None
+    """confidence delta (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic, ucb); None: 0.01, the paper's"""
+    selector_d_min: Optional[float] = None
+    """initial regret coefficient d_min (d3rb, d3rb_recent, d3rb_budget, ed2rb); None: 1, the paper's"""
     selector_horizon: Optional[int] = None
-    """number of rounds T (corral, successive_halving); None: estimated from the budget and the
-    episode step limit"""
-    selector_window: int = 20
-    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget)"""
-    selector_warmup: float = 0.1
-    """share of the step budget played in turn before any agent is judged (d3rb_budget)"""
-    selector_commit: float = 0.2
-    """last share of the step budget given to the agent with the best recent mean (d3rb_budget)"""
-    selector_eta: int = 2
-    """successive_halving keeps the best 1/eta of the agents at each rung"""
+    """number of rounds T (corral, successive_halving); None: estimated from the budget and the episode step
+    limit"""
+    selector_window: Optional[int] = None
+    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget); None: 20"""
+    selector_warmup: Optional[float] = None
+    """share of the step budget played in turn before any agent is judged (d3rb_budget); None: 0.1"""
+    selector_commit: Optional[float] = None
+    """last share of the step budget given to the agent with the best recent mean (d3rb_budget); None: 0.3"""
+    selector_eta: Optional[int] = None
+    """successive_halving keeps the best 1/eta of the agents at each rung; None: 2"""
     return_range: Optional[tuple[float, float]] = None
     """fixed LOW HIGH range for return normalisation; None: the adaptive --return-normalization"""
     return_normalization: str = "minmax"
@@ -219,25 +222,12 @@ def fail(message: str) -> NoReturn:
     sys.exit(2)
 
 
-def build_selector(
-    name: str,
-    num_agents: int,
-    *,
-    seed: int,
-    c: float,
-    delta: float,
-    d_min: float,
-    horizon: int,
-    fixed_agent: int,
-    window: int = 20,
-    warmup: float = 0.1,
-    commit: float = 0.2,
-    eta: int = 2,
-) -> Selector:
-    """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only
-    the parameters it takes. Raises ValueError with the valid choices on bad input."""
-    flags = {"c": c, "delta": delta, "d_min": d_min, "horizon": horizon, "agent": fixed_agent, "window": window,
-             "warmup": warmup, "commit": commit, "eta": eta}
+def build_selector(name: str, num_agents: int, *, seed: int, horizon: int, fixed_agent: int = 0,
+                   **constants) -> Selector:
+    """Map the scripts' --selector-* flags onto `make_selector`, passing each selector only the
+    parameters it takes; a constant given as None keeps that selector's own default. Raises
+    ValueError with the valid choices on bad input."""
+    flags = {"horizon": horizon, "agent": fixed_agent, **{k: v for k, v in constants.items() if v is not None}}
     accepted = selector_param_names(name)
     return make_selector(name, num_agents, seed=seed, **{k: v for k, v in flags.items() if k in accepted})
 
@@ -264,11 +254,11 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
             args.selector,
             num_agents,
             seed=args.seed,
+            horizon=horizon,
+            fixed_agent=args.fixed_agent,
             c=args.selector_c,
             delta=args.selector_delta,
             d_min=args.selector_d_min,
-            horizon=horizon,
-            fixed_agent=args.fixed_agent,
             window=args.selector_window,
             warmup=args.selector_warmup,
             commit=args.selector_commit,

@@ -55,20 +55,26 @@ class Args:
     """seeds per selector in experiments 1, 2 and 4 (default 8, 8, 3; with --quick 1, 2, 1)"""
     trials: int | None = None
     """trials per (M, gamma) cell in experiment 3 (default 50; 4 with --quick)"""
-    c: float = 1.0
-    """confidence-width constant c of d3rb, ed2rb and classic"""
-    delta: float = 0.01
-    """confidence parameter delta of d3rb, ed2rb, classic and ucb"""
-    d_min: float = 1.0
-    """initial / minimum regret coefficient of d3rb and ed2rb"""
-    window: int = 20
+    # selector constants; None keeps each selector's own default (the scripts' --selector-* flags do the same)
+    c: float | None = None
+    """confidence-width constant c of the d3rb family, ed2rb and classic"""
+    delta: float | None = None
+    """confidence parameter delta of the d3rb family, ed2rb, classic and ucb"""
+    d_min: float | None = None
+    """initial / minimum regret coefficient of the d3rb family and ed2rb"""
+    window: int | None = None
     """episodes in the recent statistics of d3rb_recent and d3rb_budget"""
-    warmup: float = 0.1
+    warmup: float | None = None
     """share of the horizon played in turn before d3rb_budget judges any agent"""
-    commit: float = 0.2
+    commit: float | None = None
     """last share of the horizon d3rb_budget gives to its best recent agent"""
-    eta: int = 2
+    eta: int | None = None
     """successive_halving keeps the best 1/eta at each rung"""
+
+
+def paper_d_min(args) -> float:
+    """d_min for the theory's regret coefficients: --d-min, or D3RB's own default."""
+    return args.d_min if args.d_min is not None else 1.0
 
 
 def fail(msg: str):
@@ -81,7 +87,8 @@ def build_selector(name, num_agents, seed, horizon, args, fixed_agent=0):
     offered = {"c": args.c, "delta": args.delta, "d_min": args.d_min, "horizon": horizon, "agent": fixed_agent,
                "window": args.window, "warmup": args.warmup, "commit": args.commit, "eta": args.eta}
     accepted = selector_param_names(name)
-    return make_selector(name, num_agents, seed=seed, **{k: v for k, v in offered.items() if k in accepted})
+    return make_selector(name, num_agents, seed=seed,
+                         **{k: v for k, v in offered.items() if k in accepted and v is not None})
 
 
 def simulate(selector_name, learners, horizon, seed, args, fixed_agent=0):
@@ -195,7 +202,7 @@ def experiment_allocation(args, horizon, seeds, out_dir):
                 # regret coefficient d_T^i = max(Regret_T^i / sqrt(n_T^i), d_min): a learner's
                 # expected reward depends only on its own plays, so Regret_T^i is exact
                 true_d = np.array([
-                    max(learner.expected_regret(int(n), v_star) / math.sqrt(n), args.d_min) if n > 0 else args.d_min
+                    max(learner.expected_regret(int(n), v_star) / math.sqrt(n), paper_d_min(args)) if n > 0 else paper_d_min(args)
                     for learner, n in zip(learners, counts)
                 ])
                 d3rb_rows.append((counts / horizon, selector.stats()["d_hat"], true_d))
@@ -231,7 +238,7 @@ def experiment_allocation(args, horizon, seeds, out_dir):
             return inv_sq / inv_sq.sum(axis=1, keepdims=True)
 
         from_d_hat, from_true_d = theorem(d_hat), theorem(true_d)
-        print(f"\nD3RB against the resource-allocation theorem (means over {seeds} seeds; d_min = {args.d_min}):\n")
+        print(f"\nD3RB against the resource-allocation theorem (means over {seeds} seeds; d_min = {paper_d_min(args)}):\n")
         header = ["learner", "n_i/T", "d̂_i (final)", "(1/d̂)² share", "true d_T^i", "(1/d)² share"]
         rows = [
             [labels[i], f"{realised[:, i].mean():.3f}", f"{d_hat[:, i].mean():.2f}", f"{from_d_hat[:, i].mean():.3f}",
@@ -420,7 +427,7 @@ def experiment_regret_vs_horizon(args, max_horizon, seeds, out_dir):
     solo = [solo_regret_curve(learner, max_horizon, v_star) for learner in learners]
     n = np.arange(1, max_horizon + 1)
     d_star = np.array([
-        min(np.max(np.maximum(curve[:t] / np.sqrt(n[:t]), args.d_min)) for curve in solo) for t in checkpoints
+        min(np.max(np.maximum(curve[:t] / np.sqrt(n[:t]), paper_d_min(args))) for curve in solo) for t in checkpoints
     ])
     bound = d_star * num_agents * np.sqrt(checkpoints) + d_star**2 * np.sqrt(num_agents * np.array(checkpoints))
 
@@ -495,7 +502,8 @@ if __name__ == "__main__":
         seeds = dict.fromkeys(seeds, args.num_seeds)
     trials = args.trials or (4 if args.quick else 50)
     print(f"# Synthetic benchmark{' (--quick)' if args.quick else ''}: selectors {', '.join(args.selectors)}; "
-          f"c = {args.c}, δ = {args.delta}, d_min = {args.d_min}; base seed {args.seed}")
+          f"c = {args.c or 'own default'}, δ = {args.delta or 'own default'}, "
+          f"d_min = {args.d_min or 'own default'}; base seed {args.seed}")
     results = {"args": asdict(args)}
     start = time.perf_counter()
     timings = {}

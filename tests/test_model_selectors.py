@@ -407,18 +407,16 @@ def test_d3rb_budget_warm_up_balance_commit():
     assert np.bincount(choices[90:240], minlength=3)[1] > 100
 
 
-def test_d3rb_budget_commit_follows_the_present_leader():
-    """If the committed agent collapses, another one with a better recent mean takes over."""
+def test_d3rb_budget_commits_once_to_the_best_recent_agent():
+    """The commit phase keeps the agent that led when it started, through a later dip."""
     sel = build("d3rb_budget", num_agents=2, warmup=0.1, commit=0.5, window=5)
     choices = []
     for t in range(200):
         sel.set_progress(t / 200)
         i = sel.sample()
         choices.append(i)
-        late = t >= 150
-        sel.update(i, {0: 0.9 if not late else 0.0, 1: 0.5}[i])
-    assert choices[110:150] == [0] * 40
-    assert set(choices[-30:]) == {1}
+        sel.update(i, {0: 0.9 if t < 150 else 0.0, 1: 0.5}[i])
+    assert sel.committed == 0 and set(choices[100:]) == {0}
 
 
 def test_d3rb_budget_rejects_schedules_without_a_balancing_phase():

@@ -16,7 +16,7 @@ from selection_loop import build_selector, estimate_horizon, run_selection
 
 
 def test_round_logger_tags_and_summary(tmp_path):
-    sel = build_selector("d3rb", 3, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=100, fixed_agent=0)
+    sel = build_selector("d3rb", 3, seed=0, horizon=100, fixed_agent=0)
     writer = SummaryWriter(str(tmp_path))
     log = RoundLogger(writer, sel, selector_name="d3rb", agent_labels=["a", "b", "c"], total_timesteps=1000,
                       progress=False)
@@ -56,7 +56,7 @@ def test_round_logger_tags_and_summary(tmp_path):
 
 
 def test_summary_per_agent_seconds_give_per_agent_sps(tmp_path):
-    sel = build_selector("round_robin", 3, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+    sel = build_selector("round_robin", 3, seed=0, horizon=10, fixed_agent=0)
     writer = SummaryWriter(str(tmp_path))
     log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b", "c"], total_timesteps=10,
                       progress=False)
@@ -75,6 +75,11 @@ def test_build_selector_passes_only_accepted_flags():
     assert build_selector("d3rb", 3, **flags).d_min == 0.5
     with pytest.raises(ValueError, match="valid choices"):
         build_selector("bogus", 3, **flags)
+    # a constant left as None keeps each selector's own default: the paper's for d3rb
+    unset = dict(seed=1, horizon=50, c=None, delta=None, d_min=None, window=None, warmup=None, commit=None)
+    paper, budget = build_selector("d3rb", 3, **unset), build_selector("d3rb_budget", 3, **unset)
+    assert (paper.c, paper.delta, paper.d_min) == (1.0, 0.01, 1.0)
+    assert (budget.c, budget.window, budget.warmup, budget.commit) == (0.35, 20, 0.1, 0.3)
     with pytest.raises(ValueError, match=r"\[0, 2\]"):
         build_selector("fixed", 3, **{**flags, "fixed_agent": 3})
 
@@ -101,7 +106,7 @@ from torch.utils.tensorboard import SummaryWriter
 from model_selectors import ReturnNormalizer
 from run_logging import RoundLogger
 from selection_loop import build_selector, run_selection
-sel = build_selector("round_robin", 2, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+sel = build_selector("round_robin", 2, seed=0, horizon=10, fixed_agent=0)
 writer = SummaryWriter({str(tmp_path)!r})
 log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=100,
                   progress=False)
@@ -118,7 +123,7 @@ run_selection(sel, ReturnNormalizer(), log, 100, lambda i, step, left: (True, ne
 
 
 def test_run_rounds_budget_and_per_agent_seconds(tmp_path):
-    sel = build_selector("round_robin", 2, seed=0, c=1.0, delta=0.01, d_min=1.0, horizon=10, fixed_agent=0)
+    sel = build_selector("round_robin", 2, seed=0, horizon=10, fixed_agent=0)
     writer = SummaryWriter(str(tmp_path))
     log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=25,
                       progress=False)

@@ -20,6 +20,7 @@ PNGS = (
     "exp4_regret_vs_T.png",
 )
 
+from model_selectors import SELECTORS  # noqa: E402
 from synthetic_learners import FailingLearner, LearningCurveLearner, RegretCoefficientLearner  # noqa: E402
 
 
@@ -49,7 +50,7 @@ def test_quick_run_writes_pngs_and_tables(quick_run):
     # every selector appears in the tables of experiments 1, 2 and 4
     results = json.loads((out_dir / "results.json").read_text())
     for key in ("experiment1", "experiment2"):
-        assert set(results[key]["regret_mean"]) == {"d3rb", "ed2rb", "classic", "corral", "exp3", "ucb", "round_robin", "fixed"}
+        assert set(results[key]["regret_mean"]) == set(SELECTORS)
     # a fraction table sums to one per selector
     for name, fractions in results["experiment1"]["fractions"].items():
         assert sum(fractions) == pytest.approx(1.0), name
