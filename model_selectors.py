@@ -326,8 +326,12 @@ class RecentD3RB(D3RB):
 
     def _refresh_recent(self, agent: int) -> None:
         recent = self.history[agent][-self.window:]
-        self.recent_means[agent] = math.fsum(recent) / len(recent) if recent else 0.0
-        self.recent_widths[agent] = _confidence_width(np.array([len(recent)]), self.num_agents, self.c, self.delta)[0]
+        k = len(recent)
+        if k == 0:
+            self.recent_means[agent], self.recent_widths[agent] = 0.0, math.inf
+            return
+        self.recent_means[agent] = math.fsum(recent) / k
+        self.recent_widths[agent] = self.c * math.sqrt(math.log(self.num_agents * max(1.0, math.log(k)) / self.delta) / k)
 
     def _rebuild_caches(self) -> None:
         super()._rebuild_caches()
