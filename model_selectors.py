@@ -424,47 +424,73 @@ class BudgetedD3RB(RecentD3RB):
 
 class SuccessiveHalving(Selector):
     """Successive halving (Jamieson & Talwalkar 2016, Algorithm 1; the inner loop of Hyperband,
-    Li et al. 2018), with rungs counted in rounds (episodes) out of the horizon T.
+    Li et al. 2018).
 
-    The survivors of rung k = 0, 1, ..., K each play r_k = r_0 η^k episodes, in turn; at the end
-    of rung k < K only the best ⌈|S_k|/η⌉ survive, ranked by their mean normalised return over
-    the episodes of that rung (their most recent r_k). The agents left after K rungs (one, for
-    K = ⌈log_η M⌉) then play to the end of the budget. r_0 = T / Σ_k |S_k| η^k, so that the last
-    rung ends at round T; episodes cut short by the step budget make T an estimate, which only
-    moves when the last rung ends.
+    Rung k = 0, 1, ..., K has |S_k| survivors (S_0 all M agents, |S_{k+1}| = ⌈|S_k|/η⌉, K the
+    first rung with one survivor), and each survivor's share of rung k is η^k times its share of
+    rung 0, so rung k takes the fraction |S_k| η^k / Σ_j |S_j| η^j of the budget. In a rung the
+    survivors play in turn; at its end only the best ⌈|S_k|/η⌉ survive, ranked by their mean
+    normalised return over the episodes they played in that rung (their most recent). The last
+    survivor plays to the end.
+
+    `schedule` says what the budget is counted in:
+    - "steps" (default): the fraction of the step budget the loop reports through
+      `set_progress`, as ASHA counts resources;
+    - "rounds": episodes out of `horizon` (the scripts estimate it from the step budget and the
+      env's episode limit, a lower bound when episodes end early, so rungs then end too soon).
     """
 
     name = "successive_halving"
-    _state_fields = ("active", "rung", "rung_plays")
+    _state_fields = ("active", "rung", "rung_plays", "progress")
+    SCHEDULES = ("steps", "rounds")
 
-    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: int = 2):
+    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: int = 2, schedule: str = "steps"):
         super().__init__(num_agents, seed=seed)
         if isinstance(horizon, bool) or not isinstance(horizon, Integral) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1 (rounds), got {horizon!r}")
         if isinstance(eta, bool) or not isinstance(eta, Integral) or eta < 2:
             raise ValueError(f"eta must be an integer >= 2, got {eta!r}")
-        self.horizon, self.eta = int(horizon), int(eta)
+        if schedule not in self.SCHEDULES:
+            raise ValueError(f"schedule must be one of {', '.join(self.SCHEDULES)}, got {schedule!r}")
+        self.horizon, self.eta, self.schedule = int(horizon), int(eta), schedule
         sizes = [self.num_agents]
         while sizes[-1] > 1:
             sizes.append(math.ceil(sizes[-1] / self.eta))
         self.rung_sizes = sizes
-        r0 = self.horizon / sum(size * self.eta**k for k, size in enumerate(sizes))
-        self.rung_lengths = [max(1, math.floor(r0 * self.eta**k)) for k in range(len(sizes))]
+        weights = [size * self.eta**k for k, size in enumerate(sizes)]
+        self.rung_ends = np.cumsum(weights) / sum(weights)  # fraction of the budget at each rung's end
+        r0 = self.horizon / sum(weights)
+        self.rung_lengths = [max(1, math.floor(r0 * self.eta**k)) for k in range(len(sizes))]  # "rounds"
         self.active = np.ones(self.num_agents, dtype=bool)
         self.rung = 0
         self.rung_plays = np.zeros(self.num_agents, dtype=np.int64)  # plays in the current rung
+        self.progress = 0.0
+
+    def set_progress(self, fraction: float) -> None:
+        self.progress = float(fraction)
 
     def sample(self) -> int:
+        if self.schedule == "steps":
+            while self.rung < len(self.rung_sizes) - 1 and self.progress >= self.rung_ends[self.rung]:
+                self._halve()
         return self._random_argmin(np.where(self.active, self.rung_plays, np.iinfo(np.int64).max).astype(np.float64))
 
     def _after_update(self, agent: int, reward: float) -> None:
         self.rung_plays[agent] += 1
-        last_rung = self.rung == len(self.rung_sizes) - 1
-        if last_rung or np.any(self.rung_plays[self.active] < self.rung_lengths[self.rung]):
+        if self.schedule != "rounds" or self.rung == len(self.rung_sizes) - 1:
             return
-        length = self.rung_lengths[self.rung]
+        if np.all(self.rung_plays[self.active] >= self.rung_lengths[self.rung]):
+            self._halve()
+
+    def _halve(self) -> None:
         survivors = np.flatnonzero(self.active)
-        score = {i: math.fsum(self.history[i][-length:]) / length for i in survivors}
+
+        def rung_mean(i: int) -> float:
+            plays = int(self.rung_plays[i])
+            recent = self.history[i][-plays:] if plays else self.history[i][-self.recommend_window:]
+            return math.fsum(recent) / len(recent) if recent else -math.inf
+
+        score = {i: rung_mean(i) for i in survivors}
         keep = sorted(survivors, key=lambda i: (-score[i], i))[: self.rung_sizes[self.rung + 1]]
         self.active[:] = False
         self.active[keep] = True

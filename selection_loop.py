@@ -68,7 +68,7 @@ class SelectionArgs:
     selector_d_min: Optional[float] = None
     """initial regret coefficient d_min (d3rb, d3rb_recent, d3rb_budget, ed2rb); None: 1, the paper's"""
     selector_horizon: Optional[int] = None
-    """number of rounds T (corral, successive_halving); None: estimated from the budget and the episode step
+    """number of rounds T (corral, successive_halving --selector-schedule rounds); None: estimated from the budget and the episode step
     limit"""
     selector_window: Optional[int] = None
     """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget); None: 20"""
@@ -78,6 +78,9 @@ class SelectionArgs:
     """last share of the step budget given to the agent with the best recent mean (d3rb_budget); None: 0.3"""
     selector_eta: Optional[int] = None
     """successive_halving keeps the best 1/eta of the agents at each rung; None: 2"""
+    selector_schedule: Optional[str] = None
+    """successive_halving's rungs in shares of the step budget (steps) or of the round horizon (rounds); None:
+    steps"""
     return_range: Optional[tuple[float, float]] = None
     """fixed LOW HIGH range for return normalisation; None: the adaptive --return-normalization"""
     return_normalization: str = "minmax"
@@ -263,6 +266,7 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
             warmup=args.selector_warmup,
             commit=args.selector_commit,
             eta=args.selector_eta,
+            schedule=args.selector_schedule,
         )
         if args.return_range is not None:
             normalizer = ReturnNormalizer(*args.return_range)

@@ -89,6 +89,7 @@ class Args:
 SETUPS = {
     "round_robin": ["--selector", "round_robin"],
     "successive_halving": ["--selector", "successive_halving"],
+    "successive_halving (rounds)": ["--selector", "successive_halving", "--selector-schedule", "rounds"],
     "ucb": ["--selector", "ucb", "--selector-delta", "0.01"],
     "d3rb (paper)": ["--selector", "d3rb", "--selector-c", "1", "--selector-delta", "0.01", "--selector-d-min", "1",
                      "--return-normalization", "arrival"],
@@ -305,6 +306,18 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
         lines.append(f"| {row['setup']} | " + " | ".join(env_cells) +
                      f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] | {row['best_share']:.2f} "
                      f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} |")
+    cells = result["cells"]
+    lines += ["", "Per cell: score, and the agent the run recommends at the end (see summary.json's "
+              "`recommended_by`) with that agent's own mean return over its last 10 episodes in the run:", "",
+              "| set-up | " + " | ".join(f"{c['env']} s{c['seed']}" for c in cells) + " |",
+              "|---|" + "---:|" * len(cells)]
+    for row in rows:
+        entries = []
+        for c in cells:
+            run = c["runs"][row["setup"]]
+            entries.append(f"{run['score']:.2f} (lr={args.learning_rates[run['recommended']]:g}: "
+                           f"{run['recommended_return']:.0f})")
+        lines.append(f"| {row['setup']} | " + " | ".join(entries) + " |")
     lines += ["", "Solo final returns (the grid), per cell:", "",
               "| env | seed | " + " | ".join(f"lr={lr:g}" for lr in args.learning_rates) + " |",
               "|---|---:|" + "---:|" * len(args.learning_rates)]

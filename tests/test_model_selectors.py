@@ -357,7 +357,7 @@ def test_arrival_normalisation_keeps_each_reward_on_its_own_scale():
 
 
 def test_successive_halving_schedule_and_eliminations():
-    sel = build("successive_halving", num_agents=5, horizon=1000)
+    sel = build("successive_halving", num_agents=5, horizon=1000, schedule="rounds")
     assert sel.rung_sizes == [5, 3, 2, 1]
     r0 = 1000 / (5 + 3 * 2 + 2 * 4 + 1 * 8)
     assert sel.rung_lengths == [math.floor(r0 * 2**k) for k in range(4)]
@@ -375,9 +375,30 @@ def test_successive_halving_schedule_and_eliminations():
     assert sum(n * length for n, length in zip(sel.rung_sizes, sel.rung_lengths)) <= 1000
 
 
+def test_successive_halving_rungs_in_shares_of_the_step_budget():
+    """With schedule="steps" a rung ends when the reported progress passes its share of the budget,
+    however many episodes that took: here agent 0's episodes are ten times shorter."""
+    sel = build("successive_halving", num_agents=4, eta=2)  # sizes 4, 2, 1: weights 4, 4, 4
+    np.testing.assert_allclose(sel.rung_ends, [1 / 3, 2 / 3, 1.0])
+    quality, length = [0.2, 0.9, 0.5, 0.7], [1, 10, 10, 10]
+    step, budget, log = 0, 3000, []
+    while step < budget:
+        sel.set_progress(step / budget)
+        i = sel.sample()
+        log.append((step, i, sel.rung))
+        sel.update(i, quality[i])
+        step += length[i]
+    first_rung_2 = next(s for s, _, rung in log if rung == 2)
+    assert budget * 2 / 3 <= first_rung_2 < budget * 2 / 3 + 10
+    assert {i for s, i, rung in log if rung == 1} == {1, 3}
+    assert {i for s, i, rung in log if rung == 2} == {1} and sel.recommend() == 1
+    with pytest.raises(ValueError, match="schedule"):
+        make_selector("successive_halving", 3, schedule="episodes")
+
+
 def test_successive_halving_ranks_by_the_rung_not_the_past():
     """An agent that was bad in rung 0 but is best in rung 1 must survive rung 1."""
-    sel = build("successive_halving", num_agents=3, horizon=300)  # sizes 3, 2, 1
+    sel = build("successive_halving", num_agents=3, horizon=300, schedule="rounds")  # sizes 3, 2, 1
     played = [0, 0, 0]
     for _ in range(300):
         i = sel.sample()

@@ -23,7 +23,8 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     result = json.loads((report / "results.json").read_text())
     assert len(result["cells"]) == 2  # Pusher-v5, seeds 1 and 2
     names = [row["setup"] for row in result["summary"]]
-    assert names == ["round_robin", "successive_halving", "ucb", "d3rb (paper)", "default"]
+    assert names == ["round_robin", "successive_halving", "successive_halving (rounds)", "ucb", "d3rb (paper)",
+                     "default"]
     for cell in result["cells"]:
         solo = cell["solo_final"]
         assert len(solo) == 3 and cell["best_solo"] == int(np.argmax(solo))
