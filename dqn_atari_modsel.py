@@ -72,12 +72,9 @@ class Args(SelectionArgs):
 
     # the base agents
     architectures: Optional[list[str]] = None
-    """the base agents' Q-network architectures, the paper's task (M = their number; repeats allowed; one gives
-    plain DQN); default: shallow nature tiny unless --agents is given"""
+    """the base agents' Q-networks, the paper's task; repeats allowed (None: shallow nature tiny, unless --agents)"""
     agents: Optional[list[str]] = None
-    """base agents as overrides of the flags below, one "key=value,key=value" entry per agent (keys: the
-    per-agent hyperparameters, e.g. architecture, learning_rate, target_network_frequency, buffer_size); an
-    agent takes the flag value for every key it does not override"""
+    """one "key=value,..." entry per base agent, overriding the per-agent flags below (e.g. architecture, gamma)"""
 
     # algorithm specific arguments (CleanRL dqn_atari defaults)
     env_id: str = "BreakoutNoFrameskip-v4"

@@ -83,12 +83,9 @@ class Args(SelectionArgs):
 
     # the base agents
     learning_rates: Optional[list[float]] = None
-    """the base agents' learning rates, the paper's task (M = their number; one rate gives a plain PPO run);
-    default: 1e-2 1e-3 1e-4 1e-5 1e-6 unless --agents is given"""
+    """the base agents' learning rates, the paper's task; one rate is plain PPO (None: 1e-2 ... 1e-6, unless --agents)"""
     agents: Optional[list[str]] = None
-    """base agents as overrides of the flags below, one "key=value,key=value" entry per agent (keys: the
-    per-agent hyperparameters, e.g. learning_rate, ent_coef, clip_coef, num_steps, hidden_size); an agent
-    takes the flag value for every key it does not override"""
+    """one "key=value,..." entry per base agent, overriding the per-agent flags below (e.g. learning_rate, ent_coef)"""
 
     # algorithm specific arguments: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
     # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
@@ -128,8 +125,7 @@ class Args(SelectionArgs):
     hidden_size: int = 64
     """the width of the actor's and the critic's two hidden layers"""
     numpy_update: bool = True
-    """on CPU, run the PPO update with the numpy learner (same math as torch's, several times faster
-    for these tiny networks); --no-numpy-update uses torch autograd.  CUDA always uses torch."""
+    """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these tiny networks)"""
 

@@ -55,38 +55,31 @@ class SelectionArgs:
 
     # model selection
     selector: str = "d3rb_budget"
-    """the model selector, any name in model_selectors.SELECTORS; d3rb_budget is D3RB with a warm-up, recent
-    statistics and a final commit (docs/results.md says why it is the default); `--selector d3rb
-    --return-normalization arrival` is the paper's D3RB exactly"""
+    """the model selector, a name in model_selectors.SELECTORS (`d3rb` is the paper's D3RB)"""
     fixed_agent: int = 0
     """the agent that `--selector fixed` always picks"""
     selector_c: Optional[float] = None
-    """confidence-width constant c (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic); None: the selector's own
-    default (1, the paper's; 0.35 for d3rb_budget)"""
+    """confidence-width constant c of the d3rb family, ed2rb, classic (None: 1, the paper's; d3rb_budget 0.35)"""
     selector_delta: Optional[float] = None
-    """confidence delta (d3rb, d3rb_recent, d3rb_budget, ed2rb, classic, ucb); None: 0.01, the paper's"""
+    """confidence delta of the d3rb family, ed2rb, classic, ucb (None: 0.01, the paper's)"""
     selector_d_min: Optional[float] = None
-    """initial regret coefficient d_min (d3rb, d3rb_recent, d3rb_budget, ed2rb); None: 1, the paper's"""
+    """initial regret coefficient d_min of the d3rb family and ed2rb (None: 1, the paper's)"""
     selector_horizon: Optional[int] = None
-    """number of rounds T (corral, successive_halving --selector-schedule rounds); None: estimated from the budget and the episode step
-    limit"""
+    """rounds T for corral and round-scheduled successive_halving (None: budget / episode step limit)"""
     selector_window: Optional[int] = None
-    """episodes in each agent's recent statistics (d3rb_recent, d3rb_budget); None: 20"""
+    """episodes in each agent's recent statistics, d3rb_recent and d3rb_budget (None: 20)"""
     selector_warmup: Optional[float] = None
-    """share of the step budget played in turn before any agent is judged (d3rb_budget); None: 0.1"""
+    """d3rb_budget: first share of the step budget played in turn, nobody judged (None: 0.1)"""
     selector_commit: Optional[float] = None
-    """last share of the step budget given to the agent with the best recent mean (d3rb_budget); None: 0.3"""
+    """d3rb_budget: last share of the step budget given to the best recent agent (None: 0.3)"""
     selector_eta: Optional[int] = None
-    """successive_halving keeps the best 1/eta of the agents at each rung; None: 2"""
+    """successive_halving keeps the best 1/eta of the agents at each rung (None: 2)"""
     selector_schedule: Optional[str] = None
-    """successive_halving's rungs in shares of the step budget (steps) or of the round horizon (rounds); None:
-    steps"""
+    """successive_halving counts rungs in shares of the step budget or of the round horizon: steps, rounds (None: steps)"""
     return_range: Optional[tuple[float, float]] = None
-    """fixed LOW HIGH range for return normalisation; None: the adaptive --return-normalization"""
+    """fixed LOW HIGH range for return normalisation (None: the adaptive --return-normalization)"""
     return_normalization: str = "minmax"
-    """adaptive return normalisation: minmax (min/max of the returns so far, every reward re-normalised when
-    the range moves), quantile (5%/95% quantiles instead), or arrival (the paper's: each reward keeps the
-    range known when it arrived)"""
+    """adaptive normalisation: minmax (re-normalise all rewards when the range moves), quantile (5%/95%), arrival (the paper's)"""
 
 
 def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
