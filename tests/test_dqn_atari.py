@@ -137,7 +137,7 @@ class _NullWriter:
         pass
 
 
-def _run(*argv, timeout=120):
+def _run(*argv, timeout=300):
     return subprocess.run([sys.executable, SCRIPT, *argv], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 

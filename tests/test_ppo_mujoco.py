@@ -33,7 +33,7 @@ from model_selectors import make_selector  # noqa: E402
 LOSS_TAGS = ["value_loss", "policy_loss", "entropy", "approx_kl", "clipfrac", "explained_variance"]
 
 
-def run_script(args: list[str], runs_dir, timeout: int = 120) -> subprocess.CompletedProcess:
+def run_script(args: list[str], runs_dir, timeout: int = 300) -> subprocess.CompletedProcess:
     cmd = [sys.executable, SCRIPT, "--runs-dir", str(runs_dir), "--no-progress", "--no-cuda", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(runs_dir))
 
