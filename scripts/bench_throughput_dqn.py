@@ -11,7 +11,7 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       (the selector, M agents in one process, switching between them) at equal work;
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
-      the issue's figure (about 120 SPS with torch 2.13 CPU on two cores; --cleanrl-sps).
+      a reference figure given with --cleanrl-sps (default 120).
       The README says how to set that copy up; it is not part of this repository.
 SPS is each run's own figure (summary.json: steps / wall time of the training loop, like
 CleanRL's SPS print).  Per agent, (a)'s summary also gives the SPS inside that agent's games,
@@ -19,7 +19,7 @@ set beside the same architecture's solo SPS in (m): where the mechanism loses ti
 the resident-memory growth of a FrameReplayBuffer while it is filled with real Breakout
 frames, divided by the transitions stored.
 
-    python scripts/bench_throughput_dqn.py              # the issue's settings
+    python scripts/bench_throughput_dqn.py              # the default settings
     python scripts/bench_throughput_dqn.py --steps 10000 --learning-starts 2000 --buffer-size 10000
 """
 
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--torch-threads", type=int, default=os.cpu_count() or 1,
                    help="torch threads of every run (default: all cores, the script's default)")
     p.add_argument("--cleanrl-sps", type=float, default=120.0,
-                   help="CleanRL dqn_atari.py's SPS here when --cleanrl-script is not given (the issue's figure)")
+                   help="CleanRL dqn_atari.py's SPS here when --cleanrl-script is not given (default: a reference figure of 120)")
     p.add_argument("--cleanrl-script", default=None,
                    help="a working copy of CleanRL's dqn_atari.py: run it on the same settings as (c)")
     p.add_argument("--cleanrl-python", default=sys.executable,
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"(c) CleanRL dqn_atari.py: {cleanrl:.1f} SPS ({'measured in this run' if measured else 'given, not measured'});"
           f"  (b) / (c) = {rb_:.2f}   target >= 1.2  {'ok' if rb_ >= 1.2 else 'MISSED'}")
     if measured:
-        print(f"    against the issue's figure of {opts.cleanrl_sps:.0f} SPS: "
+        print(f"    against the reference figure of {opts.cleanrl_sps:.0f} SPS: "
               f"(b) / {opts.cleanrl_sps:.0f} = {b['sps'] / opts.cleanrl_sps:.2f}")
     out["a_over_b"] = a["sps"] / b["sps"]
     out["b_over_cleanrl"] = rb_

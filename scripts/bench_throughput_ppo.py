@@ -3,7 +3,7 @@
 Measures, side by side in one run on this machine (HalfCheetah-v4, 40,960 steps by default):
   (a) the script with 5 rates and d3rb,
   (b) the script with one rate (plain PPO),
-  (c) for reference, CleanRL's ppo_continuous_action.py on this machine, as given in issue 3:
+  (c) for reference, CleanRL's ppo_continuous_action.py on this machine, as a reference figure given to the script:
       about 1,150-1,190 SPS (its own steady-state SPS print, 40,960 steps, torch 2.13 CPU,
       gymnasium 1.4); Stable-Baselines3 PPO about 1,380-1,510 steps/s on the same work.
 Targets: (a) >= 0.95 x (b); (b) >= 1,500 SPS; each extra agent adds < 50 MB of peak memory.
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> dict:
     if "b_torch_sps" in out:
         print(f"  (b') same, --no-numpy-update (torch)    : {out['b_torch_sps']:7.0f} SPS")
     print(f"  (c) CleanRL ppo_continuous_action.py    : about {CLEANRL_REFERENCE_SPS[0]:,}-{CLEANRL_REFERENCE_SPS[1]:,} SPS "
-          f"(reference figure for this machine, issue 3); SB3 PPO about "
+          f"(reference figure for this machine); SB3 PPO about "
           f"{SB3_REFERENCE_SPS[0]:,}-{SB3_REFERENCE_SPS[1]:,}")
     print(f"  (a)/(b) = {ratio:.3f}  (target >= {TARGET_RATIO}: {ok(ratio >= TARGET_RATIO)}); note that (a) ran "
           f"{a['updates']} PPO updates and (b) {b['updates']}: each agent updates only when its own "
