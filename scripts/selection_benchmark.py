@@ -334,7 +334,8 @@ def plot(rows: list[dict], path: str) -> None:
 
     envs = list(dict.fromkeys(e for row in rows for e in row["envs"]))
     panels = envs + ["IQM, all cells"]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.45 * len(rows) + 1.6), sharey=True)
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.45 * len(rows) + 1.6), sharey=True,
+                             sharex=True)
     axes = np.atleast_1d(axes)
     y = np.arange(len(rows))
     for ax, panel in zip(axes, panels):
@@ -345,8 +346,9 @@ def plot(rows: list[dict], path: str) -> None:
                 mean, (lo, hi) = row["iqm"], row["iqm_ci"]
             else:
                 continue
-            ax.errorbar(mean, k, xerr=[[mean - lo], [hi - mean]], fmt="o", color="C0" if k < len(rows) - 1 else "C3")
+            ax.errorbar(mean, k, xerr=[[mean - lo], [hi - mean]], fmt="o", color="C3" if row["setup"] == "default" else "C0")
         ax.axvline(1.0, color="grey", lw=0.8, ls="--")
+        ax.axvline(0.0, color="grey", lw=0.8, ls=":")
         ax.set_title(panel, fontsize=10)
         ax.set_xlabel("score (1 = best solo)")
     axes[0].set_yticks(y, [row["setup"] for row in rows])
