@@ -418,6 +418,11 @@ class BudgetedD3RB(RecentD3RB):
             return
         super()._after_update(agent, reward)
 
+    def recommend(self) -> int:
+        """The committed agent once the commit phase has started (it is the one trained to the
+        end); before that, the best recent agent."""
+        return self.committed if self.committed >= 0 else super().recommend()
+
     def _extra_stats(self) -> dict:
         return {**super()._extra_stats(), "phase": float(("warmup", "balance", "commit").index(self.phase()))}
 

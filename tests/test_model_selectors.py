@@ -438,6 +438,7 @@ def test_d3rb_budget_commits_once_to_the_best_recent_agent():
         choices.append(i)
         sel.update(i, {0: 0.9 if t < 150 else 0.0, 1: 0.5}[i])
     assert sel.committed == 0 and set(choices[100:]) == {0}
+    assert sel.recommend() == 0  # the agent trained to the end, although its recent mean is now the lower
 
 
 def test_d3rb_budget_rejects_schedules_without_a_balancing_phase():
