@@ -155,6 +155,11 @@ class Selector:
 
     recommend_window = 10
 
+    def recommend_rule(self) -> str:
+        """How `recommend` chooses, in words (summary.json records it)."""
+        return (f"the agent with the highest mean normalised return over its last {self.recommend_window} "
+                f"episodes, on the selector's current scale")
+
     def recommend(self) -> int:
         """The agent to keep at the end: the played agent whose last `recommend_window` rewards
         have the highest mean (a learning agent's present, not its average past); ties go to
@@ -418,6 +423,10 @@ class BudgetedD3RB(RecentD3RB):
             return
         super()._after_update(agent, reward)
 
+    def recommend_rule(self) -> str:
+        return ("the agent committed to for the last share of the budget, chosen when the commit began as "
+                f"the one with the highest mean normalised return over its last {self.recommend_window} episodes")
+
     def recommend(self) -> int:
         """The committed agent once the commit phase has started (it is the one trained to the
         end); before that, the best recent agent."""
@@ -501,6 +510,10 @@ class SuccessiveHalving(Selector):
         self.active[keep] = True
         self.rung += 1
         self.rung_plays[:] = 0
+
+    def recommend_rule(self) -> str:
+        return (f"the surviving agent with the highest mean normalised return over its last "
+                f"{self.recommend_window} episodes")
 
     def recommend(self) -> int:
         """The best survivor by its last `recommend_window` rewards."""

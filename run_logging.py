@@ -166,10 +166,7 @@ class RoundLogger:
         return self.selector.recommend()
 
     def recommended_by(self) -> str:
-        window = self.selector.recommend_window
-        among = "surviving " if self.selector.name == "successive_halving" else ""
-        return (f"the {among}agent with the highest mean normalised return over its last {window} episodes, "
-                f"on the selector's final scale")
+        return self.selector.recommend_rule()
 
     def write_summary(self, run_dir: str, args: dict, agent_steps: list[int], extra: dict | None = None,
                       agent_seconds: list[float] | None = None) -> dict:

@@ -38,7 +38,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     (summary_path,) = list(real_dir.glob("*/summary.json"))
     summary = json.loads(summary_path.read_text())
     assert summary["recommended_agent"] == result["cells"][0]["runs"]["default"]["recommended"]
-    assert "last 10 episodes" in summary["recommended_by"]
+    assert "committed" in summary["recommended_by"] and "last 10 episodes" in summary["recommended_by"]
     table = (report / "results.md").read_text()
     assert "| default |" in table and "IQM" in table
     assert (report / "selection_benchmark.png").stat().st_size > 10_000
