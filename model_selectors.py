@@ -344,7 +344,10 @@ class RecentD3RB(D3RB):
             self._refresh_recent(agent)
 
     def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
+        """max_j (recent mean_j − w(recent count_j)), over `mask` when given."""
         lower = self.recent_means - self.recent_widths
+        if mask is not None:
+            lower = np.where(mask, lower, -np.inf)
         return float(lower.max())
 
     def misspecified(self, agent: int) -> bool:
