@@ -242,16 +242,25 @@ class _ConfidenceSelector(Selector):
         self.delta = _check_delta(delta)
         self.widths = np.full(self.num_agents, np.inf)
 
+    def _width(self, n: int) -> float:
+        """w(n) of event E for one count n >= 1 (the scalar twin of `_confidence_width`)."""
+        n = float(n)
+        return self.c * math.sqrt(math.log(self.num_agents * max(1.0, math.log(n)) / self.delta) / n)
+
     def _refresh_width(self, agent: int) -> None:
-        n = float(self.counts[agent])
-        self.widths[agent] = self.c * math.sqrt(math.log(self.num_agents * max(1.0, math.log(n)) / self.delta) / n)
+        self.widths[agent] = self._width(self.counts[agent])
+
+    def _test_stats(self) -> tuple[np.ndarray, np.ndarray]:
+        """The per-agent (mean, width) the misspecification tests compare: the cumulative ones here."""
+        return self.means, self.widths
 
     def _rebuild_caches(self) -> None:
         self.widths = _confidence_width(self.counts, self.num_agents, self.c, self.delta)
 
     def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
-        """max_j (u_j/n_j − w(n_j)) over played agents (unplayed ones have w = inf)."""
-        lower = self.means - self.widths
+        """max_j (mean_j − width_j) of `_test_stats` over played agents (unplayed ones have w = inf)."""
+        means, widths = self._test_stats()
+        lower = means - widths
         if mask is not None:
             lower = np.where(mask, lower, -np.inf)
         return float(lower.max())
@@ -298,7 +307,8 @@ class D3RB(_BalancingSelector):
         n = self.counts[agent]
         if n == 0:
             return False
-        upper = self.means[agent] + self.widths[agent] + self.d_hat[agent] / math.sqrt(n)
+        means, widths = self._test_stats()
+        upper = means[agent] + widths[agent] + self.d_hat[agent] / math.sqrt(n)
         return bool(upper <= self.best_lower_bound())
 
     def _after_update(self, agent: int, reward: float) -> None:
@@ -336,26 +346,15 @@ class RecentD3RB(D3RB):
             self.recent_means[agent], self.recent_widths[agent] = 0.0, math.inf
             return
         self.recent_means[agent] = math.fsum(recent) / k
-        self.recent_widths[agent] = self.c * math.sqrt(math.log(self.num_agents * max(1.0, math.log(k)) / self.delta) / k)
+        self.recent_widths[agent] = self._width(k)
 
     def _rebuild_caches(self) -> None:
         super()._rebuild_caches()
         for agent in range(self.num_agents):
             self._refresh_recent(agent)
 
-    def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
-        """max_j (recent mean_j − w(recent count_j)), over `mask` when given."""
-        lower = self.recent_means - self.recent_widths
-        if mask is not None:
-            lower = np.where(mask, lower, -np.inf)
-        return float(lower.max())
-
-    def misspecified(self, agent: int) -> bool:
-        n = self.counts[agent]
-        if n == 0:
-            return False
-        upper = self.recent_means[agent] + self.recent_widths[agent] + self.d_hat[agent] / math.sqrt(n)
-        return bool(upper <= self.best_lower_bound())
+    def _test_stats(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.recent_means, self.recent_widths
 
     def _after_update(self, agent: int, reward: float) -> None:
         self._refresh_recent(agent)
