@@ -52,7 +52,9 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from selection_loop import SelectionArgs, base_agents, check_selection_args, fail, one_line, run_experiment
+import checkpoints
+from selection_loop import (SelectionArgs, apply_resume, base_agents, check_selection_args, fail, one_line,
+                            run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -431,6 +433,43 @@ class FrameReplayBuffer:
             setattr(self, name, new)
         self._meta_len = n
 
+    # -- checkpoints ---------------------------------------------------------------------
+    _META = ("actions", "rewards", "terminated", "truncated", "since", "episode")
+
+    def state_dict(self) -> dict:
+        """The filled part only, as views of the live arrays (nothing is copied here)."""
+        n = len(self)
+        return {
+            "capacity": self.capacity, "chunk": self.chunk, "head": self.head, "cur_episode": self.cur_episode,
+            "cur_since": self._cur_since, "rng": self.rng.bit_generator.state, "meta_len": self._meta_len,
+            "frames": [c[: min(len(c), n - k * self.chunk)] for k, c in enumerate(self._chunks)],
+            "meta": {name: getattr(self, name)[:n] for name in self._META},
+            "resets": self._resets,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if (state["capacity"], state["chunk"]) != (self.capacity, self.chunk):
+            raise ValueError(f"replay memory of capacity {state['capacity']} (chunks of {state['chunk']}) cannot "
+                             f"load into one of capacity {self.capacity} (chunks of {self.chunk})")
+        self._chunks = []
+        for k, saved in enumerate(state["frames"]):
+            size = min(self.chunk, self.capacity - k * self.chunk)
+            if len(saved) == size and saved.flags.writeable and saved.flags.c_contiguous:
+                self._chunks.append(saved)  # the loaded array itself: no second copy of the frames
+            else:
+                chunk = np.empty((size, *self.frame_shape), np.uint8)
+                chunk[: len(saved)] = saved
+                self._chunks.append(chunk)
+        n, self._meta_len = len(state["meta"]["actions"]), int(state["meta_len"])
+        for name in self._META:
+            saved = state["meta"][name]
+            array = np.zeros(self._meta_len, saved.dtype)
+            array[:n] = saved
+            setattr(self, name, array)
+        self._resets = np.array(state["resets"])
+        self.head, self.cur_episode, self._cur_since = int(state["head"]), int(state["cur_episode"]), int(state["cur_since"])
+        self.rng.bit_generator.state = state["rng"]
+
     # -- reading -----------------------------------------------------------------------
     def valid(self, t: np.ndarray) -> np.ndarray:
         """Which absolute indices t in [tail, head) have all their frames still stored."""
@@ -627,6 +666,49 @@ class DQNBaseAgent:
             "updates": self.updates,
         }
 
+    def checkpoint_state(self) -> dict:
+        """Everything this agent needs to go on exactly as if it had not stopped, between two
+        games: networks, Adam, replay memory, counters, its generators, and its env: the
+        emulator (with ALE's generator), the wrappers' state that outlives a game and the
+        env's own generators."""
+        env = self.env
+        life, skip = _find_wrapper(env, EpisodicLife), _find_wrapper(env, MaxAndSkip)
+        return {
+            "q_network": self.q_network.state_dict(), "target_network": self.target_network.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "replay": self.rb.state_dict(),
+            "steps": self.steps, "games": self.games, "updates": self.updates, "target_updates": self.target_updates,
+            "rng": self.rng.bit_generator.state,
+            "ale": env.unwrapped.ale.cloneState(include_rng=True),
+            "game_stats": {k: getattr(self.stats_env, k) for k in ("score", "over", "final_score", "resets")},
+            "life": {"lives": life.lives, "was_real_done": life.was_real_done}, "skip_frames": skip._buf,
+            "env": checkpoints.env_state(env),
+        }
+
+    def restore(self, state: dict) -> None:
+        """Take up the state `checkpoint_state` gave, on a freshly built agent."""
+        self.q_network.load_state_dict(state["q_network"])
+        self.target_network.load_state_dict(state["target_network"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        # Adam's moments must have their parameter's memory layout (channels-last on CPU): the
+        # fused kernel walks both tensors' memory in the same order.
+        for param in self.q_network.parameters():
+            moments = self.optimizer.state.get(param, {})
+            for key, value in moments.items():
+                if torch.is_tensor(value) and value.shape == param.shape:
+                    moments[key] = torch.empty_like(param).copy_(value)
+        self.rb.load_state_dict(state["replay"])
+        self.steps, self.games = int(state["steps"]), int(state["games"])
+        self.updates, self.target_updates = int(state["updates"]), int(state["target_updates"])
+        self.rng.bit_generator.state = state["rng"]
+        env = self.env
+        env.unwrapped.ale.restoreState(state["ale"])
+        for key, value in state["game_stats"].items():
+            setattr(self.stats_env, key, value)
+        life = _find_wrapper(env, EpisodicLife)
+        life.lives, life.was_real_done = state["life"]["lives"], state["life"]["was_real_done"]
+        _find_wrapper(env, MaxAndSkip)._buf[...] = state["skip_frames"]
+        checkpoints.restore_env_state(env, state["env"])
+
 
 def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper:
     while isinstance(env, gym.Wrapper):
@@ -681,6 +763,7 @@ def preflight_memory(buffer_sizes: list[int], total_timesteps: int) -> int:
 # main
 
 
+SCRIPT = os.path.basename(__file__)[: -len(".py")]
 PAPER_ARCHITECTURES = ["shallow", "nature", "tiny"]
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("architecture", "learning_rate", "buffer_size", "gamma", "tau", "target_network_frequency", "batch_size",
@@ -706,7 +789,7 @@ def check_agent_args(args: Args, where: str) -> None:
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = tyro.cli(Args, args=argv)
+    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", PAPER_ARCHITECTURES)
     check_selection_args(args, len(agents))
     check_agent_args(args, "")
@@ -736,7 +819,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
             "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(),
         }
 
-    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra)
+    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra, SCRIPT)
 
 
 if __name__ == "__main__":

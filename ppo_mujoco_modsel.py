@@ -67,7 +67,9 @@ import torch.nn as nn
 import torch.optim as optim
 import tyro
 
-from selection_loop import SelectionArgs, base_agents, check_selection_args, fail, one_line, run_experiment
+import checkpoints
+from selection_loop import (SelectionArgs, apply_resume, base_agents, check_selection_args, fail, one_line,
+                            run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -495,6 +497,14 @@ class NumpyPPOLearner:
     def optimizer_state(self) -> dict:
         return {"step": self.adam_step, "exp_avg": self.exp_avg.copy(), "exp_avg_sq": self.exp_avg_sq.copy(), "lr": self.lr}
 
+    def checkpoint_state(self) -> dict:
+        return {"theta": self.theta, **self.optimizer_state()}
+
+    def restore(self, state: dict) -> None:
+        self.theta[...] = state["theta"]  # in place: self.p holds views of it
+        self.exp_avg[...], self.exp_avg_sq[...] = state["exp_avg"], state["exp_avg_sq"]
+        self.adam_step, self.lr = int(state["step"]), float(state["lr"])
+
 
 class TorchPPOLearner:
     """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
@@ -574,6 +584,14 @@ class TorchPPOLearner:
 
     def optimizer_state(self) -> dict:
         return self.optimizer.state_dict()
+
+    def checkpoint_state(self) -> dict:
+        return {"model": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def restore(self, state: dict) -> None:
+        self.net.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._sync()
 
 
 # --------------------------------------------------------------------------------------
@@ -748,11 +766,47 @@ class PPOBaseAgent:
             "updates": self.updates,
         }
 
+    # the rollout buffer's arrays, of which the first `pos` rows are filled
+    _BUFFER = ("obs", "actions", "rewards", "terminated", "truncated", "final_obs")
+
+    def checkpoint_state(self) -> dict:
+        """Everything this agent needs to go on exactly as if it had not stopped, between two
+        episodes: learner and Adam state, its filled rollout rows, counters, its generators
+        and its env's (the wrappers' running statistics, the reward filter's discounted
+        return, which runs on across time-limit truncations, and the env's own generators)."""
+        env = self.env
+        return {
+            "learner": self.learner.checkpoint_state(),
+            "buffer": {name: getattr(self, name)[: self.pos] for name in self._BUFFER},
+            "pos": self.pos, "steps": self.steps, "updates": self.updates, "episodes": self.episodes,
+            "noise_rng": self.noise_rng.bit_generator.state, "shuffle_rng": self.shuffle_rng.bit_generator.state,
+            "obs_rms": checkpoints.rms_state(env.get_wrapper_attr("obs_rms")),
+            "return_rms": checkpoints.rms_state(env.get_wrapper_attr("return_rms")),
+            "discounted_reward": np.array(env.get_wrapper_attr("discounted_reward")),
+            "env": checkpoints.env_state(env),
+        }
+
+    def restore(self, state: dict) -> None:
+        """Take up the state `checkpoint_state` gave, on a freshly built agent."""
+        self.learner.restore(state["learner"])
+        self.pos = int(state["pos"])
+        for name in self._BUFFER:
+            getattr(self, name)[: self.pos] = state["buffer"][name]
+        self.steps, self.updates, self.episodes = int(state["steps"]), int(state["updates"]), int(state["episodes"])
+        self.noise_rng.bit_generator.state = state["noise_rng"]
+        self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
+        env = self.env
+        checkpoints.restore_rms(env.get_wrapper_attr("obs_rms"), state["obs_rms"])
+        checkpoints.restore_rms(env.get_wrapper_attr("return_rms"), state["return_rms"])
+        env.set_wrapper_attr("discounted_reward", np.array(state["discounted_reward"]))
+        checkpoints.restore_env_state(env, state["env"])
+
 
 # --------------------------------------------------------------------------------------
 # main
 
 
+SCRIPT = os.path.basename(__file__)[: -len(".py")]
 PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
@@ -776,7 +830,7 @@ def check_agent_args(args: Args, label: str) -> None:
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = tyro.cli(Args, args=argv)
+    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
     check_selection_args(args, len(agents))
     check_agent_args(args, None)
@@ -797,7 +851,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
     def summary_extra(agents, device):
         return {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
 
-    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra)
+    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra, SCRIPT)
 
 
 if __name__ == "__main__":

@@ -17,21 +17,27 @@ import numpy as np
 from model_selectors import Selector
 
 
-def open_run(args, horizon: int):
+def open_run(args, horizon: int, resume_step: int | None = None):
     """Create runs_dir/<run_name> with its TensorBoard writer and hyperparameter table.
 
-    run_name follows CleanRL's, with the selector in it. Returns (run_dir, writer, args_dict),
-    args_dict being what summary.json records as the arguments.
+    run_name is --run-name, else CleanRL's with the selector in it. A resumed run
+    (`resume_step`, the checkpoint's global step) reopens args.resume, and its writer purges
+    what the stopped run logged after that step, so that no point is there twice.
+    Returns (run_dir, writer, args_dict), args_dict being what summary.json records as the
+    arguments.
     """
     from dataclasses import asdict
 
     from torch.utils.tensorboard import SummaryWriter
 
-    run_name = f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
-    writer = SummaryWriter(run_dir)
     args_dict = asdict(args)
     args_dict["selector_horizon_used"] = horizon
+    if resume_step is not None:
+        # Everything up to and including the checkpoint's last round was logged at steps <= resume_step.
+        return args.resume, SummaryWriter(args.resume, purge_step=resume_step + 1), args_dict
+    run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
     write_hparams(writer, args_dict)
     return run_dir, writer, args_dict
 
@@ -57,14 +63,26 @@ def save_agents(run_dir: str, args_dict: dict, agents: list, selector: Selector,
     print(f"model saved to {model_path}; the recommended agent, {best} ({labels[best]}), alone in {best_path}")
 
 
+def _keep_first_lines(path: str, count: int) -> None:
+    """Cut a text file to its first `count` lines, atomically."""
+    with open(path) as f:
+        lines = [line for _, line in zip(range(count), f)]
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.writelines(lines)
+    os.replace(tmp, path)
+
+
 class RoundLogger:
     """Writes the per-round tags, throttled SPS and progress, and the final summary.json."""
 
     @classmethod
-    def for_run(cls, writer, selector: Selector, args, agent_labels: list[str]) -> "RoundLogger":
-        """The logger for a script's run, from its --selector, --total-timesteps and --progress."""
+    def for_run(cls, writer, selector: Selector, args, agent_labels: list[str],
+                resumed: dict | None = None) -> "RoundLogger":
+        """The logger for a script's run, from its --selector, --total-timesteps and --progress;
+        `resumed` is the `state_dict()` of the logger of the run being resumed."""
         return cls(writer, selector, selector_name=args.selector, agent_labels=agent_labels,
-                   total_timesteps=args.total_timesteps, progress=args.progress)
+                   total_timesteps=args.total_timesteps, progress=args.progress, resumed=resumed)
 
     def __init__(
         self,
@@ -76,6 +94,7 @@ class RoundLogger:
         total_timesteps: int,
         progress: bool = True,
         print_every_s: float = 5.0,
+        resumed: dict | None = None,
     ):
         self.writer = writer
         self.selector = selector
@@ -93,16 +112,56 @@ class RoundLogger:
         self.agent_returns = [deque(maxlen=10) for _ in range(self.num_agents)]
         self.recent_returns = deque(maxlen=10)
         self.last_round = None
-        rows = "\n".join(f"|{i}|{label}|" for i, label in enumerate(self.agent_labels))
-        writer.add_text("agents", f"|agent|label|\n|-|-|\n{rows}")
+        self.checkpoint_seconds = 0.0
+        self.log_dir = getattr(writer, "log_dir", None)
+        if resumed is not None:
+            self._load_state_dict(resumed)
+        else:
+            rows = "\n".join(f"|{i}|{label}|" for i, label in enumerate(self.agent_labels))
+            writer.add_text("agents", f"|agent|label|\n|-|-|\n{rows}")
         # One line per round, so that a run's whole sequence of choices and returns can be read
         # back exactly (TensorBoard's readers subsample long scalar series).
-        log_dir = getattr(writer, "log_dir", None)
         self.rounds_file = None
-        if log_dir is not None:
-            os.makedirs(log_dir, exist_ok=True)
-            self.rounds_file = open(os.path.join(log_dir, "rounds.csv"), "w", buffering=1)
-            self.rounds_file.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n")
+        if self.log_dir is not None:
+            os.makedirs(self.log_dir, exist_ok=True)
+            path = os.path.join(self.log_dir, "rounds.csv")
+            if resumed is not None:
+                _keep_first_lines(path, 1 + self.rounds)  # the rounds after the checkpoint are played again
+                self.rounds_file = open(path, "a", buffering=1)
+            else:
+                self.rounds_file = open(path, "w", buffering=1)
+                self.rounds_file.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n")
+
+    def state_dict(self) -> dict:
+        """The counters a resumed run goes on from, and the wall time spent so far."""
+        return {"rounds": self.rounds, "agent_rounds": self.agent_rounds.copy(),
+                "agent_returns": [list(d) for d in self.agent_returns], "recent_returns": list(self.recent_returns),
+                "last_round": self.last_round, "elapsed_s": time.time() - self.start_time,
+                "checkpoint_seconds": self.checkpoint_seconds}
+
+    def _load_state_dict(self, state: dict) -> None:
+        self.rounds = int(state["rounds"])
+        self.agent_rounds = np.array(state["agent_rounds"], dtype=np.int64)
+        for d, values in zip(self.agent_returns, state["agent_returns"]):
+            d.extend(values)
+        self.recent_returns.extend(state["recent_returns"])
+        self.last_round = state["last_round"]
+        self.start_time = time.time() - float(state["elapsed_s"])
+        self.checkpoint_seconds = float(state["checkpoint_seconds"])
+
+    def note(self, message: str, seconds: float = 0.0) -> None:
+        """One dated line in the run folder's checkpoints.log (and on stdout with --progress);
+        `seconds` spent writing a checkpoint are added to the run's total."""
+        self.checkpoint_seconds += seconds
+        if self.log_dir is not None:
+            with open(os.path.join(self.log_dir, "checkpoints.log"), "a") as f:
+                f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
+        if self.progress:
+            print(message, flush=True)
+
+    def close_rounds(self) -> None:
+        if self.rounds_file is not None:
+            self.rounds_file.close()
 
     def log_round(self, global_step: int, agent: int, episodic_return: float, episodic_length: int,
                   normalized_return: float) -> None:
@@ -191,6 +250,7 @@ class RoundLogger:
             "global_step": global_step,
             "wall_time_s": wall,
             "sps": global_step / max(wall, 1e-9),
+            "checkpoint_seconds": self.checkpoint_seconds,
             "selector_mean_return_last10": mean_or_none(self.recent_returns),
             "recommended_agent": self.recommended_agent(),
             "recommended_label": self.agent_labels[self.recommended_agent()],

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 import typing
@@ -52,6 +53,14 @@ class SelectionArgs:
     """the folder that holds the run folders"""
     progress: bool = True
     """print a compact progress line every few seconds"""
+    run_name: Optional[str] = None
+    """the run folder's name under --runs-dir (None: CleanRL's env__exp__selector__seed__time)"""
+    checkpoint_every: float = 600.0
+    """seconds of wall time between checkpoints, each written at the end of an episode into the run folder (0: none)"""
+    resume: Optional[str] = None
+    """continue the run in this folder from its last checkpoint, with the arguments recorded there"""
+    preempt_grace: float = 60.0
+    """on SIGTERM or SIGUSR1, seconds the current episode may take to finish before it is dropped (then exit 75)"""
 
     # model selection
     selector: str = "d3rb_budget"
@@ -96,6 +105,17 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
         fail(f"--torch-threads must be positive, got {args.torch_threads}")
     if args.return_range is not None and not args.return_range[0] < args.return_range[1]:
         fail(f"--return-range needs LOW < HIGH, got {args.return_range[0]} {args.return_range[1]}")
+    if not (args.checkpoint_every >= 0 and math.isfinite(args.checkpoint_every)):
+        fail(f"--checkpoint-every takes seconds >= 0 (0 turns checkpoints off), got {args.checkpoint_every}")
+    if not args.preempt_grace >= 0:
+        fail(f"--preempt-grace takes seconds >= 0, got {args.preempt_grace}")
+    if args.run_name is not None and (args.run_name in ("", ".", "..") or "/" in args.run_name):
+        fail(f"--run-name must be a plain folder name (no '/'), got {args.run_name!r}")
+    if args.resume is None and args.run_name is not None:
+        existing = os.path.join(args.runs_dir, args.run_name)
+        if os.path.exists(existing):
+            fail(f"run folder {existing} already exists; continue it with --resume {existing}, "
+                 f"or choose another --run-name")
     if args.return_normalization not in NORMALIZATIONS:
         fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
              f"{', '.join(NORMALIZATIONS)}")
@@ -271,7 +291,8 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
 
 
 def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
-               play) -> tuple[int, list[float]]:
+                  play, *, start_step: int = 0, agent_seconds: list[float] | None = None,
+                  after_round=None) -> tuple[int, list[float]]:
     """The paper's Algorithm 2 over one step budget, shared by both scripts.
 
     Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
@@ -279,12 +300,14 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     taken); the selector is updated with the return through `normalizer`. An episode cut short
     by the budget ends the loop and is not reported. A NaN/inf return stops the run with one
     line, after closing the writer so that every round logged so far stays on disk.
+    `after_round(global_step, agent_seconds)` runs at every round boundary (checkpoints);
+    a resumed run starts at `start_step` with the `agent_seconds` it had.
 
     Returns (global step reached, seconds spent inside each agent's episodes).
     """
     writer = logger.writer
-    global_step = 0
-    agent_seconds = [0.0] * logger.num_agents
+    global_step = start_step
+    agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
     while global_step < total_timesteps:
         selector.set_progress(global_step / total_timesteps)
         i = selector.sample()
@@ -300,30 +323,51 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
             writer.close()
             fail(one_line(e))
         logger.log_round(global_step, i, ep_return, ep_len, r)
+        if after_round is not None and global_step < total_timesteps:
+            after_round(global_step, agent_seconds)
     logger.tick(global_step)
     writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
     return global_step, agent_seconds
 
 
+def apply_resume(args: SelectionArgs, argv: Optional[list[str]], script: str) -> SelectionArgs:
+    """With --resume RUN_DIR: the arguments recorded in that run's checkpoint, with the harmless
+    flags of this command line (--no-progress, --torch-threads, --checkpoint-every,
+    --preempt-grace). Exits with one line if the folder cannot be resumed or a flag would
+    change the experiment. Without --resume: `args` as they are."""
+    if args.resume is None:
+        return args
+    from checkpoints import resumed_args
+
+    return resumed_args(args, argv, script, fail)
 
 
 def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
-                   summary_extra) -> dict:
+                   summary_extra, script: str) -> dict:
     """One whole run of a script, around its base agents: selector and normaliser, run folder,
-    seeding, the agents, `run_selection`, --save-model, summary.json. Returns the summary.
+    seeding, the agents, `run_selection` with checkpoints and preemption signals, --save-model,
+    summary.json. With --resume, everything is first restored from the run's checkpoint.
+    Returns the summary.
 
     `make_agent(i, agent_args, device, video_folder)` builds base agent i, which has
-    `play_round(global_step, steps_left, writer, tick)`, `steps`, `env` and `state_dict()`;
+    `play_round(global_step, steps_left, writer, tick)`, `steps`, `env`, `state_dict()`
+    (--save-model) and `checkpoint_state()` / `restore(state)` (everything it needs to go on);
     `summary_extra(agents, device)` gives the script's own summary.json entries.
     """
-    import os
-
     import gymnasium as gym
 
+    import checkpoints
     from run_logging import RoundLogger, open_run, save_agents
 
     selector, normalizer, horizon = selector_from_args(args, len(agent_specs), episode_steps)
-    run_dir, writer, args_dict = open_run(args, horizon)
+    resumed = None
+    if args.resume is not None:
+        path = os.path.join(args.resume, checkpoints.CHECKPOINT_NAME)
+        try:
+            resumed, meta = checkpoints.load_checkpoint(path)
+        except checkpoints.CheckpointError as e:
+            fail(f"--resume: {e}; nothing was changed")
+    run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"])
     device = seed_and_device(args)
     agents = []
     for i, (_, _, agent_args) in enumerate(agent_specs):
@@ -333,19 +377,77 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
     labels = [label for label, _, _ in agent_specs]
-    logger = RoundLogger.for_run(writer, selector, args, labels)
+    logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
+    start_step, agent_seconds = 0, None
+    if resumed is not None:
+        selector.load_state_dict(resumed["selector"])
+        normalizer.load_state_dict(resumed["normalizer"])
+        for agent, state in zip(agents, resumed["agents"]):
+            agent.restore(state)
+        checkpoints.set_global_rng_state(resumed["rng"])
+        start_step, agent_seconds = resumed["global_step"], resumed["agent_seconds"]
+        logger.note(f"resumed from {checkpoints.CHECKPOINT_NAME}: round {logger.rounds}, step {start_step:,}")
+        del resumed  # the replay memories now live in the agents
+    commit = checkpoints.git_commit()
+    preemption = checkpoints.Preemption(args.preempt_grace)
+    last_checkpoint = [time.monotonic()]
+
+    def write_checkpoint(global_step: int, agent_seconds: list[float]) -> None:
+        state = {"global_step": global_step, "agent_seconds": list(agent_seconds), "selector": selector.state_dict(),
+                 "normalizer": normalizer.state_dict(), "logger": logger.state_dict(),
+                 "agents": [a.checkpoint_state() for a in agents], "rng": checkpoints.global_rng_state()}
+        meta = {"script": script, "args": {**args_dict, "resume": None}, "round": logger.rounds,
+                "global_step": global_step, "commit": commit, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        size, seconds = checkpoints.save_checkpoint(run_dir, state, meta)
+        logger.note(f"checkpoint: round {logger.rounds}, step {global_step:,}, {size / 1e6:.1f} MB in {seconds:.2f} s "
+                    f"({size / 1e6 / max(seconds, 1e-9):.0f} MB/s)", seconds=seconds)
+        last_checkpoint[0] = time.monotonic()
+
+    def after_round(global_step: int, agent_seconds: list[float]) -> None:
+        due = args.checkpoint_every > 0 and time.monotonic() - last_checkpoint[0] >= args.checkpoint_every
+        if due or preemption.requested:
+            write_checkpoint(global_step, agent_seconds)
+        if preemption.requested:
+            stop(f"stopped by {preemption.signal_name} after round {logger.rounds} (step {global_step:,}); "
+                 f"checkpoint written")
+
+    def stop(message: str) -> None:
+        logger.note(message)
+        writer.close()
+        logger.close_rounds()
+        if os.path.exists(os.path.join(run_dir, checkpoints.CHECKPOINT_NAME)):
+            message += f"; continue with --resume {run_dir}"
+        print(f"{message} (exit status {checkpoints.RESUMABLE_EXIT})", file=sys.stderr, flush=True)
+        sys.exit(checkpoints.RESUMABLE_EXIT)
+
+    def tick(step: int) -> None:
+        logger.tick(step)
+        preemption.check()
 
     def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_round(global_step, steps_left, writer, logger.tick)
+        return agents[i].play_round(global_step, steps_left, writer, tick)
 
-    _, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play)
+    try:
+        _, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play,
+                                         start_step=start_step, agent_seconds=agent_seconds, after_round=after_round)
+    except checkpoints.EpisodeDropped:
+        last = os.path.join(run_dir, checkpoints.CHECKPOINT_NAME)
+        kept = (f"the last checkpoint ({checkpoints.describe_checkpoint(last)}) stays" if os.path.exists(last)
+                else "no checkpoint was written yet, so a resumption starts the run again")
+        stop(f"stopped by {preemption.signal_name}: the episode in progress did not end within --preempt-grace "
+             f"{args.preempt_grace:g} s and was dropped; {kept}")
+    preemption.restore()
     if args.save_model:
         save_agents(run_dir, args_dict, agents, selector, labels, args.exp_name)
     extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
              "device": str(device), **summary_extra(agents, device)}
-    summary = logger.write_summary(run_dir, args_dict, [a.steps for a in agents], agent_seconds=agent_seconds,
-                                   extra=extra)
+    summary = logger.write_summary(run_dir, {**args_dict, "resume": None}, [a.steps for a in agents],
+                                   agent_seconds=agent_seconds, extra=extra)
     for a in agents:
         a.env.close()
+    # The run is complete: its checkpoints are only its past (and can be gigabytes).
+    for name in (checkpoints.CHECKPOINT_NAME, checkpoints.PREVIOUS_NAME):
+        if os.path.exists(os.path.join(run_dir, name)):
+            os.remove(os.path.join(run_dir, name))
     logger.finish(summary, run_dir)
     return summary

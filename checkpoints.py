@@ -1,0 +1,396 @@
+"""Checkpoints of a whole selection run, resuming one, and stopping on a preemption signal.
+
+Both experiment scripts use this module the same way (see `selection_loop.run_experiment`):
+
+- `save_checkpoint` writes, at a round boundary, everything the continuation needs into the
+  run folder: selector, normaliser, logger counters, every agent whole (its networks,
+  optimizer, wrapper statistics, rollout buffer or replay memory, counters, generators and
+  its env's generators) and the process's global RNGs;
+- `load_checkpoint` reads it back and checks it;
+- `resumed_args` rebuilds a run's arguments from its checkpoint for `--resume RUN_DIR`;
+- `Preemption` turns SIGTERM / SIGUSR1 into "finish this episode, checkpoint, exit 75".
+
+The file format is plain: the state is pickled with protocol 5, whose out-of-band buffers
+let every large numpy array (a replay memory's frames) go to the file as raw bytes, without
+copying it into a pickle. Layout, all integers little-endian:
+
+    MAGIC | pickled state (arrays left out) | raw buffer 0 | raw buffer 1 | ...
+          | pickled table | table length (8 bytes) | END_MAGIC
+
+The table holds the format version, a `meta` dict (script, arguments, round, step) that
+`read_meta` returns without reading the rest, and the offset, length and CRC-32 of the state
+and of each buffer. A file cut short has no END_MAGIC; a damaged byte fails its CRC.
+
+Writes are atomic: the new file is written beside the old one, fsynced and renamed over it,
+and the checkpoint before it stays as `checkpoint.prev.ckpt` (a hard link, so that at every
+instant `checkpoint.ckpt` is a whole file).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import signal
+import struct
+import sys
+import time
+import zlib
+
+import numpy as np
+
+FORMAT_VERSION = 1
+CHECKPOINT_NAME = "checkpoint.ckpt"
+PREVIOUS_NAME = "checkpoint.prev.ckpt"
+# sysexits' EX_TEMPFAIL: the run stopped on a signal, wrote a checkpoint, and can be resumed.
+RESUMABLE_EXIT = 75
+MAGIC = b"MODSEL-CKPT\n"
+END_MAGIC = b"MODSEL-END\n"
+# The run-level flags that --resume accepts with a new value: they change how the run is
+# executed or shown, not what it computes.
+HARMLESS_ON_RESUME = ("progress", "torch_threads", "checkpoint_every", "preempt_grace", "resume")
+
+
+class CheckpointError(Exception):
+    """A checkpoint that cannot be used; the message says why, on one line."""
+
+
+# ---------------------------------------------------------------------------------------
+# the file
+
+
+def _crc(buffer) -> int:
+    return zlib.crc32(buffer) & 0xFFFFFFFF
+
+
+def _fsync_dir(folder: str) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(run_dir: str, state: dict, meta: dict) -> tuple[int, float]:
+    """Write `state` (and `meta`, readable alone) as run_dir/checkpoint.ckpt, atomically.
+
+    The previous checkpoint, if any, stays as checkpoint.prev.ckpt. Returns (bytes written,
+    seconds spent).
+    """
+    t0 = time.perf_counter()
+    path = os.path.join(run_dir, CHECKPOINT_NAME)
+    tmp = path + ".tmp"
+    buffers: list[pickle.PickleBuffer] = []
+    body = pickle.dumps(_to_plain(state), protocol=5, buffer_callback=buffers.append)
+    entries = []
+    with open(tmp, "wb") as f:
+        f.write(MAGIC)
+        entries.append((f.tell(), len(body), _crc(body)))
+        f.write(body)
+        for buffer in buffers:
+            raw = buffer.raw()
+            entries.append((f.tell(), raw.nbytes, _crc(raw)))
+            f.write(raw)
+        table = pickle.dumps({"format_version": FORMAT_VERSION, "meta": meta, "entries": entries}, protocol=5)
+        f.write(table)
+        f.write(struct.pack("<Q", len(table)))
+        f.write(END_MAGIC)
+        f.flush()
+        os.fsync(f.fileno())
+        size = f.tell()
+    previous = os.path.join(run_dir, PREVIOUS_NAME)
+    if os.path.exists(path):
+        link = previous + ".tmp"
+        if os.path.lexists(link):
+            os.remove(link)
+        os.link(path, link)
+        os.replace(link, previous)
+    os.replace(tmp, path)
+    _fsync_dir(run_dir)
+    return size, time.perf_counter() - t0
+
+
+def _read_table(f, path: str) -> dict:
+    size = os.fstat(f.fileno()).st_size
+    tail = len(END_MAGIC) + 8
+    if size < len(MAGIC) + tail:
+        raise CheckpointError(f"{path} is damaged: {size} bytes, too short to be a checkpoint")
+    if f.read(len(MAGIC)) != MAGIC:
+        raise CheckpointError(f"{path} is not a checkpoint of these scripts (unknown header)")
+    f.seek(size - tail)
+    (table_len,) = struct.unpack("<Q", f.read(8))
+    if f.read(len(END_MAGIC)) != END_MAGIC or table_len > size - tail - len(MAGIC):
+        raise CheckpointError(f"{path} is damaged: it has no end marker, so it was cut short ({size} bytes)")
+    f.seek(size - tail - table_len)
+    try:
+        table = pickle.loads(f.read(table_len))
+    except Exception as e:  # noqa: BLE001 - any failure here means a damaged table
+        raise CheckpointError(f"{path} is damaged: its table does not read ({type(e).__name__})") from None
+    if not isinstance(table, dict) or table.get("format_version") != FORMAT_VERSION:
+        version = table.get("format_version") if isinstance(table, dict) else None
+        raise CheckpointError(f"{path} has checkpoint format version {version}, and this code reads version "
+                              f"{FORMAT_VERSION}; resume it with the code that wrote it (commit "
+                              f"{(table.get('meta') or {}).get('commit', 'unknown') if isinstance(table, dict) else 'unknown'})")
+    return table
+
+
+def read_meta(path: str) -> dict:
+    """The `meta` dict of a checkpoint, read without the (possibly large) state."""
+    try:
+        with open(path, "rb") as f:
+            return _read_table(f, path)["meta"]
+    except OSError as e:
+        raise CheckpointError(f"cannot read {path}: {e.strerror or e}") from None
+
+
+def load_checkpoint(path: str) -> tuple[dict, dict]:
+    """(state, meta) of a checkpoint, every part checked against its CRC-32."""
+    try:
+        with open(path, "rb") as f:
+            table = _read_table(f, path)
+            parts = []
+            for k, (offset, length, crc) in enumerate(table["entries"]):
+                f.seek(offset)
+                part = bytearray(length)
+                if f.readinto(part) != length or _crc(part) != crc:
+                    what = "its state" if k == 0 else f"array {k - 1}"
+                    raise CheckpointError(f"{path} is damaged: {what} fails its checksum")
+                parts.append(part)
+    except OSError as e:
+        raise CheckpointError(f"cannot read {path}: {e.strerror or e}") from None
+    try:
+        state = pickle.loads(parts[0], buffers=parts[1:])
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"{path} is damaged: its state does not read ({type(e).__name__})") from None
+    return _from_plain(state), table["meta"]
+
+
+def describe_checkpoint(path: str) -> str:
+    """'round R, step S' of an intact checkpoint's table, or why it cannot be used."""
+    try:
+        meta = read_meta(path)
+    except CheckpointError as e:
+        return str(e)
+    return f"round {meta['round']}, step {meta['global_step']:,}"
+
+
+# Tensors travel as numpy arrays (so that large ones go out of band too) and come back as
+# CPU tensors; `load_state_dict` moves them to the device.
+class _Tensor:
+    def __init__(self, array: np.ndarray):
+        self.array = array
+
+
+def _to_plain(value):
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_to_plain(v) for v in value)
+    if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
+        return _Tensor(value.detach().cpu().contiguous().numpy())
+    return value
+
+
+def _from_plain(value):
+    if isinstance(value, dict):
+        return {k: _from_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_from_plain(v) for v in value)
+    if isinstance(value, _Tensor):
+        import torch
+
+        return torch.from_numpy(np.ascontiguousarray(value.array))
+    return value
+
+
+# ---------------------------------------------------------------------------------------
+# what a checkpoint holds besides the agents' own state
+
+
+def global_rng_state() -> dict:
+    """Python's, numpy's and torch's global generators (CUDA's too, where present)."""
+    import torch
+
+    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_global_rng_state(state: dict) -> None:
+    import torch
+
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def env_state(env) -> dict:
+    """The parts of a gymnasium env that outlive an episode and are not an agent's own
+    statistics: the env's and its action space's generators, and RecordVideo's counters
+    (so that a resumed run numbers its videos on and overwrites none)."""
+    import gymnasium as gym
+
+    state = {"np_random": env.unwrapped.np_random.bit_generator.state,
+             "action_space": env.action_space.np_random.bit_generator.state}
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, gym.wrappers.RecordVideo):
+            state["video"] = {"episode_id": layer.episode_id, "step_id": layer.step_id}
+        layer = layer.env
+    return state
+
+
+def restore_env_state(env, state: dict) -> None:
+    import gymnasium as gym
+
+    env.unwrapped.np_random.bit_generator.state = state["np_random"]
+    env.action_space.np_random.bit_generator.state = state["action_space"]
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, gym.wrappers.RecordVideo) and "video" in state:
+            layer.episode_id, layer.step_id = state["video"]["episode_id"], state["video"]["step_id"]
+        layer = layer.env
+
+
+def rms_state(rms) -> dict:
+    """A gymnasium RunningMeanStd's statistics."""
+    return {"mean": np.array(rms.mean), "var": np.array(rms.var), "count": rms.count}
+
+
+def restore_rms(rms, state: dict) -> None:
+    rms.mean, rms.var, rms.count = np.array(state["mean"]), np.array(state["var"]), state["count"]
+
+
+# ---------------------------------------------------------------------------------------
+# --resume
+
+
+def _given_flags(argv: list[str], field_names: set[str]) -> set[str]:
+    """The Args fields named on a command line (`--seed 3`, `--seed=3`, `--no-progress`)."""
+    given = set()
+    for token in argv:
+        if not token.startswith("--") or token == "--":
+            continue
+        name = token[2:].split("=", 1)[0].replace("-", "_")
+        if name not in field_names and name.startswith("no_") and name[3:] in field_names:
+            name = name[3:]
+        if name in field_names:
+            given.add(name)
+    return given
+
+
+def resumed_args(args, argv: list[str] | None, script: str, fail):
+    """The arguments of the run in `args.resume`, read from its checkpoint, with the harmless
+    flags given on this command line applied. Calls `fail(message)` (which must not return)
+    when the folder cannot be resumed or a flag would change the experiment."""
+    import dataclasses
+
+    run_dir = args.resume
+    path = os.path.join(run_dir, CHECKPOINT_NAME)
+    previous = os.path.join(run_dir, PREVIOUS_NAME)
+    if not os.path.isdir(run_dir):
+        fail(f"--resume {run_dir}: no such run folder")
+    if not os.path.exists(path):
+        if os.path.exists(os.path.join(run_dir, "summary.json")):
+            fail(f"--resume {run_dir}: that run finished (summary.json is there); there is nothing to resume")
+        if os.path.exists(previous):
+            fail(f"--resume {run_dir}: {CHECKPOINT_NAME} is missing but {PREVIOUS_NAME} "
+                 f"({describe_checkpoint(previous)}) is there; to resume from it: mv {previous} {path}")
+        fail(f"--resume {run_dir}: no checkpoint in that folder (it was stopped before its first one, after "
+             f"--checkpoint-every seconds); start the run again instead")
+    try:
+        meta = read_meta(path)
+    except CheckpointError as e:
+        hint = ""
+        if os.path.exists(previous) and previous != path:
+            described = describe_checkpoint(previous)
+            if described.startswith("round"):
+                hint = f"; the checkpoint before it ({described}) is intact: to resume from it, mv {previous} {path}"
+        fail(f"--resume: {e}{hint}; nothing was changed")
+    if meta.get("script") != script:
+        fail(f"--resume {run_dir}: that run was made by {meta.get('script')}.py, not {script}.py")
+    recorded = meta["args"]
+    fields = {f.name for f in dataclasses.fields(args)}
+    missing = sorted(fields - set(recorded) - set(HARMLESS_ON_RESUME))
+    if missing:
+        fail(f"--resume {run_dir}: the checkpoint has no value for {', '.join(missing)}; resume it with the "
+             f"code that wrote it (commit {meta.get('commit', 'unknown')})")
+    argv = sys.argv[1:] if argv is None else argv
+    for name in sorted(_given_flags(argv, fields)):
+        if name in HARMLESS_ON_RESUME:
+            continue
+        if getattr(args, name) != recorded[name]:
+            flag = "--" + name.replace("_", "-")
+            fail(f"--resume continues the run as it was started, and {flag} would change it "
+                 f"(recorded {recorded[name]!r}, given {getattr(args, name)!r}); drop {flag}, or start a new run. "
+                 f"Flags --resume takes: {', '.join('--' + h.replace('_', '-') for h in HARMLESS_ON_RESUME[:-1])}")
+    values = {name: recorded[name] for name in fields if name in recorded}
+    given = _given_flags(argv, fields)
+    for name in HARMLESS_ON_RESUME:
+        if name in given or name not in values:
+            values[name] = getattr(args, name)
+    values["resume"] = run_dir
+    return dataclasses.replace(args, **values)
+
+
+# ---------------------------------------------------------------------------------------
+# signals
+
+
+class EpisodeDropped(Exception):
+    """Raised inside an episode when a preemption's grace period has run out."""
+
+
+class Preemption:
+    """On SIGTERM or SIGUSR1: let the current episode finish, write a checkpoint and exit
+    with RESUMABLE_EXIT. An episode still running `grace_s` seconds after the signal is
+    dropped (`check` raises EpisodeDropped): the run then exits without a new checkpoint,
+    and resuming it replays the rounds since the last one, with the same result."""
+
+    SIGNALS = ("SIGTERM", "SIGUSR1")
+
+    def __init__(self, grace_s: float):
+        self.grace_s = float(grace_s)
+        self.signal_name: str | None = None
+        self._at = 0.0
+        self._previous = {}
+        for name in self.SIGNALS:
+            number = getattr(signal, name, None)
+            if number is not None:
+                self._previous[number] = signal.signal(number, self._handle)
+
+    def _handle(self, number, frame) -> None:
+        if self.signal_name is None:
+            self.signal_name = signal.Signals(number).name
+            self._at = time.monotonic()
+
+    @property
+    def requested(self) -> bool:
+        return self.signal_name is not None
+
+    def check(self) -> None:
+        """Called every few steps inside an episode: raise EpisodeDropped past the grace."""
+        if self.signal_name is not None and time.monotonic() - self._at > self.grace_s:
+            raise EpisodeDropped
+
+    def restore(self) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+
+def git_commit() -> str:
+    """The commit of the code that writes a checkpoint, for the message that refuses it later."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
