@@ -362,8 +362,10 @@ class Preemption:
         self._previous = {}
         for name in self.SIGNALS:
             number = getattr(signal, name, None)
-            if number is not None:
+            try:
                 self._previous[number] = signal.signal(number, self._handle)
+            except (TypeError, ValueError):  # no such signal here, or not the main thread
+                pass
 
     def _handle(self, number, frame) -> None:
         if self.signal_name is None:

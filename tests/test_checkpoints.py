@@ -1,0 +1,296 @@
+"""Checkpoints, --resume and preemption signals (checkpoints.py and both scripts).
+
+The file format is tested in-process. The continuation tests run the real scripts on real
+MuJoCo and ALE in subprocesses: a run is killed from outside (SIGKILL at a random moment
+after its first checkpoint, or SIGTERM) and resumed, and its rounds, TensorBoard scalars and
+summary.json must equal those of the same command run without interruption.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import checkpoints  # noqa: E402
+
+torch = pytest.importorskip("torch")
+ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+
+PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--total-timesteps", "6000",
+       "--learning-rates", "1e-2", "1e-3", "1e-4", "--num-steps", "256", "--num-minibatches", "4",
+       "--update-epochs", "2"]
+# Two tiny-network agents that start learning after 60 of their own steps, with a replay memory
+# that wraps around, so that the optimizer and the replay memory both carry over.
+DQN = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--total-timesteps", "900", "--architectures", "tiny", "tiny",
+       "--buffer-size", "300", "--learning-starts", "60", "--batch-size", "8", "--target-network-frequency", "40"]
+QUIET = ["--no-progress", "--no-cuda", "--checkpoint-every", "0.2"]
+TIMES = ("wall_time_s", "sps", "checkpoint_seconds")
+
+
+# ---------------------------------------------------------------------------------------
+# the file format
+
+
+def test_round_trip_keeps_every_value_and_writes_large_arrays_raw(tmp_path):
+    frames = np.random.default_rng(0).integers(0, 255, size=(300, 84, 84), dtype=np.uint8)
+    gen = np.random.default_rng(5)
+    state = {"frames": frames, "w": torch.arange(6.0).reshape(2, 3), "count": 7, "rng": gen.bit_generator.state,
+             "nested": [{"x": np.float64(1.5)}, (1, "a")], "none": None}
+    size, _ = checkpoints.save_checkpoint(str(tmp_path), state, {"round": 3, "global_step": 10})
+    loaded, meta = checkpoints.load_checkpoint(str(tmp_path / checkpoints.CHECKPOINT_NAME))
+    assert meta == {"round": 3, "global_step": 10}
+    np.testing.assert_array_equal(loaded["frames"], frames)
+    assert loaded["frames"].flags.writeable
+    assert torch.equal(loaded["w"], state["w"])
+    assert loaded["count"] == 7 and loaded["nested"] == [{"x": 1.5}, (1, "a")] and loaded["none"] is None
+    restored = np.random.default_rng()
+    restored.bit_generator.state = loaded["rng"]
+    np.testing.assert_array_equal(restored.random(3), np.random.default_rng(5).random(3))
+    # The frames travel as raw bytes: the file is about their size, not a pickle's multiple of it.
+    assert frames.nbytes < size < frames.nbytes + 20_000
+
+
+def test_a_second_checkpoint_keeps_the_first_as_previous(tmp_path):
+    for r in (1, 2):
+        checkpoints.save_checkpoint(str(tmp_path), {"r": r}, {"round": r, "global_step": 100 * r})
+    assert checkpoints.read_meta(str(tmp_path / checkpoints.CHECKPOINT_NAME))["round"] == 2
+    assert checkpoints.load_checkpoint(str(tmp_path / checkpoints.PREVIOUS_NAME))[0] == {"r": 1}
+    assert sorted(os.listdir(tmp_path)) == [checkpoints.CHECKPOINT_NAME, checkpoints.PREVIOUS_NAME]
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "empty", "version"])
+def test_a_damaged_checkpoint_is_named_not_loaded(tmp_path, monkeypatch, damage):
+    big = np.arange(200_000, dtype=np.int64)
+    if damage == "version":
+        monkeypatch.setattr(checkpoints, "FORMAT_VERSION", 0)
+    checkpoints.save_checkpoint(str(tmp_path), {"big": big}, {"round": 1, "global_step": 5, "commit": "abc123"})
+    monkeypatch.undo()
+    path = str(tmp_path / checkpoints.CHECKPOINT_NAME)
+    data = bytearray(open(path, "rb").read())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "flip":
+        data[len(data) // 2] ^= 0xFF
+    elif damage == "empty":
+        data = bytearray()
+    open(path, "wb").write(data)
+    expected = {"truncate": "cut short", "flip": "checksum", "empty": "too short", "version": "version 0"}[damage]
+    with pytest.raises(checkpoints.CheckpointError, match=expected):
+        checkpoints.load_checkpoint(path)
+    if damage == "version":
+        with pytest.raises(checkpoints.CheckpointError, match="abc123"):
+            checkpoints.read_meta(path)
+
+
+WRITER = """
+import sys, numpy as np
+sys.path.insert(0, {root!r})
+import checkpoints
+frames = np.zeros(60_000_000, np.uint8)
+r = 0
+while True:
+    r += 1
+    frames[:] = r % 251
+    checkpoints.save_checkpoint({folder!r}, {{"frames": frames, "r": r}}, {{"round": r, "global_step": r}})
+    print(r, flush=True)
+"""
+
+
+def test_a_kill_while_writing_leaves_a_whole_checkpoint(tmp_path):
+    """A process that writes 60 MB checkpoints back to back is killed at a random moment
+    after its first: the checkpoint file there is whole, whichever write was cut."""
+    proc = subprocess.Popen([sys.executable, "-c", WRITER.format(root=ROOT, folder=str(tmp_path))],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "1"
+    time.sleep(random.uniform(0.0, 1.0))
+    proc.kill()
+    proc.wait()
+    state, meta = checkpoints.load_checkpoint(str(tmp_path / checkpoints.CHECKPOINT_NAME))
+    assert state["r"] == meta["round"] >= 1
+    assert state["frames"][0] == state["frames"][-1] == state["r"] % 251
+
+
+# ---------------------------------------------------------------------------------------
+# the scripts: exact continuation
+
+
+def start(command: list[str], runs_dir, run_name: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *command, "--runs-dir", str(runs_dir), "--run-name", run_name, *QUIET,
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir))
+
+
+def resume(command: list[str], run_dir, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, command[0], "--resume", str(run_dir), *QUIET, *extra],
+                          capture_output=True, text=True, timeout=600, cwd=os.path.dirname(str(run_dir)))
+
+
+def wait_for_checkpoint(run_dir, proc: subprocess.Popen, min_step: int = 0, timeout: float = 300) -> dict:
+    """The meta of the first checkpoint at or past `min_step` (the run must still be going)."""
+    path = os.path.join(str(run_dir), checkpoints.CHECKPOINT_NAME)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"the run ended before its checkpoint: {proc.communicate()[1][-2000:]}"
+        if os.path.exists(path):
+            meta = checkpoints.read_meta(path)
+            if meta["global_step"] >= min_step:
+                return meta
+        time.sleep(0.02)
+    raise AssertionError("no checkpoint in time")
+
+
+def finished(proc: subprocess.Popen) -> None:
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-3000:]
+
+
+def record(run_dir) -> dict:
+    """Everything a run leaves that must not depend on an interruption."""
+    with open(os.path.join(str(run_dir), "summary.json")) as f:
+        summary = json.load(f)
+    for key in TIMES:
+        summary.pop(key)
+    for agent in summary["agents"]:
+        agent.pop("seconds"), agent.pop("sps")
+    for key in ("run_name", "runs_dir", *checkpoints.HARMLESS_ON_RESUME):  # where and how it ran, not what
+        summary["args"].pop(key)
+    with open(os.path.join(str(run_dir), "rounds.csv")) as f:
+        rounds = f.read()
+    acc = ea.EventAccumulator(str(run_dir), size_guidance={ea.SCALARS: 0})
+    acc.Reload()
+    scalars = {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]
+               if tag != "charts/SPS"}
+    return {"summary": summary, "rounds": rounds, "scalars": scalars}
+
+
+def assert_same_run(resumed, reference) -> None:
+    a, b = record(resumed), record(reference)
+    assert a["rounds"] == b["rounds"]  # every choice and every episodic return
+    assert a["scalars"].keys() == b["scalars"].keys()
+    for tag in b["scalars"]:
+        assert a["scalars"][tag] == b["scalars"][tag], tag  # no point lost, repeated or out of order
+    assert a["summary"] == b["summary"]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_a_killed_run_resumes_exactly(tmp_path, algo):
+    command, min_step = (PPO, 0) if algo == "ppo" else (DQN, 300)  # DQN: past both agents' learning start
+    reference = start(command, tmp_path, "reference")
+    killed = start(command, tmp_path, "killed")
+    wait_for_checkpoint(tmp_path / "killed", killed, min_step)
+    delay = random.uniform(0.0, 1.5)
+    time.sleep(delay)
+    assert killed.poll() is None, f"the run finished within {delay:.2f} s of its checkpoint, before the kill"
+    killed.kill()  # SIGKILL, from outside the process
+    killed.communicate()
+    meta = checkpoints.read_meta(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
+    result = resume(command, tmp_path / "killed")
+    assert result.returncode == 0, result.stderr[-3000:]
+    finished(reference)
+    log = (tmp_path / "killed" / "checkpoints.log").read_text()
+    assert f"resumed from checkpoint.ckpt: round {meta['round']}," in log
+    assert_same_run(tmp_path / "killed", tmp_path / "reference")
+    assert not os.path.exists(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME)  # a finished run keeps none
+
+
+@pytest.fixture(scope="module")
+def stopped_ppo_run(tmp_path_factory):
+    """A PPO run stopped by SIGTERM (exit 75), and the same command run through, side by side."""
+    folder = tmp_path_factory.mktemp("sigterm")
+    reference = start(PPO, folder, "reference")
+    stopped = start(PPO, folder, "stopped")
+    wait_for_checkpoint(folder / "stopped", stopped)
+    time.sleep(random.uniform(0.0, 1.0))
+    stopped.send_signal(signal.SIGTERM)
+    _, err = stopped.communicate(timeout=300)
+    finished(reference)
+    return folder, stopped.returncode, err
+
+
+def test_sigterm_checkpoints_and_exits_75(stopped_ppo_run):
+    folder, returncode, err = stopped_ppo_run
+    assert returncode == checkpoints.RESUMABLE_EXIT == 75
+    assert "stopped by SIGTERM" in err and f"--resume {folder / 'stopped'}" in err
+    meta = checkpoints.read_meta(str(folder / "stopped" / checkpoints.CHECKPOINT_NAME))
+    rounds = (folder / "stopped" / "rounds.csv").read_text().splitlines()
+    assert len(rounds) == 1 + meta["round"]  # the checkpoint is the last round played, nothing after it
+
+
+def files_digest(folder) -> dict:
+    return {name: hashlib.sha256((folder / name).read_bytes()).hexdigest() for name in sorted(os.listdir(folder))}
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--seed", "2"], "--seed would change it (recorded 1, given 2)"),
+    (["--learning-rates", "1e-3"], "--learning-rates would change it"),
+    (["--total-timesteps", "9000"], "--total-timesteps would change it"),
+    (["--selector", "ucb"], "--selector would change it"),
+    (["--env-id", "Hopper-v4"], "--env-id would change it"),
+])
+def test_resume_refuses_flags_that_change_the_experiment(stopped_ppo_run, flags, message):
+    folder, _, _ = stopped_ppo_run
+    before = files_digest(folder / "stopped")
+    result = resume(PPO, folder / "stopped", *flags)
+    assert result.returncode == 2
+    assert result.stderr.startswith("error: --resume continues the run as it was started")
+    assert message in result.stderr and "--torch-threads" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+    assert files_digest(folder / "stopped") == before
+
+
+def test_a_damaged_checkpoint_gives_one_line_and_keeps_every_file(stopped_ppo_run, tmp_path):
+    folder, _, _ = stopped_ppo_run
+    run = tmp_path / "damaged"
+    shutil.copytree(folder / "stopped", run)
+    path = run / checkpoints.CHECKPOINT_NAME
+    path.write_bytes(path.read_bytes()[:-100])
+    before = files_digest(run)
+    result = resume(PPO, run)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "is damaged" in result.stderr and "cut short" in result.stderr
+    if (run / checkpoints.PREVIOUS_NAME).exists():  # the one before it is named, with the way to use it
+        assert f"mv {run / checkpoints.PREVIOUS_NAME} {path}" in result.stderr
+    assert files_digest(run) == before
+
+
+def test_a_sigterm_stopped_run_resumes_exactly(stopped_ppo_run, tmp_path):
+    folder, _, _ = stopped_ppo_run
+    run = tmp_path / "stopped"
+    shutil.copytree(folder / "stopped", run)
+    result = resume(PPO, run, "--torch-threads", "1", "--checkpoint-every", "0")  # harmless flags are taken
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert_same_run(run, folder / "reference")
+
+
+def test_resume_errors_name_the_problem(tmp_path, stopped_ppo_run):
+    folder, _, _ = stopped_ppo_run
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases = [
+        (tmp_path / "missing", "no such run folder"),
+        (empty, "no checkpoint in that folder"),
+        (folder / "reference", "that run finished (summary.json is there)"),
+    ]
+    for run_dir, message in cases:
+        result = resume(PPO, run_dir)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
+    dqn_on_ppo = resume(DQN, folder / "stopped")
+    assert dqn_on_ppo.returncode == 2
+    assert "that run was made by ppo_mujoco_modsel.py, not dqn_atari_modsel.py" in dqn_on_ppo.stderr
+    again = subprocess.run([sys.executable, *PPO, "--runs-dir", str(folder), "--run-name", "reference", *QUIET],
+                           capture_output=True, text=True, cwd=str(folder))
+    assert again.returncode == 2 and "already exists; continue it with --resume" in again.stderr
