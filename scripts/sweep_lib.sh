@@ -10,6 +10,11 @@
 #   --backend slurm  submit one `sbatch --array=0-(N-1)%K` job, one log per task.
 # The generated command lines call the experiment scripts with absolute paths,
 # so the jobs do not depend on the folder they start in.
+#
+# Every run has a fixed folder, RUNS_DIR/<job name> (--run-name), and both
+# backends start it through scripts/sweep_task.sh, which skips a finished run and
+# resumes one that has a checkpoint. So a requeued SLURM task, or the same sweep
+# started again after an interruption, continues its runs instead of redoing them.
 
 # 4.4: namerefs, and empty arrays that `set -u` accepts.
 if ((BASH_VERSINFO[0] < 4 || (BASH_VERSINFO[0] == 4 && BASH_VERSINFO[1] < 4))); then
@@ -49,6 +54,7 @@ SWEEP_DESCRIPTION=${SWEEP_DESCRIPTION:-}
 SWEEP_DEFAULT_TIME=${SWEEP_DEFAULT_TIME:-24:00:00}
 SWEEP_DEFAULT_MEM=${SWEEP_DEFAULT_MEM:-8G}
 SWEEP_DEFAULT_CPUS=${SWEEP_DEFAULT_CPUS:-2}
+SWEEP_DEFAULT_SIGNAL_GRACE=${SWEEP_DEFAULT_SIGNAL_GRACE:-300}
 
 sweep_list_option envs ENVS "environment ids" "${SWEEP_DEFAULT_ENVS[@]}"
 sweep_list_option seeds SEEDS "seeds" 1 2 3
@@ -73,11 +79,12 @@ EOF
     done
     cat <<EOF
   --total-timesteps N      step budget of every run (default: each experiment script's own)
-  --runs-dir DIR           where the runs go (default: runs/$SWEEP_NAME)
+  --runs-dir DIR           where the runs go, one folder per job: DIR/<job name> (default: runs/$SWEEP_NAME)
   --no-solo                skip the solo reference runs
   --python PY              interpreter for the runs (default: \$VIRTUAL_ENV's, else the repo's .venv, else python3)
   --log-dir DIR            per-run logs and the job list (default: RUNS_DIR/_sweep_logs/<date-time>)
-  --dry-run                print the job list, one command per line, and exit
+  --dry-run                print the job list, one command per line, and exit (with --backend slurm:
+                           first the batch script that would be submitted)
 
 Backends:
   --backend local|slurm    where to run (default: local)
@@ -88,11 +95,29 @@ Backends:
   --mem M                  slurm: memory per run (default: $SWEEP_DEFAULT_MEM)
   --gres G                 slurm: generic resources per run, e.g. gpu:1 (default: none)
   --max-concurrent K       slurm: at most K array tasks at once (default: 64)
+  --signal-grace S         slurm: USR1 comes S seconds before the time limit; the run then stops at a
+                           round boundary (within --preempt-grace S/2), checkpoints, and the task
+                           requeues itself to resume (default: $SWEEP_DEFAULT_SIGNAL_GRACE)
   --sbatch-arg ARG         slurm: one more raw sbatch option, e.g. --sbatch-arg=--account=rl (repeatable)
   --wait                   slurm: block until the array ends; non-zero exit naming failed tasks
   -h, --help               this help
 
-Everything after '--' is appended to every run's command line.
+Everything after '--' is appended to every run's command line (not --run-name, --runs-dir
+or --resume: the sweep sets those).
+
+Stopping and continuing: each run's folder is RUNS_DIR/<job name>, the same every time,
+and each run starts through scripts/sweep_task.sh, which looks in it first: a run with
+summary.json finished before and is skipped; one with checkpoint.ckpt is resumed
+(--resume); a folder with neither (stopped before its first checkpoint, see the runs'
+--checkpoint-every) is moved aside to <folder>.incomplete-<date-time> and the run starts
+afresh. So running the same sweep again continues where it stopped; use another --runs-dir
+for a different experiment. A run that gets SIGTERM or SIGUSR1 finishes its episode,
+writes a checkpoint and exits with status 75 ("stopped, resumable"): locally, Ctrl-C
+stops the sweep that way; on SLURM, a task requeued (scontrol requeue, preemption) or
+reaching its time limit resumes by itself (#SBATCH --requeue, --signal=B:USR1@S), and
+one that was cancelled resumes when the sweep is submitted again. SLURM allows KillWait
+seconds (cluster setting, 30 by default) between its SIGTERM and SIGKILL; a run killed
+before its new checkpoint resumes from the one before.
 EOF
 }
 
@@ -132,6 +157,7 @@ CPUS_PER_TASK=$SWEEP_DEFAULT_CPUS
 MEM=$SWEEP_DEFAULT_MEM
 GRES=
 MAX_CONCURRENT=64
+SIGNAL_GRACE=$SWEEP_DEFAULT_SIGNAL_GRACE
 SBATCH_ARGS=()
 WAIT=0
 EXTRA_ARGS=()
@@ -159,7 +185,7 @@ sweep_parse_args() {
             --dry-run) DRY_RUN=1; shift ;;
             --no-solo) NO_SOLO=1; shift ;;
             --wait) WAIT=1; shift ;;
-            --backend|-j|--jobs|--total-timesteps|--runs-dir|--log-dir|--python|--partition|--time|--cpus-per-task|--mem|--gres|--max-concurrent|--sbatch-arg)
+            --backend|-j|--jobs|--total-timesteps|--runs-dir|--log-dir|--python|--partition|--time|--cpus-per-task|--mem|--gres|--max-concurrent|--signal-grace|--sbatch-arg)
                 [[ $# -ge 2 && -n $2 ]] || sweep_die "$opt needs a value (see --help)"
                 value=$2; shift 2
                 case $opt in
@@ -176,6 +202,10 @@ sweep_parse_args() {
                     --mem) MEM=$value ;;
                     --gres) GRES=$value ;;
                     --max-concurrent) sweep_positive_int "$opt" "$value"; MAX_CONCURRENT=$value ;;
+                    --signal-grace) sweep_positive_int "$opt" "$value"
+                        # sbatch takes at most 0xffff seconds here.
+                        ((value <= 65535)) || sweep_die "$opt takes at most 65535 seconds, got $value"
+                        SIGNAL_GRACE=$value ;;
                     --sbatch-arg) SBATCH_ARGS+=("$value") ;;
                 esac ;;
             --*)
@@ -203,6 +233,13 @@ sweep_parse_args() {
     if [[ $BACKEND == local && $WAIT == 1 ]]; then
         sweep_die "--wait only applies to --backend slurm (local runs always wait)"
     fi
+    local arg
+    for arg in "${EXTRA_ARGS[@]}"; do
+        case $arg in
+            --run-name|--run-name=*|--runs-dir|--runs-dir=*|--resume|--resume=*)
+                sweep_die "'${arg%%=*}' cannot go after '--': the sweep gives each run its folder (--runs-dir DIR/<job name>) and resumes it itself" ;;
+        esac
+    done
 
     if [[ -z $PYTHON ]]; then
         if [[ -n ${VIRTUAL_ENV:-} && -x $VIRTUAL_ENV/bin/python ]]; then PYTHON=$VIRTUAL_ENV/bin/python
@@ -236,25 +273,41 @@ sweep_check_choices() {
 # ---- job list ----------------------------------------------------------------
 JOB_NAMES=()
 JOB_LINES=()
+JOB_DIRS=()
+declare -A SWEEP_JOB_OF_DIR=()
+
+# A job name as a file name: env ids like ALE/Pong-v5 hold a '/'.
+sweep_safe_name() { echo "${1//[^A-Za-z0-9._=+-]/_}"; }
 
 # sweep_add_job NAME SCRIPT ARGS...: one run; the python interpreter, the
-# common flags and the pass-through arguments are added here.
+# common flags and the pass-through arguments are added here. The run's folder
+# is RUNS_DIR/NAME, so that a requeued task, or the sweep started again, finds it.
 sweep_add_job() {
     local name=$1 script=$2; shift 2
-    local cmd=("$PYTHON" "$SWEEP_REPO/$script" "$@" --runs-dir "$RUNS_DIR" --no-progress)
+    local run_name
+    run_name=$(sweep_safe_name "$name")
+    [[ -z ${SWEEP_JOB_OF_DIR[$run_name]:-} ]] \
+        || sweep_die "jobs '${SWEEP_JOB_OF_DIR[$run_name]}' and '$name' would share the run folder $RUNS_DIR/$run_name"
+    SWEEP_JOB_OF_DIR[$run_name]=$name
+    local cmd=("$PYTHON" "$SWEEP_REPO/$script" "$@" --runs-dir "$RUNS_DIR" --run-name "$run_name" --no-progress)
     [[ -n $TOTAL_TIMESTEPS ]] && cmd+=(--total-timesteps "$TOTAL_TIMESTEPS")
+    # Half the signal's lead for the episode in progress leaves the other half for the checkpoint.
+    [[ $BACKEND == slurm ]] && cmd+=(--preempt-grace "$((SIGNAL_GRACE / 2))")
     cmd+=("${EXTRA_ARGS[@]}")
     local line
     printf -v line '%q ' "${cmd[@]}"
     JOB_NAMES+=("$name")
     JOB_LINES+=("${line% }")
+    JOB_DIRS+=("$RUNS_DIR/$run_name")
 }
 
-sweep_log_name() { printf '%03d-%s.log' "$1" "${JOB_NAMES[$1]//[^A-Za-z0-9._=+-]/_}"; }
+sweep_log_name() { printf '%03d-%s.log' "$1" "$(sweep_safe_name "${JOB_NAMES[$1]}")"; }
 
+# jobs.txt, runs.txt and logs.txt: line i+1 is job i's command, run folder and log.
 sweep_write_job_files() {
     mkdir -p "$LOG_DIR"
     printf '%s\n' "${JOB_LINES[@]}" >"$LOG_DIR/jobs.txt"
+    printf '%s\n' "${JOB_DIRS[@]}" >"$LOG_DIR/runs.txt"
     local i
     for i in "${!JOB_NAMES[@]}"; do sweep_log_name "$i"; echo; done >"$LOG_DIR/logs.txt"
 }
