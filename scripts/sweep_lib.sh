@@ -313,10 +313,18 @@ sweep_write_job_files() {
 }
 
 # ---- backends ----------------------------------------------------------------
+SWEEP_TASK=$SWEEP_REPO/scripts/sweep_task.sh
+
 sweep_run() {
     local n=${#JOB_LINES[@]}
     ((n > 0)) || sweep_die "the job list is empty"
     if ((DRY_RUN)); then
+        if [[ $BACKEND == slurm ]]; then
+            sweep_slurm_check
+            echo "# ---- $LOG_DIR/array.sbatch, submitted as: sbatch --parsable${SBATCH_ARGS[*]:+ ${SBATCH_ARGS[*]}} $LOG_DIR/array.sbatch ----"
+            sweep_slurm_script
+            echo "# ---- $LOG_DIR/jobs.txt: array task i runs line i+1 ----"
+        fi
         printf '%s\n' "${JOB_LINES[@]}"
         echo "# $n runs ($SWEEP_NAME)" >&2
         exit 0
@@ -327,26 +335,38 @@ sweep_run() {
     esac
 }
 
+# Ctrl-C (or TERM): the runs get SIGTERM, finish their episode, checkpoint and
+# exit 75; waiting for them means that on return every run can be resumed.
 SWEEP_RUNNING_PIDS=()
 sweep_stop_local() {
-    local pid
+    trap - INT TERM
+    local pid stopping=()
     for pid in "${SWEEP_RUNNING_PIDS[@]}"; do
-        if [[ -n $pid ]]; then kill "$pid" 2>/dev/null || true; fi
+        if [[ -n $pid ]] && kill -TERM "$pid" 2>/dev/null; then stopping+=("$pid"); fi
     done
-    echo "error: interrupted; stopped the running runs (logs in $LOG_DIR)" >&2
+    if ((${#stopping[@]})); then
+        echo "interrupted: ${#stopping[@]} running runs finish their episode and write a checkpoint (Ctrl-C again to leave them to it)" >&2
+        for pid in "${stopping[@]}"; do wait "$pid" 2>/dev/null || true; done
+    fi
+    echo "error: interrupted; run the same command again to continue (logs in $LOG_DIR)" >&2
     exit 130
 }
 
 sweep_run_local() {
-    local n=${#JOB_LINES[@]} next=0 done_count=0 i pid rc
-    local -a start_of failed=()
+    local n=${#JOB_LINES[@]} next=0 done_count=0 i pid rc dir
+    local -a start_of note failed=()
     sweep_write_job_files
     echo "$SWEEP_NAME: $n runs, $JOBS at a time, runs in $RUNS_DIR, logs in $LOG_DIR"
     trap sweep_stop_local INT TERM
     while ((done_count < n)); do
         # Fill free worker slots.
         while ((next < n)) && (($(sweep_count_running) < JOBS)); do
-            bash -c "${JOB_LINES[next]}" >"$LOG_DIR/$(sweep_log_name "$next")" 2>&1 </dev/null &
+            # What sweep_task.sh will do, for the report only.
+            dir=${JOB_DIRS[next]} note[next]=
+            if [[ -f $dir/summary.json ]]; then note[next]="finished before, skipped"
+            elif [[ -f $dir/checkpoint.ckpt ]]; then note[next]="resumed"
+            fi
+            bash "$SWEEP_TASK" "$dir" "${JOB_LINES[next]}" >>"$LOG_DIR/$(sweep_log_name "$next")" 2>&1 </dev/null &
             start_of[next]=$SECONDS
             SWEEP_RUNNING_PIDS[next]=$!
             next=$((next + 1))
@@ -360,7 +380,10 @@ sweep_run_local() {
             unset 'SWEEP_RUNNING_PIDS[i]'
             done_count=$((done_count + 1))
             if ((rc == 0)); then
-                echo "[$done_count/$n] ok      ${JOB_NAMES[i]} ($((SECONDS - start_of[i])) s)"
+                echo "[$done_count/$n] ok      ${JOB_NAMES[i]} ($((SECONDS - start_of[i])) s${note[i]:+, ${note[i]}})"
+            elif ((rc == 75)); then
+                echo "[$done_count/$n] STOPPED ${JOB_NAMES[i]} (exit 75: stopped by a signal after a checkpoint; run the sweep again to resume it)"
+                failed+=("${JOB_NAMES[i]}")
             else
                 echo "[$done_count/$n] FAILED  ${JOB_NAMES[i]} (exit $rc; log: $LOG_DIR/$(sweep_log_name "$i"))"
                 failed+=("${JOB_NAMES[i]}")
@@ -379,32 +402,103 @@ sweep_count_running() { local c=0 i; for i in "${!SWEEP_RUNNING_PIDS[@]}"; do [[
 
 sweep_join() { local sep=$1 out=$2; shift 2; local x; for x in "$@"; do out+="$sep$x"; done; echo "$out"; }
 
+# #SBATCH lines split on white space, so the values have to be free of it.
+sweep_slurm_check() {
+    local what value
+    for what in "--partition:$PARTITION" "--time:$TIME_LIMIT" "--mem:$MEM" "--gres:$GRES" "--job-name:$SWEEP_NAME"; do
+        value=${what#*:}
+        [[ $value != *[[:space:]\"\']* ]] || sweep_die "${what%%:*} '$value' cannot go into an #SBATCH line (white space or quotes)"
+    done
+    [[ $LOG_DIR != *[\"\\]* ]] || sweep_die "--log-dir '$LOG_DIR' cannot go into an #SBATCH line (a quote or backslash)"
+}
+
+# The batch script of the array: resources and signals as #SBATCH lines, then
+# one run per task through sweep_task.sh (so a requeued task resumes its run).
+sweep_slurm_script() {
+    local n=${#JOB_LINES[@]}
+    echo '#!/usr/bin/env bash'
+    echo "#SBATCH --job-name=$SWEEP_NAME"
+    echo "#SBATCH --array=0-$((n - 1))%$MAX_CONCURRENT"
+    echo "#SBATCH --output=\"$LOG_DIR/slurm-%A_%a.out\""
+    echo "#SBATCH --open-mode=append"
+    echo "#SBATCH --time=$TIME_LIMIT"
+    echo "#SBATCH --cpus-per-task=$CPUS_PER_TASK"
+    echo "#SBATCH --mem=$MEM"
+    [[ -n $PARTITION ]] && echo "#SBATCH --partition=$PARTITION"
+    [[ -n $GRES ]] && echo "#SBATCH --gres=$GRES"
+    echo "#SBATCH --signal=B:USR1@$SIGNAL_GRACE"
+    echo "#SBATCH --requeue"
+    echo "# written by $SWEEP_NAME; the runs' folders are in $RUNS_DIR"
+    printf 'logs=%q\n' "$LOG_DIR"
+    printf 'sweep_task=%q\n' "$SWEEP_TASK"
+    cat <<'EOF'
+#
+# Task i runs line i+1 of jobs.txt (its folder: line i+1 of runs.txt) through
+# sweep_task.sh, which resumes the run from its checkpoint when the task runs
+# again, and logs to line i+1 of logs.txt; task-i.rc keeps its exit status in
+# case scontrol has forgotten the task by the time the sweep asks.
+#
+# Signals. Near the time limit SLURM sends USR1 to this shell alone (B:); it is
+# passed on to the run, which stops at its next round boundary, checkpoints and
+# exits 75, and the task then requeues itself. scontrol requeue, scancel and
+# preemption instead send TERM to every process of the task (and KILL KillWait
+# seconds later): the run checkpoints and exits 75 as well, and SLURM decides
+# whether the task runs again, so after a TERM this script never requeues (a
+# second requeue of the same task is refused).
+set -u
+task=$SLURM_ARRAY_TASK_ID
+row() { sed -n "$((task + 1))p" "$logs/$1"; }
+line=$(row jobs.txt)
+run_dir=$(row runs.txt)
+log=$logs/$(row logs.txt)
+started="task $task of job $SLURM_ARRAY_JOB_ID on $(hostname)"
+((${SLURM_RESTART_COUNT:-0} == 0)) || started+=", restart $SLURM_RESTART_COUNT"
+echo "$started: $line" >>"$log"
+
+child= usr1=0 term=0 interrupted=0
+pass_on() {
+    interrupted=1
+    if [[ -n $child ]]; then kill -s "$1" "$child" 2>/dev/null || true; fi
+}
+trap 'usr1=1; pass_on USR1' USR1
+trap 'term=1; pass_on TERM' TERM
+bash "$sweep_task" "$run_dir" "$line" >>"$log" 2>&1 </dev/null &
+child=$!
+# A signal that came before the run started must reach it all the same.
+if ((term)); then pass_on TERM; elif ((usr1)); then pass_on USR1; fi
+
+# wait returns 128+n as soon as a trapped signal arrives, while the run goes
+# on; only a wait that no trap cut short returns the run's own exit status.
+while :; do
+    interrupted=0
+    wait "$child"
+    rc=$?
+    ((interrupted)) || break
+done
+echo "$rc" >"$logs/task-$task.rc"
+
+# 138 (killed by the USR1 itself) means the run had not set up its handler yet,
+# and its folder is as it was: resuming it is just as right.
+if ((usr1 && !term)) && [[ $rc == 75 || $rc == 138 ]]; then
+    echo "sweep: time limit near: requeueing task $task (job $SLURM_JOB_ID) to resume its run" >>"$log"
+    # SLURM answers with a TERM to this shell, which has nothing left to do.
+    scontrol requeue "$SLURM_JOB_ID" >>"$log" 2>&1 && exit "$rc"
+    echo "sweep: scontrol requeue failed; submit the sweep again to resume the run" >>"$log"
+fi
+exit "$rc"
+EOF
+}
+
 sweep_run_slurm() {
     local n=${#JOB_LINES[@]}
     command -v sbatch >/dev/null || sweep_die "sbatch not found: --backend slurm needs a SLURM cluster (scripts/slurm_cluster.sh starts one on this machine)"
+    sweep_slurm_check
     sweep_write_job_files
-    # Each array task runs line SLURM_ARRAY_TASK_ID of jobs.txt into its own
-    # log, named as with the local backend, and records its exit status there
-    # too, in case scontrol has forgotten the task by the time we ask.
     local script=$LOG_DIR/array.sbatch
-    cat >"$script" <<EOF
-#!/usr/bin/env bash
-# written by $SWEEP_NAME: runs one line of jobs.txt per array task
-line=\$(sed -n "\$((SLURM_ARRAY_TASK_ID + 1))p" "$LOG_DIR/jobs.txt")
-log=$LOG_DIR/\$(sed -n "\$((SLURM_ARRAY_TASK_ID + 1))p" "$LOG_DIR/logs.txt")
-echo "task \$SLURM_ARRAY_TASK_ID of job \$SLURM_ARRAY_JOB_ID on \$(hostname): \$line" >"\$log"
-rc=0
-bash -c "\$line" >>"\$log" 2>&1 </dev/null || rc=\$?
-echo "\$rc" >"$LOG_DIR/task-\$SLURM_ARRAY_TASK_ID.rc"
-exit "\$rc"
-EOF
-    local args=(--parsable --job-name="$SWEEP_NAME" --array="0-$((n - 1))%$MAX_CONCURRENT"
-        --output="$LOG_DIR/slurm-%A_%a.out" --time="$TIME_LIMIT" --cpus-per-task="$CPUS_PER_TASK" --mem="$MEM")
-    [[ -n $PARTITION ]] && args+=(--partition="$PARTITION")
-    [[ -n $GRES ]] && args+=(--gres="$GRES")
-    args+=("${SBATCH_ARGS[@]}")
+    sweep_slurm_script >"$script"
+    local args=(--parsable "${SBATCH_ARGS[@]}")
     local job_id
-    job_id=$(sbatch "${args[@]}" "$script") || sweep_die "sbatch refused the array job (options: ${args[*]})"
+    job_id=$(sbatch "${args[@]}" "$script") || sweep_die "sbatch refused the array job (see the #SBATCH lines of $script${SBATCH_ARGS[*]:+ and: ${SBATCH_ARGS[*]}})"
     job_id=${job_id%%;*}
     echo "$job_id" >"$LOG_DIR/job_id"
     echo "submitted array job $job_id: $n runs ($SWEEP_NAME), at most $MAX_CONCURRENT at once"

@@ -294,3 +294,34 @@ def test_resume_errors_name_the_problem(tmp_path, stopped_ppo_run):
     again = subprocess.run([sys.executable, *PPO, "--runs-dir", str(folder), "--run-name", "reference", *QUIET],
                            capture_output=True, text=True, cwd=str(folder))
     assert again.returncode == 2 and "already exists; continue it with --resume" in again.stderr
+
+
+CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-v4", "--total-timesteps", "8000",
+           "--learning-rates", "1e-3", "1e-4", "--num-steps", "512", "--num-minibatches", "4", "--update-epochs", "2"]
+
+
+def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(tmp_path):
+    """SIGUSR1 with --preempt-grace 0: the episode in progress stops at its next check, no
+    checkpoint is written for it, and resuming from the last one gives the uninterrupted run.
+    (A signal in an episode's last 104 steps lets it end first, so up to three runs are tried.)"""
+    reference = start(CHEETAH, tmp_path, "reference")
+    for attempt in range(3):
+        name = f"dropped{attempt}"
+        proc = start(CHEETAH, tmp_path, name, "--preempt-grace", "0")
+        wait_for_checkpoint(tmp_path / name, proc)
+        time.sleep(random.uniform(0.0, 0.5))
+        before = checkpoints.read_meta(str(tmp_path / name / checkpoints.CHECKPOINT_NAME))
+        proc.send_signal(signal.SIGUSR1)
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == checkpoints.RESUMABLE_EXIT, err[-2000:]
+        if "was dropped" in err:
+            break
+    else:
+        pytest.fail("three signals in a row came in an episode's last steps")
+    after = checkpoints.read_meta(str(tmp_path / name / checkpoints.CHECKPOINT_NAME))
+    assert after["round"] - before["round"] in (0, 1)  # a round may have ended while the signal was sent
+    assert "stopped by SIGUSR1" in err and f"the last checkpoint (round {after['round']}," in err
+    result = resume(CHEETAH, tmp_path / name)
+    assert result.returncode == 0, result.stderr[-3000:]
+    finished(reference)
+    assert_same_run(tmp_path / name, tmp_path / "reference")
