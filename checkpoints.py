@@ -47,8 +47,9 @@ RESUMABLE_EXIT = 75
 MAGIC = b"MODSEL-CKPT\n"
 END_MAGIC = b"MODSEL-END\n"
 # The run-level flags that --resume accepts with a new value: they change how the run is
-# executed or shown, not what it computes.
-HARMLESS_ON_RESUME = ("progress", "torch_threads", "checkpoint_every", "preempt_grace", "resume")
+# executed, shown or saved, not what it computes.
+HARMLESS_ON_RESUME = ("progress", "torch_threads", "checkpoint_every", "preempt_grace", "save_model", "runs_dir",
+                      "run_name", "resume")
 
 
 class CheckpointError(Exception):
@@ -329,7 +330,7 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
             flag = "--" + name.replace("_", "-")
             fail(f"--resume continues the run as it was started, and {flag} would change it "
                  f"(recorded {recorded[name]!r}, given {getattr(args, name)!r}); drop {flag}, or start a new run. "
-                 f"Flags --resume takes: {', '.join('--' + h.replace('_', '-') for h in HARMLESS_ON_RESUME[:-1])}")
+                 f"Flags --resume takes: {', '.join('--' + h.replace('_', '-') for h in HARMLESS_ON_RESUME if h != 'resume')}")
     values = {name: recorded[name] for name in fields if name in recorded}
     given = _given_flags(argv, fields)
     for name in HARMLESS_ON_RESUME:

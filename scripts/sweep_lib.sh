@@ -433,10 +433,13 @@ sweep_slurm_script() {
     printf 'sweep_task=%q\n' "$SWEEP_TASK"
     cat <<'EOF'
 #
-# Task i runs line i+1 of jobs.txt (its folder: line i+1 of runs.txt) through
-# sweep_task.sh, which resumes the run from its checkpoint when the task runs
-# again, and logs to line i+1 of logs.txt; task-i.rc keeps its exit status in
-# case scontrol has forgotten the task by the time the sweep asks.
+# Task i runs line i+1 of jobs.txt through sweep_task.sh, with its run folder
+# (line i+1 of runs.txt) and its log (line i+1 of logs.txt). sweep_task.sh looks
+# in the folder first: with summary.json the run finished before (exit 0); with
+# checkpoint.ckpt the line runs with --resume FOLDER appended; a folder with
+# neither is moved aside to FOLDER.incomplete-<date-time> and the run starts
+# afresh. So a task that runs again resumes its run. task-i.rc keeps the exit
+# status in case scontrol has forgotten the task by the time the sweep asks.
 #
 # Signals. Near the time limit SLURM sends USR1 to this shell alone (B:); it is
 # passed on to the run, which stops at its next round boundary, checkpoints and
@@ -481,8 +484,11 @@ echo "$rc" >"$logs/task-$task.rc"
 # and its folder is as it was: resuming it is just as right.
 if ((usr1 && !term)) && [[ $rc == 75 || $rc == 138 ]]; then
     echo "sweep: time limit near: requeueing task $task (job $SLURM_JOB_ID) to resume its run" >>"$log"
-    # SLURM answers with a TERM to this shell, which has nothing left to do.
-    scontrol requeue "$SLURM_JOB_ID" >>"$log" 2>&1 && exit "$rc"
+    scontrol requeue "$SLURM_JOB_ID" >>"$log" 2>&1
+    requeued=$?
+    # SLURM answers a requeue with a TERM to every process of the task, scontrol
+    # too if it is still running; either way this shell has nothing left to do.
+    if ((requeued == 0 || term)); then exit "$rc"; fi
     echo "sweep: scontrol requeue failed; submit the sweep again to resume the run" >>"$log"
 fi
 exit "$rc"
@@ -506,7 +512,7 @@ sweep_run_slurm() {
     ((WAIT)) || return 0
 
     while [[ -n $(squeue -h -j "$job_id" -o %i 2>/dev/null) ]]; do sleep 2; done
-    local i state code failed=() records
+    local i state code failed=() records resumable=0
     records=$(scontrol -o show job "$job_id" 2>/dev/null || true)
     for i in "${!JOB_LINES[@]}"; do
         state=$(grep -E "ArrayJobId=$job_id ArrayTaskId=$i " <<<"$records" | grep -oE 'JobState=[A-Z_]+' | cut -d= -f2 || true)
@@ -518,10 +524,12 @@ sweep_run_slurm() {
         fi
         if [[ $state != COMPLETED ]]; then
             failed+=("task $i ${JOB_NAMES[i]} ($state, exit $code)")
+            [[ $code == 75 || $code == 75:* ]] && resumable=1
         fi
     done
     if ((${#failed[@]})); then
         echo "error: ${#failed[@]} of $n tasks of job $job_id failed: $(sweep_join '; ' "${failed[@]}") (logs in $LOG_DIR)" >&2
+        ((resumable)) && echo "exit 75: the run stopped on a signal after writing a checkpoint; submit the same sweep again to resume it" >&2
         exit 1
     fi
     echo "job $job_id: all $n tasks completed; plot with: $PYTHON $SWEEP_REPO/scripts/plot_results.py --runs-dir $RUNS_DIR"

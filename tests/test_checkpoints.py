@@ -164,7 +164,7 @@ def record(run_dir) -> dict:
         summary.pop(key)
     for agent in summary["agents"]:
         agent.pop("seconds"), agent.pop("sps")
-    for key in ("run_name", "runs_dir", *checkpoints.HARMLESS_ON_RESUME):  # where and how it ran, not what
+    for key in checkpoints.HARMLESS_ON_RESUME:  # where and how it ran, not what it computed
         summary["args"].pop(key)
     with open(os.path.join(str(run_dir), "rounds.csv")) as f:
         rounds = f.read()
