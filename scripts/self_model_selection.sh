@@ -15,6 +15,9 @@ SWEEP_DEFAULT_SELECTORS=(d3rb)
 SWEEP_DEFAULT_TIME=3-00:00:00
 SWEEP_DEFAULT_MEM=32G
 SWEEP_DEFAULT_CPUS=4
+# At the time limit: half for an Atari episode to end, half to write three replay
+# memories (21 GB; ~45 s at 470 MB/s, minutes on a slow shared disk).
+SWEEP_DEFAULT_SIGNAL_GRACE=900
 # shellcheck source=sweep_lib.sh
 source "$(dirname "${BASH_SOURCE[0]}")/sweep_lib.sh"
 sweep_value_option dqn-architecture DQN_ARCHITECTURE "architecture of the DQN copies" nature

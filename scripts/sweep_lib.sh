@@ -95,9 +95,9 @@ Backends:
   --mem M                  slurm: memory per run (default: $SWEEP_DEFAULT_MEM)
   --gres G                 slurm: generic resources per run, e.g. gpu:1 (default: none)
   --max-concurrent K       slurm: at most K array tasks at once (default: 64)
-  --signal-grace S         slurm: USR1 comes S seconds before the time limit; the run then stops at a
-                           round boundary (within --preempt-grace S/2), checkpoints, and the task
-                           requeues itself to resume (default: $SWEEP_DEFAULT_SIGNAL_GRACE)
+  --signal-grace S         slurm: USR1 comes S seconds before the time limit (up to 60 s earlier): the
+                           run ends its episode (given S/2 s: its --preempt-grace), checkpoints and
+                           exits 75, and the task requeues itself to resume (default: $SWEEP_DEFAULT_SIGNAL_GRACE)
   --sbatch-arg ARG         slurm: one more raw sbatch option, e.g. --sbatch-arg=--account=rl (repeatable)
   --wait                   slurm: block until the array ends; non-zero exit naming failed tasks
   -h, --help               this help
@@ -111,13 +111,16 @@ summary.json finished before and is skipped; one with checkpoint.ckpt is resumed
 (--resume); a folder with neither (stopped before its first checkpoint, see the runs'
 --checkpoint-every) is moved aside to <folder>.incomplete-<date-time> and the run starts
 afresh. So running the same sweep again continues where it stopped; use another --runs-dir
-for a different experiment. A run that gets SIGTERM or SIGUSR1 finishes its episode,
-writes a checkpoint and exits with status 75 ("stopped, resumable"): locally, Ctrl-C
-stops the sweep that way; on SLURM, a task requeued (scontrol requeue, preemption) or
-reaching its time limit resumes by itself (#SBATCH --requeue, --signal=B:USR1@S), and
-one that was cancelled resumes when the sweep is submitted again. SLURM allows KillWait
-seconds (cluster setting, 30 by default) between its SIGTERM and SIGKILL; a run killed
-before its new checkpoint resumes from the one before.
+for a different experiment.
+
+Exit status 75: a run that gets SIGTERM or SIGUSR1 ends its episode (or drops it after
+its --preempt-grace), writes a checkpoint and exits with status 75 ("stopped, resumable").
+Locally, Ctrl-C stops the sweep that way. On SLURM a task that is requeued (scontrol
+requeue, preemption) or nears its time limit resumes by itself (#SBATCH --requeue,
+--signal=B:USR1@S); one that was cancelled or timed out resumes when the same sweep is
+submitted again. Between SLURM's SIGTERM and its SIGKILL there are only KillWait seconds
+(a cluster setting, 30 by default); a run killed before its new checkpoint resumes from
+the one before.
 EOF
 }
 
@@ -410,6 +413,32 @@ sweep_slurm_check() {
         [[ $value != *[[:space:]\"\']* ]] || sweep_die "${what%%:*} '$value' cannot go into an #SBATCH line (white space or quotes)"
     done
     [[ $LOG_DIR != *[\"\\]* ]] || sweep_die "--log-dir '$LOG_DIR' cannot go into an #SBATCH line (a quote or backslash)"
+    # SLURM may send the signal up to 60 s early; a task signalled as it starts
+    # would requeue itself over and over.
+    local limit
+    limit=$(sweep_time_seconds "$TIME_LIMIT")
+    if [[ -n $limit ]] && ((SIGNAL_GRACE + 60 >= limit)); then
+        sweep_die "--signal-grace $SIGNAL_GRACE leaves no time to run within --time $TIME_LIMIT (SLURM may signal up to 60 s early): choose a grace below $((limit - 60)) s, or a longer --time"
+    fi
+}
+
+# Seconds in a SLURM time limit (M, M:S, H:M:S, D-H, D-H:M, D-H:M:S); empty
+# for anything else (UNLIMITED...), which sbatch judges itself.
+sweep_time_seconds() {
+    local t=$1 d=0 f
+    if [[ $t =~ ^([0-9]+)-(.*)$ ]]; then
+        d=$((10#${BASH_REMATCH[1]})); t=${BASH_REMATCH[2]}
+        [[ $t =~ ^[0-9]+(:[0-9]+){0,2}$ ]] || return 0
+        IFS=: read -r -a f <<<"$t"
+        echo $((d * 86400 + 10#${f[0]} * 3600 + 10#${f[1]:-0} * 60 + 10#${f[2]:-0}))
+    elif [[ $t =~ ^[0-9]+(:[0-9]+){0,2}$ ]]; then
+        IFS=: read -r -a f <<<"$t"
+        case ${#f[@]} in
+            1) echo $((10#${f[0]} * 60)) ;;
+            2) echo $((10#${f[0]} * 60 + 10#${f[1]})) ;;
+            3) echo $((10#${f[0]} * 3600 + 10#${f[1]} * 60 + 10#${f[2]})) ;;
+        esac
+    fi
 }
 
 # The batch script of the array: resources and signals as #SBATCH lines, then
@@ -458,7 +487,7 @@ started="task $task of job $SLURM_ARRAY_JOB_ID on $(hostname)"
 ((${SLURM_RESTART_COUNT:-0} == 0)) || started+=", restart $SLURM_RESTART_COUNT"
 echo "$started: $line" >>"$log"
 
-child= usr1=0 term=0 interrupted=0
+child='' usr1=0 term=0 interrupted=0
 pass_on() {
     interrupted=1
     if [[ -n $child ]]; then kill -s "$1" "$child" 2>/dev/null || true; fi

@@ -8,10 +8,13 @@ import itertools
 import json
 import os
 import shlex
+import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import time
 
 import matplotlib.image
 import numpy as np
@@ -75,6 +78,11 @@ def test_dqn_sweep_is_the_paper_cross_product(tmp_path):
     names = {(flag(c, "--env-id")[0], flag(c, "--exp-name")[0], flag(c, "--selector")[0], flag(c, "--seed")[0])
              for c in jobs}
     assert len(names) == len(jobs)
+    # Each run's folder is fixed by its job name, so a requeued task or a re-run sweep finds it.
+    run_names = [flag(c, "--run-name")[0] for c in jobs]
+    assert len(set(run_names)) == len(jobs)
+    assert "BreakoutNoFrameskip-v4-d3rb-seed1" in run_names and "PongNoFrameskip-v4-solo-tiny-seed3" in run_names
+    assert all("--resume" not in c and "--preempt-grace" not in c for c in jobs)  # local: the runs' own default
 
 
 def test_ppo_sweep_is_the_paper_cross_product(tmp_path):
@@ -144,6 +152,12 @@ def test_overrides_and_pass_through(tmp_path):
     ("dqn_architecture_selection.sh", ["--architectures", "resnet"], "unknown architecture 'resnet'"),
     ("self_model_selection.sh", ["--dqn-copies", "0"], "positive integer"),
     ("self_model_selection.sh", ["extra"], "unexpected argument 'extra'"),
+    ("ppo_step_size_selection.sh", ["--signal-grace", "0"], "positive integer"),
+    ("ppo_step_size_selection.sh", ["--signal-grace", "70000"], "at most 65535"),
+    ("ppo_step_size_selection.sh", ["--backend", "slurm", "--time", "5", "--signal-grace", "300"],
+     "--signal-grace 300 leaves no time to run within --time 5"),
+    ("ppo_step_size_selection.sh", ["--", "--run-name", "x"], "'--run-name' cannot go after '--'"),
+    ("ppo_step_size_selection.sh", ["--", "--resume=runs/x"], "'--resume' cannot go after '--'"),
 ])
 def test_bad_options_give_one_line(tmp_path, script, args, message):
     result = sweep(script, *args, "--dry-run", cwd=tmp_path)
@@ -159,8 +173,38 @@ def test_help_lists_every_option(tmp_path):
         assert result.returncode == 0
         for option in ["--envs", "--seeds", "--selectors", "--total-timesteps", "--runs-dir", "--dry-run",
                        "--backend", "--jobs", "--partition", "--time", "--cpus-per-task", "--mem", "--gres",
-                       "--max-concurrent", "--wait"]:
+                       "--max-concurrent", "--signal-grace", "--wait"]:
             assert option in result.stdout, (script, option)
+        assert "exits with status 75" in result.stdout and "incomplete-" in result.stdout
+
+
+def test_slurm_dry_run_prints_the_batch_script_and_submits_nothing(tmp_path):
+    result = sweep("ppo_step_size_selection.sh", "--dry-run", "--backend", "slurm", "--envs", "Pusher-v5",
+                   "--seeds", "1", "--time", "02:00:00", "--cpus-per-task", "3", "--mem", "2G", "--partition", "gpu",
+                   "--signal-grace", "240", "--log-dir", "logs", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    head, jobs = result.stdout.split(f"# ---- {tmp_path / 'logs'}/jobs.txt: array task i runs line i+1 ----\n")
+    script = head.split("\n", 1)[1]
+    assert script.startswith("#!/usr/bin/env bash\n")
+    directives = [line for line in script.splitlines() if line.startswith("#SBATCH ")]
+    assert directives == [
+        "#SBATCH --job-name=ppo_step_size_selection", "#SBATCH --array=0-10%64",
+        f'#SBATCH --output="{tmp_path / "logs"}/slurm-%A_%a.out"', "#SBATCH --open-mode=append",
+        "#SBATCH --time=02:00:00", "#SBATCH --cpus-per-task=3", "#SBATCH --mem=2G", "#SBATCH --partition=gpu",
+        "#SBATCH --signal=B:USR1@240", "#SBATCH --requeue"]
+    # The run goes through the per-task step that resumes it, and only a USR1 (time limit) requeues.
+    assert f"sweep_task={os.path.join(SCRIPTS, 'sweep_task.sh')}" in script
+    assert 'bash "$sweep_task" "$run_dir" "$line"' in script and "--resume FOLDER" in script
+    assert "trap 'usr1=1; pass_on USR1' USR1" in script and "trap 'term=1; pass_on TERM' TERM" in script
+    assert script.count('scontrol requeue "$SLURM_JOB_ID"') == 1 and "if ((usr1 && !term))" in script
+    assert subprocess.run(["bash", "-n"], input=script, text=True).returncode == 0
+    # The job list stays plain commands, each naming its folder and given half the grace for its episode.
+    commands = [shlex.split(line) for line in jobs.splitlines()]
+    assert len(commands) == 11
+    for cmd in commands:
+        assert cmd[0] == PYTHON and flag(cmd, "--preempt-grace") == ["120"]
+    assert flag(commands[0], "--run-name") == ["Pusher-v5-d3rb-seed1"]
+    assert not (tmp_path / "logs").exists()
 
 
 # ---- end to end, locally -------------------------------------------------------------------------
@@ -190,6 +234,10 @@ def test_local_backend_runs_every_job_with_one_log_each(local_sweep):
     assert [name for name in logs if name.endswith(".log")] == [
         "000-Pusher-v5-d3rb-seed1.log", "001-Pusher-v5-solo-lr1e-3-seed1.log", "002-Pusher-v5-solo-lr1e-4-seed1.log"]
     assert result.stdout.count(" ok ") == 3
+    assert sorted(os.listdir(root / "runs")) == [
+        "Pusher-v5-d3rb-seed1", "Pusher-v5-solo-lr1e-3-seed1", "Pusher-v5-solo-lr1e-4-seed1"]
+    for name in os.listdir(root / "runs"):
+        assert not glob.glob(str(root / "runs" / name / "checkpoint*")), name  # a finished run drops its checkpoints
     assert "Traceback" not in (root / "logs" / "000-Pusher-v5-d3rb-seed1.log").read_text()
 
 
@@ -201,6 +249,80 @@ def test_local_backend_names_the_failed_runs(tmp_path):
     assert "1 of 1 runs failed: Pusher-v4-d3rb-seed3" in result.stderr
     log = (tmp_path / "logs" / "000-Pusher-v4-d3rb-seed3.log").read_text()
     assert "Pusher-v5" in log
+
+
+def rounds_column(run_dir):
+    with open(os.path.join(run_dir, "rounds.csv")) as f:
+        return [int(row["round"]) for row in csv.DictReader(f)]
+
+
+def test_a_rerun_skips_finished_runs_and_moves_an_unfinished_folder_aside(local_sweep, tmp_path):
+    root, _ = local_sweep
+    shutil.copytree(root / "runs", tmp_path / "runs")
+    before = {path: open(path).read() for path in glob.glob(str(tmp_path / "runs" / "*" / "summary.json"))}
+    # A run killed before its first checkpoint leaves a folder with neither summary.json nor checkpoint.ckpt.
+    unfinished = tmp_path / "runs" / "Pusher-v5-solo-lr1e-3-seed1"
+    os.remove(unfinished / "summary.json")
+    kept = sorted(os.listdir(unfinished))
+    result = sweep("ppo_step_size_selection.sh", "--backend", "local", "-j", "2", "--seeds", "1",
+                   "--runs-dir", "runs", "--log-dir", "logs", *TINY, cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.count("finished before, skipped") == 2
+    for path, text in before.items():
+        if not path.startswith(str(unfinished)):
+            assert open(path).read() == text, path  # not run again
+    aside = glob.glob(str(unfinished) + ".incomplete-*")
+    assert len(aside) == 1 and re.fullmatch(r".*\.incomplete-\d{8}-\d{6}", aside[0])
+    assert sorted(os.listdir(aside[0])) == kept  # moved, not deleted
+    assert json.load(open(unfinished / "summary.json"))["rounds"] == 10  # and run afresh
+    assert rounds_column(unfinished) == list(range(1, 11))
+    log = (tmp_path / "logs" / "001-Pusher-v5-solo-lr1e-3-seed1.log").read_text()
+    assert log.startswith(f"sweep_task: {unfinished} has no checkpoint (stopped before its first one): moved it to ")
+    assert "finished before" in (tmp_path / "logs" / "000-Pusher-v5-d3rb-seed1.log").read_text()
+
+
+def wait_until(condition, what, timeout=180.0, alive=None):
+    """Polls `condition`; fails after `timeout` s, or as soon as the process `alive` has ended."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if alive is not None and alive.poll() is not None:
+            out, err = alive.communicate()
+            raise AssertionError(f"the sweep ended (exit {alive.returncode}) while waiting for {what}: {out}{err}")
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def checkpoints_log(run_dir):
+    path = os.path.join(run_dir, "checkpoints.log")
+    return open(path).read() if os.path.exists(path) else ""
+
+
+# 80 rounds of 100 steps, a checkpoint every 0.2 s: long enough to be stopped after a checkpoint.
+STOPPABLE = ["--envs", "Pusher-v5", "--seeds", "1", "--selectors", "d3rb", "--learning-rates", "1e-3", "1e-4",
+             "--no-solo", "--total-timesteps", "8000", "--runs-dir", "runs", "--log-dir", "logs",
+             "--", "--num-steps", "256", "--num-minibatches", "4", "--checkpoint-every", "0.2"]
+
+
+def test_ctrl_c_checkpoints_the_local_runs_and_a_rerun_resumes_them(tmp_path):
+    run_dir = tmp_path / "runs" / "Pusher-v5-d3rb-seed1"
+    args = ["bash", os.path.join(SCRIPTS, "ppo_step_size_selection.sh"), "--python", PYTHON, "--backend", "local",
+            *STOPPABLE]
+    first = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    wait_until(lambda: (run_dir / "checkpoint.ckpt").exists(), "a checkpoint", alive=first)
+    os.killpg(first.pid, signal.SIGINT)  # as Ctrl-C does: to the sweep and every run
+    out, err = first.communicate(timeout=120)
+    assert first.returncode == 130, out + err
+    assert "run the same command again to continue" in err
+    stopped = re.search(r"stopped by SIGTERM after round (\d+)", checkpoints_log(run_dir))
+    assert stopped and (run_dir / "checkpoint.ckpt").exists(), checkpoints_log(run_dir)
+
+    again = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "ok      Pusher-v5-d3rb-seed1" in again.stdout and "resumed)" in again.stdout
+    assert f"resumed from checkpoint.ckpt: round {stopped.group(1)}," in checkpoints_log(run_dir)
+    assert json.load(open(run_dir / "summary.json"))["rounds"] == 80
+    assert rounds_column(run_dir) == list(range(1, 81))
 
 
 def plot(runs_dir, out_dir, *args, cwd):
@@ -250,7 +372,7 @@ def test_plot_skips_a_damaged_run_and_names_it(local_sweep, tmp_path):
     root, _ = local_sweep
     runs_dir = tmp_path / "runs"
     shutil.copytree(root / "runs", runs_dir)
-    damaged = glob.glob(str(runs_dir / "*__stepsel-solo-lr1e-4__fixed__1__*"))[0]
+    damaged = str(runs_dir / "Pusher-v5-solo-lr1e-4-seed1")
     event_file = glob.glob(os.path.join(damaged, "events.out.tfevents*"))[0]
     data = open(event_file, "rb").read()
     with open(event_file, "wb") as f:
@@ -358,3 +480,75 @@ def test_slurm_backend_names_the_failed_tasks(slurm_cluster, tmp_path):
     assert "task 1 Pusher-v4-d3rb-seed1 (FAILED, exit 2:0)" in result.stderr
     assert "Pusher-v5-d3rb-seed1" not in result.stderr
     assert "Pusher-v5" in (tmp_path / "logs" / "001-Pusher-v4-d3rb-seed1.log").read_text()
+
+
+def squeue_state(task, env):
+    out = subprocess.run(["squeue", "-h", "-j", task, "-o", "%T"], env=env, capture_output=True, text=True)
+    return out.stdout.strip()
+
+
+def release_when_requeued(task, env, swept):
+    """SLURM holds a requeued task back for its credential lifetime (EligibleTime about 121 s
+    later, Reason=BeginTime); once it is pending, let it start now. Not in the same second as
+    the requeue, though: slurmd refuses a launch whose credential is no newer than the old
+    run's revocation ("Job credential revoked", and the task fails)."""
+    wait_until(lambda: squeue_state(task, env) == "PENDING", f"{task} to be requeued", alive=swept)
+    time.sleep(2)
+    update = subprocess.run(["scontrol", "update", f"JobId={task}", "StartTime=now"], env=env,
+                            capture_output=True, text=True)
+    assert update.returncode == 0, update.stderr
+
+
+def test_a_requeued_slurm_task_resumes_its_run(slurm_cluster, tmp_path):
+    env = slurm_cluster
+    run_dir = tmp_path / "runs" / "Pusher-v5-d3rb-seed1"
+    args = ["bash", os.path.join(SCRIPTS, "ppo_step_size_selection.sh"), "--python", PYTHON, "--backend", "slurm",
+            "--wait", "--cpus-per-task", "1", "--mem", "1G", "--time", "00:10:00", *STOPPABLE]
+    swept = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    uninterrupted = None
+    try:
+        job_id_file = tmp_path / "logs" / "job_id"
+        wait_until(lambda: job_id_file.exists() and job_id_file.read_text().strip(), "the submission", alive=swept)
+        task = job_id_file.read_text().strip() + "_0"
+        # The same command, uninterrupted, for comparison.
+        reference = shlex.split((tmp_path / "logs" / "jobs.txt").read_text().splitlines()[0])
+        reference[reference.index("--runs-dir") + 1] = str(tmp_path / "reference")
+        uninterrupted = subprocess.Popen(reference, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                         text=True)
+
+        # 1. The time limit is near: SLURM sends USR1 to the batch shell alone (B:), as scancel --batch does here.
+        wait_until(lambda: (run_dir / "checkpoint.ckpt").exists(), "the first checkpoint", alive=swept)
+        subprocess.run(["scancel", "--batch", "--signal=USR1", task], env=env, check=True)
+        release_when_requeued(task, env, swept)
+        # 2. Once it resumed and checkpointed again, an outside requeue: SLURM sends TERM to every process.
+        wait_until(lambda: "checkpoint:" in checkpoints_log(run_dir).partition("resumed from")[2],
+                   "a checkpoint after the resumption", alive=swept)
+        subprocess.run(["scontrol", "requeue", task], env=env, check=True)
+        release_when_requeued(task, env, swept)
+
+        out, err = swept.communicate(timeout=300)
+        assert swept.returncode == 0, out + err
+        assert "all 1 tasks completed" in out
+        show = subprocess.run(["scontrol", "-o", "show", "job", task], env=env, capture_output=True, text=True).stdout
+        assert "JobState=COMPLETED" in show and "Restarts=2" in show, show
+
+        notes = checkpoints_log(run_dir)
+        assert "stopped by SIGUSR1 after round" in notes and "stopped by SIGTERM after round" in notes, notes
+        resumed = [int(r) for r in re.findall(r"resumed from checkpoint\.ckpt: round (\d+),", notes)]
+        assert len(resumed) == 2 and 0 < resumed[0] < resumed[1] < 80, notes  # went on, never started over
+        log = (tmp_path / "logs" / "000-Pusher-v5-d3rb-seed1.log").read_text()
+        assert log.count("requeueing task 0") == 1  # the task requeued itself once, after the USR1 only
+        assert log.count("sweep_task: resuming") == 2 and ", restart 2: " in log
+        assert json.load(open(run_dir / "summary.json"))["rounds"] == 80
+        assert rounds_column(run_dir) == list(range(1, 81))  # one line per round, none repeated
+        assert not glob.glob(str(tmp_path / "runs" / "*.incomplete-*"))
+
+        ref_out, ref_err = uninterrupted.communicate(timeout=300)
+        assert uninterrupted.returncode == 0, ref_err
+        reference_dir = tmp_path / "reference" / "Pusher-v5-d3rb-seed1"
+        assert (run_dir / "rounds.csv").read_text() == (reference_dir / "rounds.csv").read_text()
+    finally:  # nothing outlives a failed test
+        for proc in (swept, uninterrupted):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.communicate()
