@@ -352,14 +352,20 @@ class Preemption:
     """On SIGTERM or SIGUSR1: let the current episode finish, write a checkpoint and exit
     with RESUMABLE_EXIT. An episode still running `grace_s` seconds after the signal is
     dropped (`check` raises EpisodeDropped): the run then exits without a new checkpoint,
-    and resuming it replays the rounds since the last one, with the same result."""
+    and resuming it replays the rounds since the last one, with the same result.
+
+    After SIGTERM the grace is at most TERM_GRACE_S: SLURM (on requeue, preemption, scancel
+    and at the time limit) sends SIGKILL KillWait seconds after it, 30 by default, and the
+    checkpoint must be written before that."""
 
     SIGNALS = ("SIGTERM", "SIGUSR1")
+    TERM_GRACE_S = 20.0
 
     def __init__(self, grace_s: float):
         self.grace_s = float(grace_s)
         self.signal_name: str | None = None
         self._at = 0.0
+        self._grace = self.grace_s
         self._previous = {}
         for name in self.SIGNALS:
             number = getattr(signal, name, None)
@@ -372,6 +378,7 @@ class Preemption:
         if self.signal_name is None:
             self.signal_name = signal.Signals(number).name
             self._at = time.monotonic()
+            self._grace = min(self.grace_s, self.TERM_GRACE_S) if number == signal.SIGTERM else self.grace_s
 
     @property
     def requested(self) -> bool:
@@ -379,7 +386,7 @@ class Preemption:
 
     def check(self) -> None:
         """Called every few steps inside an episode: raise EpisodeDropped past the grace."""
-        if self.signal_name is not None and time.monotonic() - self._at > self.grace_s:
+        if self.signal_name is not None and time.monotonic() - self._at > self._grace:
             raise EpisodeDropped
 
     def restore(self) -> None:

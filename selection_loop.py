@@ -60,7 +60,7 @@ class SelectionArgs:
     resume: Optional[str] = None
     """continue the run in this folder from its last checkpoint, with the arguments recorded there"""
     preempt_grace: float = 60.0
-    """on SIGTERM or SIGUSR1, seconds the current episode may take to finish before it is dropped (then exit 75)"""
+    """on SIGUSR1 or SIGTERM (then at most 20), seconds the current episode may take to finish before it is dropped; exit 75"""
 
     # model selection
     selector: str = "d3rb_budget"
@@ -360,6 +360,9 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     from run_logging import RoundLogger, open_run, save_agents
 
     selector, normalizer, horizon = selector_from_args(args, len(agent_specs), episode_steps)
+    # From here on a signal is only noted: loading a checkpoint and building the agents can take
+    # minutes, and the run stops cleanly once they are done.
+    preemption = checkpoints.Preemption(args.preempt_grace)
     resumed = None
     if args.resume is not None:
         path = os.path.join(args.resume, checkpoints.CHECKPOINT_NAME)
@@ -389,7 +392,6 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         logger.note(f"resumed from {checkpoints.CHECKPOINT_NAME}: round {logger.rounds}, step {start_step:,}")
         del resumed  # the replay memories now live in the agents
     commit = checkpoints.git_commit()
-    preemption = checkpoints.Preemption(args.preempt_grace)
     last_checkpoint = [time.monotonic()]
 
     def write_checkpoint(global_step: int, agent_seconds: list[float]) -> None:
@@ -427,6 +429,9 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     def play(i: int, global_step: int, steps_left: int):
         return agents[i].play_round(global_step, steps_left, writer, tick)
 
+    if preemption.requested:
+        stop(f"stopped by {preemption.signal_name} before the first round of this start; "
+             f"{'the checkpoint is as it was' if args.resume is not None else 'no checkpoint was written'}")
     try:
         _, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play,
                                          start_step=start_step, agent_seconds=agent_seconds, after_round=after_round)
