@@ -34,7 +34,7 @@ PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--t
        "--update-epochs", "2"]
 # Two tiny-network agents that start learning after 60 of their own steps, with a replay memory
 # that wraps around, so that the optimizer and the replay memory both carry over.
-DQN = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--total-timesteps", "900", "--architectures", "tiny", "tiny",
+DQN = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--total-timesteps", "700", "--architectures", "tiny", "tiny",
        "--buffer-size", "300", "--learning-starts", "60", "--batch-size", "8", "--target-network-frequency", "40"]
 QUIET = ["--no-progress", "--no-cuda", "--checkpoint-every", "0.2"]
 TIMES = ("wall_time_s", "sps", "checkpoint_seconds")
@@ -186,7 +186,7 @@ def assert_same_run(resumed, reference) -> None:
 
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_a_killed_run_resumes_exactly(tmp_path, algo):
-    command, min_step = (PPO, 0) if algo == "ppo" else (DQN, 300)  # DQN: past both agents' learning start
+    command, min_step = (PPO, 0) if algo == "ppo" else (DQN, 250)  # DQN: past both agents' learning start
     reference = start(command, tmp_path, "reference")
     killed = start(command, tmp_path, "killed")
     wait_for_checkpoint(tmp_path / "killed", killed, min_step)
@@ -235,19 +235,44 @@ def files_digest(folder) -> dict:
 @pytest.mark.parametrize("flags, message", [
     (["--seed", "2"], "--seed would change it (recorded 1, given 2)"),
     (["--learning-rates", "1e-3"], "--learning-rates would change it"),
+    (["--agents", "learning_rate=1e-3"], "--agents would change it"),
     (["--total-timesteps", "9000"], "--total-timesteps would change it"),
     (["--selector", "ucb"], "--selector would change it"),
     (["--env-id", "Hopper-v4"], "--env-id would change it"),
 ])
-def test_resume_refuses_flags_that_change_the_experiment(stopped_ppo_run, flags, message):
+def test_resume_refuses_flags_that_change_the_experiment(stopped_ppo_run, flags, message, capsys):
+    import ppo_mujoco_modsel
+
     folder, _, _ = stopped_ppo_run
     before = files_digest(folder / "stopped")
-    result = resume(PPO, folder / "stopped", *flags)
-    assert result.returncode == 2
-    assert result.stderr.startswith("error: --resume continues the run as it was started")
-    assert message in result.stderr and "--torch-threads" in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+    with pytest.raises(SystemExit) as stopped:
+        ppo_mujoco_modsel.parse_args(["--resume", str(folder / "stopped"), *flags])
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2
+    assert err.startswith("error: --resume continues the run as it was started")
+    assert message in err and "--torch-threads" in err
+    assert len(err.strip().splitlines()) == 1
     assert files_digest(folder / "stopped") == before
+
+
+def test_resume_takes_the_recorded_arguments_and_the_harmless_flags(stopped_ppo_run):
+    import ppo_mujoco_modsel
+
+    folder, _, _ = stopped_ppo_run
+    run = str(folder / "stopped")
+    args, agents = ppo_mujoco_modsel.parse_args(["--resume", run, "--seed", "1", "--torch-threads", "2",
+                                                 "--checkpoint-every", "5", "--no-progress"])
+    assert (args.env_id, args.total_timesteps, args.num_steps, args.seed) == ("Pusher-v5", 6000, 256, 1)
+    assert [a.learning_rate for _, _, a in agents] == [1e-2, 1e-3, 1e-4]
+    assert (args.torch_threads, args.checkpoint_every, args.progress, args.resume) == (2, 5.0, False, run)
+
+
+def test_a_refused_flag_is_one_line_from_the_command_line(stopped_ppo_run):
+    folder, _, _ = stopped_ppo_run
+    result = resume(PPO, folder / "stopped", "--seed", "2")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]
+    assert "--seed would change it" in result.stderr
 
 
 def test_a_damaged_checkpoint_gives_one_line_and_keeps_every_file(stopped_ppo_run, tmp_path):
