@@ -379,6 +379,9 @@ class BudgetedD3RB(RecentD3RB):
       other agents' recent means stop moving once they stop playing, and a passing dip of the
       committed agent would otherwise hand the budget to a stale one.
 
+    The defaults (c = 0.25, commit 0.2) score best on seeds 1-3 of scripts/selection_benchmark.py
+    among the settings whose synthetic climber share is >= 0.8 (docs/results.md, sections 1-2).
+
     The loop reports the fraction of the step budget used through `set_progress` before each
     `sample` (selection_loop.run_selection does); a caller that never reports progress stays in
     the warm-up, i.e. round robin, so without a budget use `RecentD3RB`.
@@ -387,8 +390,8 @@ class BudgetedD3RB(RecentD3RB):
     name = "d3rb_budget"
     _state_fields = RecentD3RB._state_fields + ("progress", "committed")
 
-    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 0.35, delta: float = 0.01, d_min: float = 1.0,
-                 window: int = 20, warmup: float = 0.1, commit: float = 0.3):
+    def __init__(self, num_agents: int, *, seed: int = 0, c: float = 0.25, delta: float = 0.01, d_min: float = 1.0,
+                 window: int = 20, warmup: float = 0.1, commit: float = 0.2):
         super().__init__(num_agents, seed=seed, c=c, delta=delta, d_min=d_min, window=window)
         for label, value in (("warmup", warmup), ("commit", commit)):
             if isinstance(value, bool) or not isinstance(value, Real) or not 0.0 <= float(value) < 1.0:

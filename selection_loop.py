@@ -68,7 +68,7 @@ class SelectionArgs:
     fixed_agent: int = 0
     """the agent that `--selector fixed` always picks"""
     selector_c: Optional[float] = None
-    """confidence-width constant c of the d3rb family, ed2rb, classic (None: 1, the paper's; d3rb_budget 0.35)"""
+    """confidence-width constant c of the d3rb family, ed2rb, classic (None: 1, the paper's; d3rb_budget 0.25)"""
     selector_delta: Optional[float] = None
     """confidence delta of the d3rb family, ed2rb, classic, ucb (None: 0.01, the paper's)"""
     selector_d_min: Optional[float] = None
@@ -80,7 +80,7 @@ class SelectionArgs:
     selector_warmup: Optional[float] = None
     """d3rb_budget: first share of the step budget played in turn, nobody judged (None: 0.1)"""
     selector_commit: Optional[float] = None
-    """d3rb_budget: last share of the step budget given to the best recent agent (None: 0.3)"""
+    """d3rb_budget: last share of the step budget given to the best recent agent (None: 0.2)"""
     selector_eta: Optional[int] = None
     """successive_halving keeps the best 1/eta of the agents at each rung (None: 2)"""
     selector_schedule: Optional[str] = None

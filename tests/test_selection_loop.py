@@ -79,7 +79,7 @@ def test_build_selector_passes_only_accepted_flags():
     unset = dict(seed=1, horizon=50, c=None, delta=None, d_min=None, window=None, warmup=None, commit=None)
     paper, budget = build_selector("d3rb", 3, **unset), build_selector("d3rb_budget", 3, **unset)
     assert (paper.c, paper.delta, paper.d_min) == (1.0, 0.01, 1.0)
-    assert (budget.c, budget.window, budget.warmup, budget.commit) == (0.35, 20, 0.1, 0.3)
+    assert (budget.c, budget.window, budget.warmup, budget.commit) == (0.25, 20, 0.1, 0.2)
     with pytest.raises(ValueError, match=r"\[0, 2\]"):
         build_selector("fixed", 3, **{**flags, "fixed_agent": 3})
 
