@@ -355,6 +355,13 @@ sweep_stop_local() {
     exit 130
 }
 
+# A 0.3 s pause inside the shell itself. With an external `sleep`, a Ctrl-C that lands just as
+# sleep exits normally is taken by bash as handled by its child and dropped, trap and all.
+sweep_pause() {
+    [[ -n ${SWEEP_PAUSE_FD:-} ]] || exec {SWEEP_PAUSE_FD}<> <(:)
+    read -r -t 0.3 -u "$SWEEP_PAUSE_FD" _ || true
+}
+
 sweep_run_local() {
     local n=${#JOB_LINES[@]} next=0 done_count=0 i pid rc dir
     local -a start_of note failed=()
@@ -374,7 +381,7 @@ sweep_run_local() {
             SWEEP_RUNNING_PIDS[next]=$!
             next=$((next + 1))
         done
-        sleep 0.3
+        sweep_pause
         for i in "${!SWEEP_RUNNING_PIDS[@]}"; do
             pid=${SWEEP_RUNNING_PIDS[i]}
             [[ -z $pid ]] && continue
