@@ -29,7 +29,8 @@ import checkpoints  # noqa: E402
 torch = pytest.importorskip("torch")
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
-PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--total-timesteps", "6000",
+# Budgets long enough that a signal sent within 1.5 s of a checkpoint lands before the end on a fast machine.
+PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--total-timesteps", "20000",
        "--learning-rates", "1e-2", "1e-3", "1e-4", "--num-steps", "256", "--num-minibatches", "4",
        "--update-epochs", "2"]
 # Two tiny-network agents that start learning after 60 of their own steps, with a replay memory
@@ -262,7 +263,7 @@ def test_resume_takes_the_recorded_arguments_and_the_harmless_flags(stopped_ppo_
     run = str(folder / "stopped")
     args, agents = ppo_mujoco_modsel.parse_args(["--resume", run, "--seed", "1", "--torch-threads", "2",
                                                  "--checkpoint-every", "5", "--no-progress"])
-    assert (args.env_id, args.total_timesteps, args.num_steps, args.seed) == ("Pusher-v5", 6000, 256, 1)
+    assert (args.env_id, args.total_timesteps, args.num_steps, args.seed) == ("Pusher-v5", 20000, 256, 1)
     assert [a.learning_rate for _, _, a in agents] == [1e-2, 1e-3, 1e-4]
     assert (args.torch_threads, args.checkpoint_every, args.progress, args.resume) == (2, 5.0, False, run)
 
@@ -321,7 +322,7 @@ def test_resume_errors_name_the_problem(tmp_path, stopped_ppo_run):
     assert again.returncode == 2 and "already exists; continue it with --resume" in again.stderr
 
 
-CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-v4", "--total-timesteps", "8000",
+CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-v4", "--total-timesteps", "16000",
            "--learning-rates", "1e-3", "1e-4", "--num-steps", "512", "--num-minibatches", "4", "--update-epochs", "2"]
 
 

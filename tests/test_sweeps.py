@@ -307,8 +307,10 @@ def test_ctrl_c_checkpoints_the_local_runs_and_a_rerun_resumes_them(tmp_path):
     run_dir = tmp_path / "runs" / "Pusher-v5-d3rb-seed1"
     args = ["bash", os.path.join(SCRIPTS, "ppo_step_size_selection.sh"), "--python", PYTHON, "--backend", "local",
             *STOPPABLE]
+    # Ctrl-C as at a terminal, even when this test runs where SIGINT is ignored (a background job
+    # of a non-interactive shell): bash cannot trap a signal that was ignored when it started.
     first = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             start_new_session=True)
+                             start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wait_until(lambda: (run_dir / "checkpoint.ckpt").exists(), "a checkpoint", alive=first)
     os.killpg(first.pid, signal.SIGINT)  # as Ctrl-C does: to the sweep and every run
     out, err = first.communicate(timeout=120)
