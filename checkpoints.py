@@ -28,6 +28,7 @@ instant `checkpoint.ckpt` is a whole file).
 
 from __future__ import annotations
 
+import functools
 import os
 import pickle
 import random
@@ -130,11 +131,12 @@ def _read_table(f, path: str) -> dict:
         table = pickle.loads(f.read(table_len))
     except Exception as e:  # noqa: BLE001 - any failure here means a damaged table
         raise CheckpointError(f"{path} is damaged: its table does not read ({type(e).__name__})") from None
-    if not isinstance(table, dict) or table.get("format_version") != FORMAT_VERSION:
-        version = table.get("format_version") if isinstance(table, dict) else None
-        raise CheckpointError(f"{path} has checkpoint format version {version}, and this code reads version "
-                              f"{FORMAT_VERSION}; resume it with the code that wrote it (commit "
-                              f"{(table.get('meta') or {}).get('commit', 'unknown') if isinstance(table, dict) else 'unknown'})")
+    if not isinstance(table, dict):
+        table = {}
+    if table.get("format_version") != FORMAT_VERSION:
+        commit = (table.get("meta") or {}).get("commit", "unknown")
+        raise CheckpointError(f"{path} has checkpoint format version {table.get('format_version')}, and this code "
+                              f"reads version {FORMAT_VERSION}; resume it with the code that wrote it (commit {commit})")
     return table
 
 
@@ -322,8 +324,8 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
     if missing:
         fail(f"--resume {run_dir}: the checkpoint has no value for {', '.join(missing)}; resume it with the "
              f"code that wrote it (commit {meta.get('commit', 'unknown')})")
-    argv = sys.argv[1:] if argv is None else argv
-    for name in sorted(_given_flags(argv, fields)):
+    given = _given_flags(sys.argv[1:] if argv is None else argv, fields)
+    for name in sorted(given):
         if name in HARMLESS_ON_RESUME:
             continue
         if getattr(args, name) != recorded[name]:
@@ -332,7 +334,6 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
                  f"(recorded {recorded[name]!r}, given {getattr(args, name)!r}); drop {flag}, or start a new run. "
                  f"Flags --resume takes: {', '.join('--' + h.replace('_', '-') for h in HARMLESS_ON_RESUME if h != 'resume')}")
     values = {name: recorded[name] for name in fields if name in recorded}
-    given = _given_flags(argv, fields)
     for name in HARMLESS_ON_RESUME:
         if name in given or name not in values:
             values[name] = getattr(args, name)
@@ -394,8 +395,10 @@ class Preemption:
             signal.signal(number, handler)
 
 
+@functools.cache
 def git_commit() -> str:
-    """The commit of the code that writes a checkpoint, for the message that refuses it later."""
+    """The commit of the code that writes a checkpoint, for the message that refuses it later
+    (looked up once, at a run's first checkpoint)."""
     import subprocess
 
     try:

@@ -32,6 +32,7 @@ def open_run(args, horizon: int, resume_step: int | None = None):
 
     args_dict = asdict(args)
     args_dict["selector_horizon_used"] = horizon
+    args_dict["resume"] = None  # how this start was launched: a resumed run records what a whole one would
     if resume_step is not None:
         # Everything up to and including the checkpoint's last round was logged at steps <= resume_step.
         return args.resume, SummaryWriter(args.resume, purge_step=resume_step + 1), args_dict
@@ -233,8 +234,7 @@ class RoundLogger:
         which gives each agent's own SPS; with it a slow mechanism shows up as a gap between
         an agent's SPS here and in its solo run."""
         wall = time.time() - self.start_time
-        if self.rounds_file is not None:
-            self.rounds_file.close()
+        self.close_rounds()
         global_step = int(sum(agent_steps))
         fractions = self.agent_rounds / max(self.rounds, 1)
 

@@ -332,8 +332,7 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
 
 def apply_resume(args: SelectionArgs, argv: Optional[list[str]], script: str) -> SelectionArgs:
     """With --resume RUN_DIR: the arguments recorded in that run's checkpoint, with the harmless
-    flags of this command line (--no-progress, --torch-threads, --checkpoint-every,
-    --preempt-grace). Exits with one line if the folder cannot be resumed or a flag would
+    flags of this command line (checkpoints.HARMLESS_ON_RESUME). Exits with one line if the folder cannot be resumed or a flag would
     change the experiment. Without --resume: `args` as they are."""
     if args.resume is None:
         return args
@@ -367,7 +366,7 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     if args.resume is not None:
         path = os.path.join(args.resume, checkpoints.CHECKPOINT_NAME)
         try:
-            resumed, meta = checkpoints.load_checkpoint(path)
+            resumed, _ = checkpoints.load_checkpoint(path)
         except checkpoints.CheckpointError as e:
             fail(f"--resume: {e}; nothing was changed")
     run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"])
@@ -391,15 +390,14 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         start_step, agent_seconds = resumed["global_step"], resumed["agent_seconds"]
         logger.note(f"resumed from {checkpoints.CHECKPOINT_NAME}: round {logger.rounds}, step {start_step:,}")
         del resumed  # the replay memories now live in the agents
-    commit = checkpoints.git_commit()
     last_checkpoint = [time.monotonic()]
 
     def write_checkpoint(global_step: int, agent_seconds: list[float]) -> None:
         state = {"global_step": global_step, "agent_seconds": list(agent_seconds), "selector": selector.state_dict(),
                  "normalizer": normalizer.state_dict(), "logger": logger.state_dict(),
                  "agents": [a.checkpoint_state() for a in agents], "rng": checkpoints.global_rng_state()}
-        meta = {"script": script, "args": {**args_dict, "resume": None}, "round": logger.rounds,
-                "global_step": global_step, "commit": commit, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        meta = {"script": script, "args": args_dict, "round": logger.rounds, "global_step": global_step,
+                "commit": checkpoints.git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
         size, seconds = checkpoints.save_checkpoint(run_dir, state, meta)
         logger.note(f"checkpoint: round {logger.rounds}, step {global_step:,}, {size / 1e6:.1f} MB in {seconds:.2f} s "
                     f"({size / 1e6 / max(seconds, 1e-9):.0f} MB/s)", seconds=seconds)
@@ -446,7 +444,7 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         save_agents(run_dir, args_dict, agents, selector, labels, args.exp_name)
     extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
              "device": str(device), **summary_extra(agents, device)}
-    summary = logger.write_summary(run_dir, {**args_dict, "resume": None}, [a.steps for a in agents],
+    summary = logger.write_summary(run_dir, args_dict, [a.steps for a in agents],
                                    agent_seconds=agent_seconds, extra=extra)
     for a in agents:
         a.env.close()
