@@ -49,16 +49,20 @@ PPO_SCRIPT = os.path.join(REPO, "ppo_mujoco_modsel.py")
 
 @dataclass
 class Args:
-    envs: list[str] = field(default_factory=lambda: ["HalfCheetah-v4", "Hopper-v4", "Pusher-v5"])
-    """environment ids"""
+    envs: list[str] = field(default_factory=lambda: list(BROAD_ENVS))
+    """environment ids (Walker2d and Ant are held out for verification and refused)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """seeds (each seed is one cell per env)"""
+    task: str = "step_size"
+    """which candidate set: step_size (the paper's five learning rates, --learning-rates) or
+    rollout_x_width (rollout length x network width, four --agents)"""
     learning_rates: list[float] = field(default_factory=lambda: [1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
-    """the base agents' learning rates (the paper's five)"""
+    """the base agents' learning rates (the paper's five), for --task step_size"""
     total_timesteps: int = 1_000_000
     """the step budget of every run, solo and selector alike"""
     runs_dir: str = "runs/selection_benchmark"
-    """where the solo runs go, one folder per env/seed/rate"""
+    """where the solo runs go, one folder per env/seed/agent (under a task folder for tasks other
+    than step_size)"""
     out_dir: str = "runs/selection_benchmark/report"
     """where the results table (results.md), results.json and the figure go"""
     jobs: int = 2
@@ -85,6 +89,19 @@ class Args:
     """Pusher-v5, seeds 1 2, 3 rates, 6,000 steps, --num-steps 256: a few minutes, for the tests"""
 
 
+# The broad benchmark: seven MuJoCo envs of different kinds (locomotion with and without early
+# termination, a manipulator, a reacher, a balance task, a high-dimensional body). Walker2d and Ant
+# are held out to check the result and never run here.
+BROAD_ENVS = ("HalfCheetah-v4", "Hopper-v4", "Pusher-v5", "Swimmer-v4", "Reacher-v4", "InvertedDoublePendulum-v4",
+              "Humanoid-v4")
+HELD_OUT = ("walker2d", "ant")
+# A second task of another kind, through --agents: rollout length x hidden width.
+TASKS = {
+    "step_size": None,
+    "rollout_x_width": ["num_steps=512,hidden_size=64", "num_steps=512,hidden_size=256",
+                        "num_steps=2048,hidden_size=64", "num_steps=2048,hidden_size=256"],
+}
+
 # Each set-up is the selector flags of ppo_mujoco_modsel.py; "default" is the script's own defaults.
 SETUPS = {
     "round_robin": ["--selector", "round_robin"],
@@ -98,8 +115,22 @@ SETUPS = {
 LAST_FRACTION = 0.05  # a run's final return: its episodes that end in the last 5% of the budget
 
 
+def candidate_flags(args: Args) -> list[str]:
+    """The flags that give every run the task's base agents."""
+    if TASKS[args.task] is None:
+        return ["--learning-rates", *[repr(lr) for lr in args.learning_rates]]
+    return ["--agents", *TASKS[args.task]]
+
+
+def agent_labels(args: Args) -> list[str]:
+    if TASKS[args.task] is None:
+        return [f"lr={lr:g}" for lr in args.learning_rates]
+    return list(TASKS[args.task])
+
+
 def solo_run_dir(args: Args, env_id: str, seed: int, agent: int) -> str:
-    return os.path.join(args.runs_dir, env_id, f"seed{seed}", f"solo{agent}")
+    task_dir = args.runs_dir if args.task == "step_size" else os.path.join(args.runs_dir, args.task)
+    return os.path.join(task_dir, env_id, f"seed{seed}", f"solo{agent}")
 
 
 def finished_run(parent: str) -> str | None:
@@ -111,7 +142,7 @@ def finished_run(parent: str) -> str | None:
 def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[str]) -> list[str]:
     cmd = [args.python, PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
            "--total-timesteps", str(args.total_timesteps), "--torch-threads", str(args.torch_threads),
-           "--runs-dir", runs_dir, "--no-progress", "--learning-rates", *[repr(lr) for lr in args.learning_rates]]
+           "--runs-dir", runs_dir, "--no-progress", *candidate_flags(args)]
     if args.quick:
         cmd += ["--num-steps", "256"]
     return cmd + extra
@@ -143,13 +174,13 @@ def make_solo_runs(args: Args) -> None:
     jobs = []
     for seed in args.seeds:  # seed-major: a partial benchmark has whole seeds on every env
         for env_id in args.envs:
-            for i, lr in enumerate(args.learning_rates):
+            for i, label in enumerate(agent_labels(args)):
                 parent = solo_run_dir(args, env_id, seed, i)
                 if finished_run(parent):
                     continue
                 cmd = ppo_command(args, env_id, seed, parent,
-                                  ["--selector", "fixed", "--fixed-agent", str(i), "--exp-name", f"solo-lr{lr:g}"])
-                jobs.append((f"{env_id} seed {seed} solo lr={lr:g}", cmd, os.path.join(parent, "log.txt")))
+                                  ["--selector", "fixed", "--fixed-agent", str(i), "--exp-name", f"solo{i}"])
+                jobs.append((f"{env_id} seed {seed} solo {label}", cmd, os.path.join(parent, "log.txt")))
     run_jobs(jobs, args.jobs)
 
 
@@ -184,9 +215,8 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
     from selection_loop import selector_from_args
 
     run_args, _ = ppo.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
-                               str(args.total_timesteps), "--learning-rates",
-                               *[repr(lr) for lr in args.learning_rates], *flags])
-    selector, normalizer, _ = selector_from_args(run_args, len(args.learning_rates),
+                                  str(args.total_timesteps), *candidate_flags(args), *flags])
+    selector, normalizer, _ = selector_from_args(run_args, len(agent_labels(args)),
                                                  gym.spec(env_id).max_episode_steps)
     return selector, normalizer
 
@@ -238,7 +268,7 @@ def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
     cells = []
     for env_id in args.envs:
         for seed in args.seeds:
-            dirs = [finished_run(solo_run_dir(args, env_id, seed, i)) for i in range(len(args.learning_rates))]
+            dirs = [finished_run(solo_run_dir(args, env_id, seed, i)) for i in range(len(agent_labels(args)))]
             if not all(dirs):
                 continue  # this cell's grid is not finished yet
             traces = [read_rounds(d) for d in dirs]
@@ -287,6 +317,10 @@ def summarise(result: dict, args: Args) -> list[dict]:
             row["envs"][env_id] = {"mean": float(np.mean(scores)),
                                    "ci": bootstrap_interval({env_id: scores}, np.mean, args.bootstrap),
                                    "n": len(scores)}
+        # the bad case a user meets: the worst env's mean, and how many cells end below half-way
+        row["worst_env"] = min(row["envs"], key=lambda e: row["envs"][e]["mean"])
+        row["worst_env_mean"] = row["envs"][row["worst_env"]]["mean"]
+        row["below_half"] = float(np.mean([r["score"] < 0.5 for r in every]))
         rows.append(row)
     return rows
 
@@ -297,14 +331,15 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
     lines = [f"Score = (R − worst solo) / (best solo − worst solo), R = mean return of the episodes ending in the "
              f"last {LAST_FRACTION:.0%} of {args.total_timesteps:,} steps; seeds {', '.join(map(str, seeds))}; "
              f"mean [95% bootstrap interval].", "",
-             "| set-up | " + " | ".join(envs) + " | IQM, all cells | rounds to best solo | recommends best solo "
-             "| recommended agent's score |",
-             "|---|" + "---:|" * (len(envs) + 4)]
+             "| set-up | " + " | ".join(envs) + " | IQM, all cells | worst env | cells < 0.5 | rounds to best solo "
+             "| recommends best solo | recommended agent's score |",
+             "|---|" + "---:|" * (len(envs) + 6)]
     for row in rows:
         env_cells = [f"{row['envs'][e]['mean']:.2f} [{row['envs'][e]['ci'][0]:.2f}, {row['envs'][e]['ci'][1]:.2f}]"
                      if e in row["envs"] else "–" for e in envs]
         lines.append(f"| {row['setup']} | " + " | ".join(env_cells) +
-                     f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] | {row['best_share']:.2f} "
+                     f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] "
+                     f"| {row['worst_env_mean']:.2f} ({row['worst_env']}) | {row['below_half']:.2f} | {row['best_share']:.2f} "
                      f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} |")
     cells = result["cells"]
     lines += ["", "Per cell: score, and the agent the run recommends at the end (see summary.json's "
@@ -315,12 +350,12 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
         entries = []
         for c in cells:
             run = c["runs"][row["setup"]]
-            entries.append(f"{run['score']:.2f} (lr={args.learning_rates[run['recommended']]:g}: "
+            entries.append(f"{run['score']:.2f} ({agent_labels(args)[run['recommended']]}: "
                            f"{run['recommended_return']:.0f})")
         lines.append(f"| {row['setup']} | " + " | ".join(entries) + " |")
     lines += ["", "Solo final returns (the grid), per cell:", "",
-              "| env | seed | " + " | ".join(f"lr={lr:g}" for lr in args.learning_rates) + " |",
-              "|---|---:|" + "---:|" * len(args.learning_rates)]
+              "| env | seed | " + " | ".join(agent_labels(args)) + " |",
+              "|---|---:|" + "---:|" * len(agent_labels(args))]
     for c in result["cells"]:
         lines.append(f"| {c['env']} | {c['seed']} | " + " | ".join(f"{r:.0f}" for r in c["solo_final"]) + " |")
     return "\n".join(lines) + "\n"
@@ -361,7 +396,7 @@ def plot(rows: list[dict], path: str) -> None:
 def verify(args: Args, setups: dict[str, list[str]], names: list[str]) -> None:
     """Run the named set-ups for real on the first env and seed; their rounds must equal the replay."""
     env_id, seed = args.envs[0], args.seeds[0]
-    traces = [read_rounds(finished_run(solo_run_dir(args, env_id, seed, i))) for i in range(len(args.learning_rates))]
+    traces = [read_rounds(finished_run(solo_run_dir(args, env_id, seed, i))) for i in range(len(agent_labels(args)))]
     jobs = []
     for name in names:
         parent = os.path.join(args.runs_dir, env_id, f"seed{seed}", "verify", name.replace(" ", "_"))
@@ -384,6 +419,11 @@ def main(args: Args) -> None:
     if args.quick:
         args.envs, args.seeds = ["Pusher-v5"], [1, 2]
         args.learning_rates, args.total_timesteps = [1e-2, 1e-3, 1e-5], 6000
+    if args.task not in TASKS:
+        sys.exit(f"error: unknown --task {args.task!r}; valid: {', '.join(TASKS)}")
+    held_out = [e for e in args.envs if e.lower().startswith(HELD_OUT)]
+    if held_out:
+        sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
     args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
     os.makedirs(args.runs_dir, exist_ok=True)
     if not args.skip_runs:
