@@ -50,7 +50,7 @@ END_MAGIC = b"MODSEL-END\n"
 # The run-level flags that --resume accepts with a new value: they change how the run is
 # executed, shown or saved, not what it computes.
 HARMLESS_ON_RESUME = ("progress", "torch_threads", "checkpoint_every", "preempt_grace", "save_model", "runs_dir",
-                      "run_name", "resume")
+                      "run_name", "resume", "eval_episodes")
 
 
 class CheckpointError(Exception):
@@ -80,7 +80,8 @@ def save_checkpoint(run_dir: str, state: dict, meta: dict) -> tuple[int, float]:
     """Write `state` (and `meta`, readable alone) as run_dir/checkpoint.ckpt, atomically.
 
     The previous checkpoint, if any, stays as checkpoint.prev.ckpt. Returns (bytes written,
-    seconds spent).
+    seconds spent). On an OSError (disk full, permissions) the existing checkpoint is untouched,
+    the partial file is removed, and the error is raised.
     """
     t0 = time.perf_counter()
     path = os.path.join(run_dir, CHECKPOINT_NAME)
@@ -88,21 +89,27 @@ def save_checkpoint(run_dir: str, state: dict, meta: dict) -> tuple[int, float]:
     buffers: list[pickle.PickleBuffer] = []
     body = pickle.dumps(_to_plain(state), protocol=5, buffer_callback=buffers.append)
     entries = []
-    with open(tmp, "wb") as f:
-        f.write(MAGIC)
-        entries.append((f.tell(), len(body), _crc(body)))
-        f.write(body)
-        for buffer in buffers:
-            raw = buffer.raw()
-            entries.append((f.tell(), raw.nbytes, _crc(raw)))
-            f.write(raw)
-        table = pickle.dumps({"format_version": FORMAT_VERSION, "meta": meta, "entries": entries}, protocol=5)
-        f.write(table)
-        f.write(struct.pack("<Q", len(table)))
-        f.write(END_MAGIC)
-        f.flush()
-        os.fsync(f.fileno())
-        size = f.tell()
+    try:
+        with open(tmp, "wb") as f:
+            f.write(MAGIC)
+            entries.append((f.tell(), len(body), _crc(body)))
+            f.write(body)
+            for buffer in buffers:
+                raw = buffer.raw()
+                entries.append((f.tell(), raw.nbytes, _crc(raw)))
+                f.write(raw)
+            table = pickle.dumps({"format_version": FORMAT_VERSION, "meta": meta, "entries": entries}, protocol=5)
+            f.write(table)
+            f.write(struct.pack("<Q", len(table)))
+            f.write(END_MAGIC)
+            f.flush()
+            os.fsync(f.fileno())
+            size = f.tell()
+    except OSError:
+        # disk full, permissions...: the last whole checkpoint stays as it is, and no half file is left
+        if os.path.isfile(tmp):
+            os.remove(tmp)
+        raise
     previous = os.path.join(run_dir, PREVIOUS_NAME)
     if os.path.exists(path):
         link = previous + ".tmp"

@@ -36,6 +36,7 @@
 #         python dqn_atari_modsel.py --architectures nature nature nature  # self model selection
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import warnings
@@ -53,8 +54,8 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
-from selection_loop import (SelectionArgs, apply_resume, base_agents, check_selection_args, fail, one_line,
-                            run_experiment)
+from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, check_finite_arrays,
+                            check_selection_args, fail, one_line, run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -277,12 +278,15 @@ class WarpFrame(gym.ObservationWrapper):
         return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
 
 
-def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, **make_kwargs) -> gym.Env:
+def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_every_episode: bool = False,
+             **make_kwargs) -> gym.Env:
     """The DeepMind stack for one env.  Reward clipping happens in the agent (the game score
-    must stay unclipped); the 4-frame stack is gymnasium's FrameStackObservation."""
+    must stay unclipped); the 4-frame stack is gymnasium's FrameStackObservation. Videos (one
+    per game) follow gymnasium's schedule (games 0, 1, 8, 27, ...) or, for evaluation, every game."""
     if video_folder is not None:
         env = gym.make(env_id, obs_type="grayscale", render_mode="rgb_array", **make_kwargs)
-        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True)
+        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True,
+                                       episode_trigger=(lambda _: True) if video_every_episode else None)
     else:
         env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True, **make_kwargs)
     env = GameStats(env)
@@ -586,7 +590,7 @@ class DQNBaseAgent:
         happens inside, on this agent's own step count.
         """
         args, env, rb, stats = self.args, self.env, self.rb, self.stats_env
-        obs, _ = env.reset(seed=self.env_seed) if self.games == 0 else env.reset()
+        obs, _ = self._env_call("reset", seed=self.env_seed) if self.games == 0 else self._env_call("reset")
         self.games += 1
         resets = stats.resets
         rb.start_episode(obs[-1])
@@ -601,7 +605,10 @@ class DQNBaseAgent:
             else:
                 with torch.inference_mode():
                     action = int(q(torch.from_numpy(obs).to(dev).unsqueeze(0)).argmax(1).item())
-            next_obs, reward, terminated, truncated, _ = env_step(action)
+            try:
+                next_obs, reward, terminated, truncated, _ = env_step(action)
+            except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
+                raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
             rb.add(next_obs[-1], action, float(np.sign(reward)), terminated, truncated)
             self.steps = s + 1
             if s > args.learning_starts:
@@ -617,14 +624,25 @@ class DQNBaseAgent:
                 tick(global_step + t + 1)
             if terminated or truncated:
                 if stats.over:  # the real game over (or ALE's time limit)
-                    return True, stats.final_score, t + 1, t + 1
-                obs, _ = env.reset()  # soft reset after a lost life: a new learning episode
+                    return self._game_over(t + 1)
+                obs, _ = self._env_call("reset")  # soft reset after a lost life: a new learning episode
                 if stats.resets != resets or stats.over:  # the game ended inside the soft reset
-                    return True, stats.final_score, t + 1, t + 1
+                    return self._game_over(t + 1)
                 rb.start_episode(obs[-1])
             else:
                 obs = next_obs
         return False, float("nan"), max_steps, max_steps
+
+    def _env_call(self, method: str, **kwargs):
+        try:
+            return getattr(self.env, method)(**kwargs)
+        except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
+            raise AgentFailure(f"its env raised on {method}: {type(e).__name__}: {one_line(e)}") from e
+
+    def _game_over(self, length: int) -> tuple[bool, float, int, int]:
+        # once per game: a diverged network plays on with NaN Q-values (argmax = action 0)
+        check_finite_arrays("Q-network parameters at the end of a game", self.q_network.parameters())
+        return True, self.stats_env.final_score, length, length
 
     def train(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
         args, dev = self.args, self.device
@@ -638,13 +656,21 @@ class DQNBaseAgent:
         old_val = self.q_network(obs).gather(1, torch.from_numpy(actions).to(dev).unsqueeze(1)).squeeze(1)
         loss = F.mse_loss(td_target, old_val)
         self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
+        try:
+            loss.backward()
+            self.optimizer.step()
+        except ArithmeticError as e:
+            raise AgentFailure(f"floating-point error in gradient step {self.updates + 1}: {one_line(e)}") from e
         self.updates += 1
         if log:
-            i = self.index
-            writer.add_scalar(f"agents/{i}/losses/td_loss", loss.item(), global_step)
-            writer.add_scalar(f"agents/{i}/q_values", old_val.mean().item(), global_step)
+            # checked where the loss is read anyway (every 100 steps): a NaN spreads to every
+            # later loss, so nothing escapes, and no extra device sync is paid
+            i, td_loss, q_mean = self.index, loss.item(), old_val.mean().item()
+            if not (math.isfinite(td_loss) and math.isfinite(q_mean)):
+                raise AgentFailure(f"non-finite loss at gradient step {self.updates}: td_loss {td_loss}, "
+                                   f"mean Q {q_mean}")
+            writer.add_scalar(f"agents/{i}/losses/td_loss", td_loss, global_step)
+            writer.add_scalar(f"agents/{i}/q_values", q_mean, global_step)
 
     def update_target(self) -> None:
         tau = self.args.tau
@@ -659,6 +685,7 @@ class DQNBaseAgent:
         return {
             "index": self.index,
             "architecture": self.arch,
+            "agent_args": dataclasses.asdict(self.args),  # its own flags: learning_rate, epsilon schedule, ...
             "model": self.q_network.state_dict(),
             "target": self.target_network.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -801,6 +828,11 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
 def main(argv: Optional[list[str]] = None) -> dict:
     args, agent_specs = parse_args(argv)
     num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
+        except ImportError:
+            fail("--capture-video needs moviepy: pip install moviepy")
     replay_worst_case = preflight_memory([a.buffer_size for _, _, a in agent_specs], args.total_timesteps)
 
     def make_agent(i, agent_args, device, video):

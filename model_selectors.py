@@ -11,6 +11,7 @@ Every selector follows the interface of Algorithm 1:
     sel = make_selector("d3rb", num_agents=3, seed=0)
     i = sel.sample()          # which base agent plays the next episode
     sel.update(i, reward)     # its episodic return, normalised to [0, 1]
+    sel.retire(i)             # agent i failed (diverged, crashed): never sample it again
 
 `ReturnNormalizer` turns raw episodic returns into those [0, 1] rewards.
 
@@ -102,6 +103,7 @@ class Selector:
         self.rounds = 0  # Σ_i n_i, as a python int because the hot paths read it every round
         # every reward of every agent, in order, so that `resync` can put them on a new scale
         self.history: list[list[float]] = [[] for _ in range(self.num_agents)]
+        self.retired = np.zeros(self.num_agents, dtype=bool)  # failed agents, never sampled again
 
     # -- interface -------------------------------------------------------------------
     def sample(self) -> int:
@@ -124,6 +126,20 @@ class Selector:
         self.means[agent] = self.reward_sums[agent] / self.counts[agent]
         self.history[agent].append(reward)
         self._after_update(agent, reward)
+
+    def retire(self, agent: int) -> None:
+        """Agent `agent` has failed (a diverged network, a crashed env): it is never sampled or
+        recommended again, and it no longer counts as a competitor in any test. Each selector
+        redistributes over the rest in its own way (`_after_retire`). Retiring twice is a no-op."""
+        agent = self._check_agent(agent)
+        if self.retired[agent]:
+            return
+        self.retired[agent] = True
+        self._after_retire(agent)
+
+    def available(self) -> np.ndarray:
+        """Mask of the agents `sample` may still return (empty: the run cannot go on)."""
+        return ~self.retired
 
     def resync(self, rewards) -> None:
         """Replace every reward seen so far by `rewards[i]` (agent i's rewards in play order, on
@@ -164,8 +180,16 @@ class Selector:
         """The agent to keep at the end: the played agent whose last `recommend_window` rewards
         have the highest mean (a learning agent's present, not its average past); ties go to
         the lower index."""
-        recent = [np.mean(h[-self.recommend_window:]) if h else -np.inf for h in self.history]
-        return int(np.argmax(recent))
+        return self._best_recent(~self.retired)
+
+    def _best_recent(self, mask: np.ndarray) -> int:
+        """The agent in `mask` whose last `recommend_window` rewards have the highest mean (ties:
+        the lower index; unplayed agents rank last); -1 when `mask` is empty."""
+        if not mask.any():
+            return -1
+        recent = [np.mean(h[-self.recommend_window:]) if h and mask[i] else -np.inf for i, h in enumerate(self.history)]
+        recent = np.where(mask, recent, -np.inf)
+        return int(np.argmax(recent)) if np.isfinite(recent).any() else int(np.flatnonzero(mask)[0])
 
     def state_dict(self) -> dict:
         state = {
@@ -175,6 +199,7 @@ class Selector:
             "counts": self.counts.copy(),
             "reward_sums": self.reward_sums.copy(),
             "history": [list(h) for h in self.history],
+            "retired": self.retired.copy(),
         }
         for field in self._state_fields:
             value = getattr(self, field)
@@ -191,6 +216,7 @@ class Selector:
         self.counts = np.array(state["counts"], dtype=np.int64)
         self.reward_sums = np.array(state["reward_sums"], dtype=np.float64)
         self.history = [list(h) for h in state["history"]]
+        self.retired = np.array(state.get("retired", np.zeros(self.num_agents, dtype=bool)), dtype=bool)
         for field in self._state_fields:
             value = state[field]
             setattr(self, field, np.array(value) if isinstance(value, np.ndarray) else copy.deepcopy(value))
@@ -201,6 +227,13 @@ class Selector:
     # -- helpers ---------------------------------------------------------------------
     def _after_update(self, agent: int, reward: float) -> None:
         pass
+
+    def _after_retire(self, agent: int) -> None:
+        """Redistribute after `agent` retired; selectors that mask `self.retired` need nothing."""
+
+    def _live(self, values: np.ndarray, fill: float = np.inf) -> np.ndarray:
+        """`values` with the retired agents' entries replaced by `fill`."""
+        return np.where(self.retired, fill, values) if self.retired.any() else values
 
     def _rebuild_caches(self) -> None:
         """Recompute state derived from the saved fields, after `load_state_dict` or `resync`."""
@@ -228,7 +261,10 @@ class Selector:
     def _draw(self, probs: np.ndarray) -> int:
         """One draw from the distribution `probs` by inverting its CDF with the seeded RNG."""
         cdf = np.cumsum(probs)
-        return min(int(np.searchsorted(cdf, self.rng.random() * cdf[-1], side="right")), self.num_agents - 1)
+        i = min(int(np.searchsorted(cdf, self.rng.random() * cdf[-1], side="right")), self.num_agents - 1)
+        if self.retired[i]:  # only by rounding at the top of the CDF: the last agent with weight
+            i = int(np.flatnonzero(probs > 0)[-1])
+        return i
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_agents={self.num_agents}, seed={self.seed})"
@@ -260,7 +296,7 @@ class _ConfidenceSelector(Selector):
     def best_lower_bound(self, mask: np.ndarray | None = None) -> float:
         """max_j (mean_j − width_j) of `_test_stats` over played agents (unplayed ones have w = inf)."""
         means, widths = self._test_stats()
-        lower = means - widths
+        lower = self._live(means - widths, -np.inf)
         if mask is not None:
             lower = np.where(mask, lower, -np.inf)
         return float(lower.max())
@@ -280,7 +316,7 @@ class _BalancingSelector(_ConfidenceSelector):
         self.potentials = np.zeros(self.num_agents)
 
     def sample(self) -> int:
-        return self._random_argmin(self.potentials)
+        return self._random_argmin(self._live(self.potentials))
 
     def _extra_stats(self) -> dict:
         return {"d_hat": self.d_hat.copy(), "potential": self.potentials.copy()}
@@ -413,10 +449,10 @@ class BudgetedD3RB(RecentD3RB):
     def sample(self) -> int:
         phase = self.phase()
         if phase == "warmup":
-            return self._random_argmin(self.counts.astype(np.float64))
+            return self._random_argmin(self._live(self.counts.astype(np.float64)))
         if phase == "commit":
-            if self.committed < 0:
-                self.committed = self.recommend()
+            if self.committed < 0 or self.retired[self.committed]:
+                self.committed = self._best_recent(~self.retired)
             return self.committed
         return super().sample()
 
@@ -435,7 +471,9 @@ class BudgetedD3RB(RecentD3RB):
     def recommend(self) -> int:
         """The committed agent once the commit phase has started (it is the one trained to the
         end); before that, the best recent agent."""
-        return self.committed if self.committed >= 0 else super().recommend()
+        if self.committed >= 0 and not self.retired[self.committed]:
+            return self.committed
+        return super().recommend()
 
     def _extra_stats(self) -> dict:
         return {**super()._extra_stats(), "phase": float(("warmup", "balance", "commit").index(self.phase()))}
@@ -501,6 +539,12 @@ class SuccessiveHalving(Selector):
         if np.all(self.rung_plays[self.active] >= self.rung_lengths[self.rung]):
             self._halve()
 
+    def _after_retire(self, agent: int) -> None:
+        # a failed agent is eliminated; if it was the last survivor, the best of the rest goes on
+        self.active[agent] = False
+        if not self.active.any() and (~self.retired).any():
+            self.active[self._best_recent(~self.retired)] = True
+
     def _halve(self) -> None:
         survivors = np.flatnonzero(self.active)
 
@@ -522,9 +566,7 @@ class SuccessiveHalving(Selector):
 
     def recommend(self) -> int:
         """The best survivor by its last `recommend_window` rewards."""
-        recent = [np.mean(h[-self.recommend_window:]) if h and self.active[i] else -np.inf
-                  for i, h in enumerate(self.history)]
-        return int(np.argmax(recent))
+        return self._best_recent(self.active & ~self.retired)
 
     def _extra_stats(self) -> dict:
         return {"active": self.active.astype(np.float64), "rung": float(self.rung)}
@@ -598,6 +640,12 @@ class ClassicBalancing(_ConfidenceSelector):
                 break
             self.active[k] = False
 
+    def _after_retire(self, agent: int) -> None:
+        # eliminated for good; if no active agent is left, the ones eliminated by the test return
+        self.active[agent] = False
+        if not self.active.any():
+            self.active = ~self.retired
+
     def _extra_stats(self) -> dict:
         return {"active": self.active.astype(np.float64), "bound": self.bounds().astype(np.float64)}
 
@@ -638,30 +686,47 @@ class Corral(Selector):
     def _after_update(self, agent: int, reward: float) -> None:
         loss = (1.0 - reward) / self.mixed_probs[agent]
         self.probs = self._log_barrier_omd(agent, loss)
-        self.mixed_probs = (1.0 - self.gamma) * self.probs + self.gamma / self.num_agents
-        grown = 1.0 / self.mixed_probs > self.thresholds
+        live = ~self.retired
+        self.mixed_probs = (1.0 - self.gamma) * self.probs + self.gamma / live.sum()
+        if not live.all():
+            self.mixed_probs[~live] = 0.0
+        with np.errstate(divide="ignore"):  # a retired agent's 1/0 = inf is never below its threshold
+            grown = live & (1.0 / self.mixed_probs > self.thresholds)
         self.thresholds[grown] = 2.0 / self.mixed_probs[grown]
         self.etas[grown] *= self.beta
 
     def _log_barrier_omd(self, agent: int, loss: float) -> np.ndarray:
-        inv_p = 1.0 / self.probs
+        # over the agents still in play: a retired agent keeps probability 0
+        live = ~self.retired
+        etas = self.etas[live]
+        inv_p = 1.0 / self.probs[live]
         losses = np.zeros(self.num_agents)
         losses[agent] = loss
         # Σ_j 1/(1/p_j + η_j(ℓ_j − λ)) increases in λ up to its first pole; at λ = min ℓ = 0 it
         # is <= 1, so the root lies in [0, min(max ℓ, first pole)).
-        offsets = inv_p + self.etas * losses
-        lo, hi = 0.0, min(loss, float((offsets / self.etas).min()))
+        offsets = inv_p + etas * losses[live]
+        lo, hi = 0.0, min(loss, float((offsets / etas).min()))
         tolerance = 1e-9 * max(1.0, hi)
         while hi - lo > tolerance:
             lam = 0.5 * (lo + hi)
             # lam < hi <= first pole, so every denominator is positive here.
-            if (1.0 / (offsets - self.etas * lam)).sum() > 1.0:
+            if (1.0 / (offsets - etas * lam)).sum() > 1.0:
                 hi = lam
             else:
                 lo = lam
-        new_probs = 1.0 / (offsets - self.etas * lo)
+        new_probs = np.zeros(self.num_agents)
+        new_probs[live] = 1.0 / (offsets - etas * lo)
         # lo keeps Σ p' <= 1 within the tolerance; renormalising removes that last sliver.
         return new_probs / new_probs.sum()
+
+    def _after_retire(self, agent: int) -> None:
+        # renormalise p over the rest; the γ-mixing spreads only over the agents still in play
+        live = ~self.retired
+        if not live.any():
+            return
+        self.probs = np.where(live, self.probs, 0.0)
+        self.probs = self.probs / self.probs.sum()
+        self.mixed_probs = np.where(live, (1.0 - self.gamma) * self.probs + self.gamma / live.sum(), 0.0)
 
     def _extra_stats(self) -> dict:
         return {"prob": self.mixed_probs.copy(), "eta": self.etas.copy()}
@@ -698,9 +763,15 @@ class EXP3(Selector):
         self._refresh_probs()
 
     def _refresh_probs(self) -> None:
-        logits = -self.learning_rate() * (self.loss_estimates - self.loss_estimates.min())
-        weights = np.exp(logits)
+        live = ~self.retired
+        if not live.any():
+            return
+        logits = -self.learning_rate() * (self.loss_estimates - self.loss_estimates[live].min())
+        weights = self._live(np.exp(np.minimum(logits, 0.0) if not live.all() else logits), 0.0)
         self.probs = weights / weights.sum()
+
+    def _after_retire(self, agent: int) -> None:
+        self._refresh_probs()
 
     def _after_resync(self) -> None:
         # the estimates Σ (1 − r)/p over each agent's plays, with the rewards as they are now
@@ -730,7 +801,7 @@ class UCB(Selector):
         return self.means + bonus
 
     def sample(self) -> int:
-        return self._random_argmin(-self.indices())
+        return self._random_argmin(self._live(-self.indices()))
 
     def _extra_stats(self) -> dict:
         idx = self.indices()
@@ -745,7 +816,10 @@ class RoundRobin(Selector):
     name = "round_robin"
 
     def sample(self) -> int:
-        return self.rounds % self.num_agents
+        if not self.retired.any():
+            return self.rounds % self.num_agents
+        # in turn over the rest: the agent with the fewest plays, the lower index first
+        return int(np.argmin(self._live(self.counts.astype(np.float64))))
 
 
 class Fixed(Selector):
@@ -759,7 +833,14 @@ class Fixed(Selector):
             raise ValueError(f"fixed agent must be an integer in [0, {self.num_agents - 1}], got {agent!r}")
         self.agent = int(agent)
 
+    def available(self) -> np.ndarray:
+        mask = np.zeros(self.num_agents, dtype=bool)
+        mask[self.agent] = not self.retired[self.agent]
+        return mask
+
     def sample(self) -> int:
+        if self.retired[self.agent]:
+            raise ValueError(f"the fixed agent {self.agent} is retired: there is nothing left to play")
         return self.agent
 
 

@@ -31,6 +31,8 @@
 #         python ppo_mujoco_modsel.py --selector fixed --fixed-agent 1  # solo rate 1e-3
 from __future__ import annotations
 
+import ctypes.util
+import dataclasses
 import math
 import os
 import sys
@@ -41,6 +43,10 @@ from typing import Optional
 # One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+# Videos without a display: MuJoCo's default GLFW needs one, EGL renders off-screen. It must be
+# chosen before mujoco is imported, and only where libEGL exists (else the import would fail).
+if not os.environ.get("DISPLAY") and "MUJOCO_GL" not in os.environ and ctypes.util.find_library("EGL"):
+    os.environ["MUJOCO_GL"] = "egl"
 
 import numpy as np
 
@@ -68,8 +74,8 @@ import torch.optim as optim
 import tyro
 
 import checkpoints
-from selection_loop import (SelectionArgs, apply_resume, base_agents, check_selection_args, fail, one_line,
-                            run_experiment)
+from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, check_finite_arrays,
+                            check_selection_args, fail, one_line, run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -231,15 +237,18 @@ class FastNormalizeReward(gym.wrappers.NormalizeReward):
         return obs, reward / np.sqrt(rms.var + self.epsilon), terminated, truncated, info
 
 
-def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None) -> gym.Env:
+def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None,
+             video_every_episode: bool = False) -> gym.Env:
     """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment.
 
     RecordEpisodeStatistics sits innermost, so info["episode"]["r"] is the raw
-    undiscounted return of the environment's rewards, before reward scaling.
+    undiscounted return of the environment's rewards, before reward scaling. Videos follow
+    gymnasium's schedule (episodes 0, 1, 8, 27, ...) or, for evaluation, every episode.
     """
     if video_folder is not None:
         env = gym.make(env_id, render_mode="rgb_array")
-        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True)
+        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True,
+                                       episode_trigger=(lambda _: True) if video_every_episode else None)
     else:
         env = gym.make(env_id)
     if not (isinstance(env.observation_space, gym.spaces.Box) and len(env.observation_space.shape) == 1):
@@ -359,6 +368,9 @@ class NumpyPPOLearner:
 
     def set_lr(self, lr: float) -> None:
         self.lr = lr
+
+    def parameters(self) -> list:
+        return [self.theta]
 
     def value(self, x: np.ndarray) -> np.ndarray:
         p = self.p
@@ -527,6 +539,9 @@ class TorchPPOLearner:
     def set_lr(self, lr: float) -> None:
         self.optimizer.param_groups[0]["lr"] = lr
 
+    def parameters(self) -> list:
+        return self.params
+
     @torch.no_grad()
     def value(self, x: np.ndarray) -> np.ndarray:
         return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
@@ -654,10 +669,13 @@ class PPOBaseAgent:
         Returns (finished, raw episodic return, episode length, steps taken).  PPO
         updates happen inside, whenever the buffer is full.
         """
-        if self.episodes == 0:
-            obs, _ = self.env.reset(seed=self.env_seed)
-        else:
-            obs, _ = self.env.reset()
+        try:
+            if self.episodes == 0:
+                obs, _ = self.env.reset(seed=self.env_seed)
+            else:
+                obs, _ = self.env.reset()
+        except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
+            raise AgentFailure(f"its env raised on reset: {type(e).__name__}: {one_line(e)}") from e
         self.episodes += 1
         env_step = self.env.step
         n = self.args.num_steps
@@ -666,7 +684,10 @@ class PPOBaseAgent:
             p = self.pos
             self.obs[p] = obs
             self.actions[p] = action
-            obs, reward, terminated, truncated, info = env_step(action)
+            try:
+                obs, reward, terminated, truncated, info = env_step(action)
+            except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
+                raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
             self.rewards[p] = reward
             self.terminated[p] = terminated
             self.truncated[p] = truncated
@@ -720,24 +741,36 @@ class PPOBaseAgent:
             lr_now = frac * self.lr
         else:
             lr_now = self.lr
-        values, adv, ret = self.compute_gae(next_obs)
-        logprobs = learner.logprob(self.obs, self.actions)
-        learner.begin_update(
-            self.obs, self.actions, logprobs.astype(np.float32), adv.astype(np.float32),
-            ret.astype(np.float32), values.astype(np.float32),
-        )
+        # A diverging agent is caught here, once per update: its rollout (actions, observations,
+        # rewards), any overflow inside the numpy update, its losses and its parameters afterwards.
+        check_finite_arrays("actions, observations or rewards in the rollout", [self.actions, self.obs, self.rewards])
         clipfracs = []
         stats: dict = {}
-        for epoch in range(args.update_epochs):
-            perm = self.shuffle_rng.permutation(n)
-            for start in range(0, n, mb):
-                # the KL estimates are only read from each epoch's last minibatch
-                stats = learner.train_minibatch(perm[start : start + mb], want_kl=start + mb >= n)
-                clipfracs.append(stats["clipfrac"])
-            if args.target_kl is not None and float(stats["approx_kl"]) > args.target_kl:
-                break
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                values, adv, ret = self.compute_gae(next_obs)
+                logprobs = learner.logprob(self.obs, self.actions)
+                learner.begin_update(
+                    self.obs, self.actions, logprobs.astype(np.float32), adv.astype(np.float32),
+                    ret.astype(np.float32), values.astype(np.float32),
+                )
+                for epoch in range(args.update_epochs):
+                    perm = self.shuffle_rng.permutation(n)
+                    for start in range(0, n, mb):
+                        # the KL estimates are only read from each epoch's last minibatch
+                        stats = learner.train_minibatch(perm[start : start + mb], want_kl=start + mb >= n)
+                        clipfracs.append(stats["clipfrac"])
+                    if args.target_kl is not None and float(stats["approx_kl"]) > args.target_kl:
+                        break
+        except ArithmeticError as e:
+            raise AgentFailure(f"floating-point error in update {self.updates + 1}: {one_line(e)}") from e
         if hasattr(learner, "end_update"):
             learner.end_update()
+        losses = {key: float(stats[key]) for key in ("v_loss", "pg_loss", "entropy")}
+        if not all(math.isfinite(v) for v in losses.values()):
+            raise AgentFailure(f"non-finite loss in update {self.updates + 1}: "
+                               + ", ".join(f"{k} {v}" for k, v in losses.items()))
+        check_finite_arrays(f"parameters after update {self.updates + 1}", learner.parameters())
         var_y = np.var(ret)
         explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
         self.updates += 1
@@ -762,6 +795,7 @@ class PPOBaseAgent:
             "model": self.learner.torch_state_dict(),  # loads into Agent(obs_dim, act_dim)
             "optimizer": self.learner.optimizer_state(),
             "obs_rms": {"mean": obs_rms.mean, "var": obs_rms.var, "count": obs_rms.count},
+            "agent_args": dataclasses.asdict(self.args),  # its own flags: hidden_size, gamma, ...
             "steps": self.steps,
             "updates": self.updates,
         }
@@ -846,7 +880,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         try:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
         except ImportError:
-            fail('--capture-video needs moviepy: pip install "gymnasium[other]"')
+            fail("--capture-video needs moviepy: pip install moviepy")
 
     def summary_extra(agents, device):
         return {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
+import sys
 import time
 from collections import deque
 
@@ -17,12 +19,14 @@ import numpy as np
 from model_selectors import Selector
 
 
-def open_run(args, horizon: int, resume_step: int | None = None):
+def open_run(args, horizon: int, resume_step: int | None = None, agent_labels: list[str] | None = None):
     """Create runs_dir/<run_name> with its TensorBoard writer and hyperparameter table.
 
     run_name is --run-name, else CleanRL's with the selector in it. A resumed run
     (`resume_step`, the checkpoint's global step) reopens args.resume, and its writer purges
     what the stopped run logged after that step, so that no point is there twice.
+    With --track, a Weights & Biases run is started first (its TensorBoard sync must patch the
+    writer), and a resumed run continues the same W&B run (`start_tracking`).
     Returns (run_dir, writer, args_dict), args_dict being what summary.json records as the
     arguments.
     """
@@ -34,13 +38,41 @@ def open_run(args, horizon: int, resume_step: int | None = None):
     args_dict["selector_horizon_used"] = horizon
     args_dict["resume"] = None  # how this start was launched: a resumed run records what a whole one would
     if resume_step is not None:
+        start_tracking(args, args_dict, args.resume, agent_labels)
         # Everything up to and including the checkpoint's last round was logged at steps <= resume_step.
         return args.resume, SummaryWriter(args.resume, purge_step=resume_step + 1), args_dict
     run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.selector}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
+    os.makedirs(run_dir, exist_ok=True)
+    start_tracking(args, args_dict, run_dir, agent_labels)
     writer = SummaryWriter(run_dir)
     write_hparams(writer, args_dict)
     return run_dir, writer, args_dict
+
+
+WANDB_ID_FILE = "wandb_run_id"
+
+
+def start_tracking(args, args_dict: dict, run_dir: str, agent_labels: list[str] | None) -> None:
+    """--track: a W&B run named after the run folder, with the arguments and agent labels as its
+    config and every TensorBoard scalar synced. Its id is kept in the run folder, so that
+    --resume continues the same W&B run. Its files go where CleanRL's go, ./wandb: inside the
+    TensorBoard folder, the copies of the event files that W&B keeps would be synced again."""
+    if not getattr(args, "track", False):
+        return
+    import wandb
+
+    id_path = os.path.join(run_dir, WANDB_ID_FILE)
+    if os.path.exists(id_path):
+        with open(id_path) as f:
+            run_id = f.read().strip()
+    else:
+        run_id = secrets.token_hex(4)  # W&B ids are lower-case letters and digits
+        with open(id_path, "w") as f:
+            f.write(run_id + "\n")
+    wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+               config={**args_dict, "agent_labels": list(agent_labels or [])}, name=os.path.basename(run_dir),
+               id=run_id, resume="allow", save_code=True)
 
 
 def write_hparams(writer, args: dict) -> None:
@@ -50,17 +82,21 @@ def write_hparams(writer, args: dict) -> None:
 
 
 def save_agents(run_dir: str, args_dict: dict, agents: list, selector: Selector, labels: list[str],
-                exp_name: str) -> None:
+                exp_name: str, script: str | None = None) -> None:
     """--save-model: every agent and the selector in one file (CleanRL's name), and the agent the
-    selector recommends alone in recommended_agent.cleanrl_model. Each agent has `state_dict()`."""
+    selector recommends alone in recommended_agent.cleanrl_model. Each agent has `state_dict()`.
+    `evaluation.load_agent` reads both back."""
     import torch
 
     model_path = os.path.join(run_dir, f"{exp_name}.cleanrl_model")
-    torch.save({"args": args_dict, "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()},
-               model_path)
+    torch.save({"args": args_dict, "script": script, "labels": list(labels), "agents": [a.state_dict() for a in agents],
+                "selector": selector.state_dict()}, model_path)
     best = selector.recommend()
+    if best < 0:  # every agent failed: there is nothing to recommend
+        print(f"model saved to {model_path}; every agent failed, so no recommended agent was saved")
+        return
     best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
-    torch.save({"args": args_dict, "label": labels[best], **agents[best].state_dict()}, best_path)
+    torch.save({"args": args_dict, "script": script, "label": labels[best], **agents[best].state_dict()}, best_path)
     print(f"model saved to {model_path}; the recommended agent, {best} ({labels[best]}), alone in {best_path}")
 
 
@@ -114,6 +150,7 @@ class RoundLogger:
         self.recent_returns = deque(maxlen=10)
         self.last_round = None
         self.checkpoint_seconds = 0.0
+        self.retired: list[dict] = []  # {agent, label, step, reason} of each failed agent
         self.log_dir = getattr(writer, "log_dir", None)
         if resumed is not None:
             self._load_state_dict(resumed)
@@ -138,7 +175,7 @@ class RoundLogger:
         return {"rounds": self.rounds, "agent_rounds": self.agent_rounds.copy(),
                 "agent_returns": [list(d) for d in self.agent_returns], "recent_returns": list(self.recent_returns),
                 "last_round": self.last_round, "elapsed_s": time.time() - self.start_time,
-                "checkpoint_seconds": self.checkpoint_seconds}
+                "checkpoint_seconds": self.checkpoint_seconds, "retired": [dict(r) for r in self.retired]}
 
     def _load_state_dict(self, state: dict) -> None:
         self.rounds = int(state["rounds"])
@@ -149,6 +186,7 @@ class RoundLogger:
         self.last_round = state["last_round"]
         self.start_time = time.time() - float(state["elapsed_s"])
         self.checkpoint_seconds = float(state["checkpoint_seconds"])
+        self.retired = [dict(r) for r in state.get("retired", [])]
 
     def note(self, message: str, seconds: float = 0.0) -> None:
         """One dated line in the run folder's checkpoints.log (and on stdout with --progress);
@@ -159,6 +197,24 @@ class RoundLogger:
                 f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
         if self.progress:
             print(message, flush=True)
+
+    def warn(self, message: str) -> None:
+        """One warning line on stderr (whatever --progress says), also kept in checkpoints.log."""
+        print(f"warning: {message}", file=sys.stderr, flush=True)
+        if self.log_dir is not None:
+            with open(os.path.join(self.log_dir, "checkpoints.log"), "a") as f:
+                f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} warning: {message}\n")
+
+    def log_retired(self, global_step: int, agent: int, reason: str) -> None:
+        """Agent `agent` failed and is retired: one warning line, a TensorBoard text entry and
+        `selector/retired/<agent>`, and an entry in summary.json's `retired`."""
+        label = self.agent_labels[agent]
+        self.retired.append({"agent": agent, "label": label, "step": int(global_step), "reason": reason})
+        self.warn(f"agent {agent} ({label}) failed at step {global_step:,} and is retired: {reason}; "
+                  f"the run goes on with the others")
+        self.writer.add_text("selector/retired", f"agent {agent} ({label}) at step {global_step}: {reason}",
+                             global_step)
+        self.writer.add_scalar(f"selector/retired/{agent}", 1.0, global_step)
 
     def close_rounds(self) -> None:
         if self.rounds_file is not None:
@@ -207,20 +263,23 @@ class RoundLogger:
     def progress_line(self, global_step: int, sps: int) -> str:
         done = 100.0 * global_step / max(self.total_timesteps, 1)
         fractions = self.agent_rounds / max(self.rounds, 1)
+        gone = {r["agent"] for r in self.retired}
         last = "-" if self.last_round is None else f"agent {self.last_round[0]} {self.last_round[1]:.1f}"
         mean = f"{np.mean(self.recent_returns):.1f}" if self.recent_returns else "-"
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
                 f"round {self.rounds} | last {last} | mean10 {mean} | "
-                f"fractions {' '.join(f'{label} {f:.2f}' for label, f in zip(self.agent_labels, fractions))}")
+                f"fractions {' '.join(f'{label} {f:.2f}' + (' RETIRED' if i in gone else '') for i, (label, f) in enumerate(zip(self.agent_labels, fractions)))}")
 
     def finish(self, summary: dict, run_dir: str) -> None:
         """Close the writer and, with --progress, say how the run went and where it is."""
         self.writer.close()
         if self.progress:
             wall, steps = summary["wall_time_s"], summary["global_step"]
+            retired = "".join(f"; agent {r['agent']} ({r['label']}) retired at step {r['step']:,}"
+                              for r in summary.get("retired", []))
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
                   f"(last 10 rounds) {summary['selector_mean_return_last10']}; recommended agent "
-                  f"{summary['recommended_agent']} ({summary['recommended_label']}); run folder {run_dir}")
+                  f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}")
 
     def recommended_agent(self) -> int:
         return self.selector.recommend()
@@ -237,6 +296,7 @@ class RoundLogger:
         self.close_rounds()
         global_step = int(sum(agent_steps))
         fractions = self.agent_rounds / max(self.rounds, 1)
+        recommended = self.recommended_agent()
 
         def mean_or_none(values) -> float | None:
             return float(np.mean(values)) if len(values) else None
@@ -252,9 +312,10 @@ class RoundLogger:
             "sps": global_step / max(wall, 1e-9),
             "checkpoint_seconds": self.checkpoint_seconds,
             "selector_mean_return_last10": mean_or_none(self.recent_returns),
-            "recommended_agent": self.recommended_agent(),
-            "recommended_label": self.agent_labels[self.recommended_agent()],
-            "recommended_by": self.recommended_by(),
+            "recommended_agent": recommended if recommended >= 0 else None,
+            "recommended_label": self.agent_labels[recommended] if recommended >= 0 else None,
+            "recommended_by": self.recommended_by() if recommended >= 0 else "nothing: every agent failed",
+            "retired": [dict(r) for r in self.retired],
             "agents": [
                 {
                     "index": i,
@@ -263,6 +324,7 @@ class RoundLogger:
                     "steps": int(agent_steps[i]),
                     "fraction": float(fractions[i]),
                     "mean_return_last10": mean_or_none(self.agent_returns[i]),
+                    "retired": bool(self.selector.retired[i]),
                     **({} if agent_seconds is None else {
                         "seconds": float(agent_seconds[i]),
                         "sps": agent_steps[i] / agent_seconds[i] if agent_seconds[i] > 0 else None,

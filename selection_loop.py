@@ -8,6 +8,11 @@ it takes.
   one whole episode and learns from it, and the episode's normalised return updates the
   selector.
 
+A base agent that fails (a non-finite return, loss, parameter or action, an env that raises,
+a floating-point error in its update) raises `AgentFailure` from its episode; the loop retires
+it and goes on with the others. When no agent is left to play, the run ends with exit status
+`NO_AGENT_LEFT_EXIT` after writing its summary.
+
 What the loop logs lives in `run_logging.py`; the agents live in the scripts.
 """
 
@@ -33,6 +38,34 @@ from model_selectors import (
 )
 
 
+NO_AGENT_LEFT_EXIT = 3  # every agent the selector could play has failed (2: bad input, 75: resume me)
+
+
+class AgentFailure(Exception):
+    """A base agent cannot go on: raised from inside its episode with the reason, in words.
+    `steps_taken` (set by the caller) counts the steps its unfinished episode used."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+        self.steps_taken = 0
+
+
+def check_finite_arrays(what: str, arrays) -> None:
+    """Raise AgentFailure naming `what` if any of the numpy arrays or torch tensors holds NaN/inf."""
+    import numpy as np
+
+    for k, a in enumerate(arrays):
+        if hasattr(a, "detach"):
+            import torch
+
+            ok = bool(torch.isfinite(a.detach()).all())
+        else:
+            ok = bool(np.isfinite(a).all())
+        if not ok:
+            raise AgentFailure(f"non-finite {what} (tensor {k})")
+
+
 @dataclass
 class SelectionArgs:
     """Flags shared by ppo_mujoco_modsel.py and dqn_atari_modsel.py (their `Args` extend it)."""
@@ -49,6 +82,14 @@ class SelectionArgs:
     """whether to capture videos of the agents' episodes (into the run folder)"""
     save_model: bool = False
     """whether to save the agents and the selector into the run folder at the end"""
+    eval_episodes: int = 0
+    """episodes the recommended agent plays at the end on a fresh env, as scripts/evaluate.py plays them (0: none)"""
+    track: bool = False
+    """if toggled, the run is tracked with Weights and Biases (every TensorBoard scalar is synced)"""
+    wandb_project_name: str = "modsel-rl"
+    """the wandb's project name"""
+    wandb_entity: Optional[str] = None
+    """the entity (team) of wandb's project"""
     runs_dir: str = "runs"
     """the folder that holds the run folders"""
     progress: bool = True
@@ -116,6 +157,13 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
         if os.path.exists(existing):
             fail(f"run folder {existing} already exists; continue it with --resume {existing}, "
                  f"or choose another --run-name")
+    if args.eval_episodes < 0:
+        fail(f"--eval-episodes must be >= 0 (0: no evaluation), got {args.eval_episodes}")
+    if args.track:
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            fail("--track needs wandb: pip install wandb")
     if args.return_normalization not in NORMALIZATIONS:
         fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
              f"{', '.join(NORMALIZATIONS)}")
@@ -298,21 +346,38 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
     episode of that agent (acting and learning) and returns (finished, return, length, steps
     taken); the selector is updated with the return through `normalizer`. An episode cut short
-    by the budget ends the loop and is not reported. A NaN/inf return stops the run with one
-    line, after closing the writer so that every round logged so far stays on disk.
-    `after_round(global_step, agent_seconds)` runs at every round boundary (checkpoints);
-    a resumed run starts at `start_step` with the `agent_seconds` it had.
+    by the budget ends the loop and is not reported. An agent whose episode raises
+    `AgentFailure`, or returns a NaN/inf return, is retired (`selector.retire`, logged): its
+    partial episode is not reported, its steps stay counted. The loop also ends when the
+    selector has no agent left to play. `after_round(global_step, agent_seconds)` runs at every
+    round boundary (checkpoints); a resumed run starts at `start_step` with the `agent_seconds`
+    it had.
 
     Returns (global step reached, seconds spent inside each agent's episodes).
     """
     writer = logger.writer
     global_step = start_step
     agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
-    while global_step < total_timesteps:
+    while global_step < total_timesteps and selector.available().any():
         selector.set_progress(global_step / total_timesteps)
         i = selector.sample()
         t0 = time.perf_counter()
-        finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
+        failure = None
+        try:
+            finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
+            if finished and not math.isfinite(ep_return):
+                failure = AgentFailure(f"non-finite episodic return ({ep_return})")
+                failure.steps_taken = taken
+        except AgentFailure as e:
+            failure = e
+        if failure is not None:
+            agent_seconds[i] += time.perf_counter() - t0
+            global_step += failure.steps_taken
+            selector.retire(i)
+            logger.log_retired(global_step, i, failure.reason)
+            if after_round is not None and global_step < total_timesteps:
+                after_round(global_step, agent_seconds)
+            continue
         agent_seconds[i] += time.perf_counter() - t0
         global_step += taken
         if not finished:
@@ -339,6 +404,26 @@ def apply_resume(args: SelectionArgs, argv: Optional[list[str]], script: str) ->
     from checkpoints import resumed_args
 
     return resumed_args(args, argv, script, fail)
+
+
+def finish_tracking(args: SelectionArgs, summary: dict | None, exit_code: int = 0) -> None:
+    """With --track: the summary's figures as the W&B run's summary, then close the W&B run."""
+    if not args.track:
+        return
+    import wandb
+
+    if wandb.run is None:
+        return
+    if summary is not None:
+        figures = {key: summary[key] for key in ("recommended_agent", "recommended_label", "selector_mean_return_last10",
+                                                 "global_step", "rounds", "sps", "wall_time_s")}
+        figures["retired"] = len(summary["retired"])
+        for agent in summary["agents"]:
+            figures[f"fraction/{agent['index']}"] = agent["fraction"]
+        if "eval" in summary:
+            figures["eval/mean_return"], figures["eval/std_return"] = summary["eval"]["mean"], summary["eval"]["std"]
+        wandb.run.summary.update(figures)
+    wandb.finish(exit_code=exit_code)
 
 
 def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
@@ -369,7 +454,9 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
             resumed, _ = checkpoints.load_checkpoint(path)
         except checkpoints.CheckpointError as e:
             fail(f"--resume: {e}; nothing was changed")
-    run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"])
+    labels = [label for label, _, _ in agent_specs]
+    run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"],
+                                          agent_labels=labels)
     device = seed_and_device(args)
     agents = []
     for i, (_, _, agent_args) in enumerate(agent_specs):
@@ -378,14 +465,14 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
             agents.append(make_agent(i, agent_args, device, video))
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
-    labels = [label for label, _, _ in agent_specs]
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
     start_step, agent_seconds = 0, None
     if resumed is not None:
         selector.load_state_dict(resumed["selector"])
         normalizer.load_state_dict(resumed["normalizer"])
         for agent, state in zip(agents, resumed["agents"]):
-            agent.restore(state)
+            if state is not None:  # None: retired with a broken env, its state could not be kept
+                agent.restore(state)
         checkpoints.set_global_rng_state(resumed["rng"])
         start_step, agent_seconds = resumed["global_step"], resumed["agent_seconds"]
         logger.note(f"resumed from {checkpoints.CHECKPOINT_NAME}: round {logger.rounds}, step {start_step:,}")
@@ -395,25 +482,44 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     def write_checkpoint(global_step: int, agent_seconds: list[float]) -> None:
         state = {"global_step": global_step, "agent_seconds": list(agent_seconds), "selector": selector.state_dict(),
                  "normalizer": normalizer.state_dict(), "logger": logger.state_dict(),
-                 "agents": [a.checkpoint_state() for a in agents], "rng": checkpoints.global_rng_state()}
+                 "agents": [retired_state(a) if selector.retired[k] else a.checkpoint_state()
+                            for k, a in enumerate(agents)],
+                 "rng": checkpoints.global_rng_state()}
         meta = {"script": script, "args": args_dict, "round": logger.rounds, "global_step": global_step,
                 "commit": checkpoints.git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
-        size, seconds = checkpoints.save_checkpoint(run_dir, state, meta)
+        last_checkpoint[0] = time.monotonic()  # a failed write is tried again one interval later
+        try:
+            size, seconds = checkpoints.save_checkpoint(run_dir, state, meta)
+        except OSError as e:
+            kept = "the previous checkpoint stays" if os.path.exists(os.path.join(run_dir, checkpoints.CHECKPOINT_NAME)) \
+                else "there is no earlier checkpoint"
+            logger.warn(f"checkpoint at step {global_step:,} could not be written ({one_line(e)}); {kept}, "
+                        f"and the run goes on (next try in {args.checkpoint_every:g} s)")
+            return False
         logger.note(f"checkpoint: round {logger.rounds}, step {global_step:,}, {size / 1e6:.1f} MB in {seconds:.2f} s "
                     f"({size / 1e6 / max(seconds, 1e-9):.0f} MB/s)", seconds=seconds)
         last_checkpoint[0] = time.monotonic()
+        return True
+
+    def retired_state(agent):
+        # A retired agent never plays again, but its counters still go into summary.json; its
+        # env may be what broke, and then there is nothing to keep.
+        try:
+            return agent.checkpoint_state()
+        except Exception:  # noqa: BLE001
+            return None
 
     def after_round(global_step: int, agent_seconds: list[float]) -> None:
         due = args.checkpoint_every > 0 and time.monotonic() - last_checkpoint[0] >= args.checkpoint_every
-        if due or preemption.requested:
-            write_checkpoint(global_step, agent_seconds)
+        written = (due or preemption.requested) and write_checkpoint(global_step, agent_seconds)
         if preemption.requested:
             stop(f"stopped by {preemption.signal_name} after round {logger.rounds} (step {global_step:,}); "
-                 f"checkpoint written")
+                 f"{'checkpoint written' if written else 'no new checkpoint could be written'}")
 
     def stop(message: str) -> None:
         logger.note(message)
         writer.close()
+        finish_tracking(args, None, exit_code=checkpoints.RESUMABLE_EXIT)
         logger.close_rounds()
         if os.path.exists(os.path.join(run_dir, checkpoints.CHECKPOINT_NAME)):
             message += f"; continue with --resume {run_dir}"
@@ -425,7 +531,12 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         preemption.check()
 
     def play(i: int, global_step: int, steps_left: int):
-        return agents[i].play_round(global_step, steps_left, writer, tick)
+        steps_before = agents[i].steps
+        try:
+            return agents[i].play_round(global_step, steps_left, writer, tick)
+        except AgentFailure as failure:
+            failure.steps_taken = agents[i].steps - steps_before
+            raise
 
     if preemption.requested:
         stop(f"stopped by {preemption.signal_name} before the first round of this start; "
@@ -441,16 +552,40 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
              f"{args.preempt_grace:g} s and was dropped; {kept}")
     preemption.restore()
     if args.save_model:
-        save_agents(run_dir, args_dict, agents, selector, labels, args.exp_name)
+        save_agents(run_dir, args_dict, agents, selector, labels, args.exp_name, script)
     extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
              "device": str(device), **summary_extra(agents, device)}
+    best = selector.recommend()
+    if args.eval_episodes > 0 and best >= 0:
+        import evaluation
+
+        policy = evaluation.policy_from_payload(
+            {"args": args_dict, "label": labels[best], "script": script, **agents[best].state_dict()},
+            source="the run's recommended agent")
+        result = evaluation.evaluate(policy, run_dir, args.eval_episodes, evaluation.eval_seed(args.seed),
+                                     video=args.capture_video, writer=writer)
+        extra["eval"] = {k: result[k] for k in ("agent", "label", "episodes", "mean", "std", "seed", "policy")}
+        logger.note(f"eval: {result['mean']:.2f} ± {result['std']:.2f} over {result['episodes']} episodes of agent "
+                    f"{best} ({labels[best]}), {result['policy']}; eval.json")
     summary = logger.write_summary(run_dir, args_dict, [a.steps for a in agents],
                                    agent_seconds=agent_seconds, extra=extra)
-    for a in agents:
-        a.env.close()
+    for k, a in enumerate(agents):
+        try:
+            a.env.close()
+        except Exception:  # noqa: BLE001 - a failed agent's env may be broken; the run is over anyway
+            if not selector.retired[k]:
+                raise
     # The run is complete: its checkpoints are only its past (and can be gigabytes).
     for name in (checkpoints.CHECKPOINT_NAME, checkpoints.PREVIOUS_NAME):
         if os.path.exists(os.path.join(run_dir, name)):
             os.remove(os.path.join(run_dir, name))
     logger.finish(summary, run_dir)
+    finish_tracking(args, summary)
+    if not selector.available().any():
+        reasons = "; ".join(f"agent {r['agent']} ({r['label']}) at step {r['step']:,}: {r['reason']}"
+                            for r in summary["retired"])
+        print(f"error: no agent left to play after step {summary['global_step']:,} ({reasons}); summary.json "
+              f"and TensorBoard in {run_dir} are complete (exit status {NO_AGENT_LEFT_EXIT})", file=sys.stderr,
+              flush=True)
+        sys.exit(NO_AGENT_LEFT_EXIT)
     return summary

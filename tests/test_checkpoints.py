@@ -351,3 +351,62 @@ def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(
     assert result.returncode == 0, result.stderr[-3000:]
     finished(reference)
     assert_same_run(tmp_path / name, tmp_path / "reference")
+
+
+# ---------------------------------------------------------------------------------------
+# retired agents and checkpoints that cannot be written
+
+PPO_RETIRING = PPO[:PPO.index("--learning-rates")] + ["--learning-rates", "50", "1e-3", "1e-4"] + \
+    PPO[PPO.index("--num-steps"):]
+
+
+def test_a_killed_run_with_a_retired_agent_resumes_exactly(tmp_path):
+    """Agent 0 (lr = 50) diverges at its first update; a checkpoint after that keeps it retired."""
+    reference = start(PPO_RETIRING, tmp_path, "reference")
+    killed = start(PPO_RETIRING, tmp_path, "killed")
+    wait_for_checkpoint(tmp_path / "killed", killed, min_step=4000)
+    state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
+    assert state["selector"]["retired"].tolist() == [True, False, False]
+    assert state["logger"]["retired"][0]["agent"] == 0
+    killed.kill()
+    killed.communicate()
+    result = resume(PPO_RETIRING, tmp_path / "killed")
+    assert result.returncode == 0, result.stderr[-3000:]
+    finished(reference)
+    assert_same_run(tmp_path / "killed", tmp_path / "reference")
+    summary = json.loads((tmp_path / "killed" / "summary.json").read_text())
+    assert [r["agent"] for r in summary["retired"]] == [0]
+
+
+def test_a_checkpoint_that_cannot_be_written_leaves_the_last_one_whole(tmp_path):
+    checkpoints.save_checkpoint(str(tmp_path), {"r": 1}, {"round": 1, "global_step": 10})
+    before = (tmp_path / checkpoints.CHECKPOINT_NAME).read_bytes()
+    # a folder where the temporary file goes: opening it fails as a full disk would, with OSError
+    os.mkdir(tmp_path / (checkpoints.CHECKPOINT_NAME + ".tmp"))
+    with pytest.raises(OSError):
+        checkpoints.save_checkpoint(str(tmp_path), {"r": 2}, {"round": 2, "global_step": 20})
+    assert (tmp_path / checkpoints.CHECKPOINT_NAME).read_bytes() == before
+    assert checkpoints.load_checkpoint(str(tmp_path / checkpoints.CHECKPOINT_NAME))[0] == {"r": 1}
+
+
+def test_a_failed_checkpoint_write_warns_and_the_run_goes_on(tmp_path, monkeypatch, capsys):
+    import ppo_mujoco_modsel as ppo
+
+    real_save, calls = checkpoints.save_checkpoint, []
+
+    def full_disk_once(run_dir, state, meta):
+        calls.append(meta["global_step"])
+        if len(calls) == 1:
+            raise OSError(28, "No space left on device")
+        return real_save(run_dir, state, meta)
+
+    monkeypatch.setattr(checkpoints, "save_checkpoint", full_disk_once)
+    monkeypatch.chdir(tmp_path)
+    summary = ppo.main([*PPO[1:], "--runs-dir", str(tmp_path), "--run-name", "run", "--no-progress", "--no-cuda",
+                        "--checkpoint-every", "0.05", "--total-timesteps", "6000"])
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if line.startswith("warning: checkpoint")]
+    assert len(warnings) == 1 and "No space left on device" in warnings[0] and "the run goes on" in warnings[0]
+    assert summary["global_step"] == 6000 and len(calls) >= 2  # tried again, and written
+    log = (tmp_path / "run" / "checkpoints.log").read_text()
+    assert log.index("could not be written") < log.index("checkpoint: round")

@@ -98,28 +98,31 @@ def test_fail_prints_one_line_and_exits_2(tmp_path):
     assert proc.stderr == "error: bad thing second line\n"
 
 
-def test_run_rounds_nan_return_stops_with_one_line_and_keeps_logged_rounds(tmp_path):
-    """Algorithm 2's loop: rounds before a NaN return stay in the event file; the NaN ends the
-    run with one line naming the agent and exit status 2."""
-    code = f"""
-from torch.utils.tensorboard import SummaryWriter
-from model_selectors import ReturnNormalizer
-from run_logging import RoundLogger
-from selection_loop import build_selector, run_selection
-sel = build_selector("round_robin", 2, seed=0, horizon=10, fixed_agent=0)
-writer = SummaryWriter({str(tmp_path)!r})
-log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=100,
-                  progress=False)
-returns = iter([1.0, 2.0, 3.0, float("nan")])
-run_selection(sel, ReturnNormalizer(), log, 100, lambda i, step, left: (True, next(returns), 10, 10))
-"""
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(tmp_path),
-                          env={"PYTHONPATH": str(Path(__file__).parents[1])})
-    assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ") and "agent 1" in proc.stderr
+def test_run_rounds_nan_return_retires_the_agent_and_goes_on(tmp_path, capsys):
+    """Algorithm 2's loop: a NaN return retires its agent (one warning line; not reported to the
+    selector; its steps still count) and the others play out the budget."""
+    sel = build_selector("round_robin", 2, seed=0, horizon=10, fixed_agent=0)
+    writer = SummaryWriter(str(tmp_path))
+    log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b"], total_timesteps=100,
+                      progress=False)
+    returns = iter([1.0, 2.0, 3.0, float("nan")] + [5.0] * 20)
+    played = []
+
+    def play(i, step, left):
+        played.append(i)
+        return True, next(returns), 10, 10
+
+    global_step, _ = run_selection(sel, ReturnNormalizer(), log, 100, play)
+    writer.close()
+    assert global_step == 100 and played == [0, 1, 0, 1] + [0] * 6
+    assert sel.retired.tolist() == [False, True] and sel.counts.tolist() == [8, 1]
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("warning: agent 1 (b) failed at step 40") and "non-finite episodic return" in warning
+    assert log.retired == [{"agent": 1, "label": "b", "step": 40, "reason": "non-finite episodic return (nan)"}]
     acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
     acc.Reload()
-    assert [e.value for e in acc.Scalars("charts/episodic_return")] == [1.0, 2.0, 3.0]
+    assert [e.value for e in acc.Scalars("charts/episodic_return")] == [1.0, 2.0, 3.0] + [5.0] * 6
+    assert [(e.step, e.value) for e in acc.Scalars("selector/retired/1")] == [(40, 1.0)]
 
 
 def test_run_rounds_budget_and_per_agent_seconds(tmp_path):

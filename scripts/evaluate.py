@@ -1,0 +1,72 @@
+"""Play a saved agent of a finished run on a fresh env, as CleanRL evaluates a saved model.
+
+    python scripts/evaluate.py runs/<run>                      # the recommended agent, 10 episodes
+    python scripts/evaluate.py runs/<run> --agent 2 --eval-episodes 20 --capture-video
+
+PPO plays the actor's mean action with the saved observation statistics frozen; DQN plays
+ε-greedy with ε = 0.05, a whole game per episode; `--stochastic` plays as in training (sampled
+actions; the agent's own ε). Prints mean ± std, writes eval.json into the run folder and
+eval/episodic_return into its TensorBoard. The run needs --save-model. In your own code:
+`evaluation.load_agent(run_dir)` (docs/agents.md).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import Optional
+
+import tyro
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@dataclass
+class Args:
+    run_dir: tyro.conf.Positional[str]
+    """the run folder (it holds recommended_agent.cleanrl_model when the run had --save-model)"""
+    agent: Optional[int] = None
+    """which agent to play (None: the recommended one)"""
+    eval_episodes: int = 10
+    """episodes to play"""
+    seed: Optional[int] = None
+    """the evaluation env's seed (None: one of its own, derived from the run's seed)"""
+    stochastic: bool = False
+    """play as in training: sampled PPO actions, DQN's training epsilon"""
+    capture_video: bool = False
+    """record every evaluation episode into RUN_DIR/videos/eval"""
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    import evaluation
+
+    def fail(message: str):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+    if not os.path.isdir(args.run_dir):
+        fail(f"{args.run_dir}: no such run folder")
+    if args.eval_episodes < 1:
+        fail(f"--eval-episodes must be >= 1, got {args.eval_episodes}")
+    try:
+        policy = evaluation.load_agent(args.run_dir, args.agent)
+    except evaluation.ModelFileError as e:
+        fail(str(e))
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
+        except ImportError:
+            fail("--capture-video needs moviepy: pip install moviepy")
+    seed = evaluation.eval_seed(policy.args["seed"]) if args.seed is None else args.seed
+    result = evaluation.evaluate(policy, args.run_dir, args.eval_episodes, seed, stochastic=args.stochastic,
+                                 video=args.capture_video)
+    who = f"agent {result['agent']} ({result['label']})"
+    print(f"eval: {result['mean']:.2f} ± {result['std']:.2f} over {result['episodes']} episodes of {who} on "
+          f"{result['env_id']}, {result['policy']}, seed {seed}; eval.json in {args.run_dir}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
