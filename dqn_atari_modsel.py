@@ -110,6 +110,8 @@ class Args(SelectionArgs):
     """own steps between two gradient steps"""
     torch_threads: int = os.cpu_count() or 1
     """torch intra-op threads: all cores by default (the gradient step is compute-bound); 1 when several runs share the machine"""
+    bf16: bool = False
+    """run the Q and target networks' forward and backward passes in bfloat16 autocast (AMX/AVX-512 BF16 CPUs, CUDA); weights, Adam and the TD loss stay float32"""
 
 
 ARCHITECTURES = ("shallow", "nature", "tiny")
@@ -565,6 +567,9 @@ class DQNBaseAgent:
         # target's forward is not) and Adam is the fused kernel: the same update as torch's
         # default per-parameter loop up to float rounding, at a fraction of the cost.
         self.channels_last = device.type == "cpu"
+        # --bf16: the convolutions and matrix products run in bfloat16 (AMX tiles on recent
+        # Xeons); the master weights, Adam's moments, the TD target and the loss stay float32.
+        self.autocast = lambda: torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16)
         if self.channels_last:
             self.q_network = self.q_network.to(memory_format=torch.channels_last)
         try:
@@ -603,7 +608,7 @@ class DQNBaseAgent:
             if rng.random() < eps:
                 action = int(rng.integers(n_act))
             else:
-                with torch.inference_mode():
+                with torch.inference_mode(), self.autocast():
                     action = int(q(torch.from_numpy(obs).to(dev).unsqueeze(0)).argmax(1).item())
             try:
                 next_obs, reward, terminated, truncated, _ = env_step(action)
@@ -648,12 +653,13 @@ class DQNBaseAgent:
         args, dev = self.args, self.device
         frames, actions, rewards, dones = self.rb.sample(args.batch_size)
         x = torch.from_numpy(frames).to(dev)
-        with torch.no_grad():
-            target_max = self.target_network(x[:, 1:]).max(dim=1).values
-            td_target = torch.from_numpy(rewards).to(dev) + args.gamma * target_max * (
-                1 - torch.from_numpy(dones).to(dev))
+        with torch.no_grad(), self.autocast():
+            target_max = self.target_network(x[:, 1:]).max(dim=1).values.float()
+        td_target = torch.from_numpy(rewards).to(dev) + args.gamma * target_max * (1 - torch.from_numpy(dones).to(dev))
         obs = x[:, :4].contiguous(memory_format=torch.channels_last) if self.channels_last else x[:, :4]
-        old_val = self.q_network(obs).gather(1, torch.from_numpy(actions).to(dev).unsqueeze(1)).squeeze(1)
+        with self.autocast():
+            q_values = self.q_network(obs)
+        old_val = q_values.float().gather(1, torch.from_numpy(actions).to(dev).unsqueeze(1)).squeeze(1)
         loss = F.mse_loss(td_target, old_val)
         self.optimizer.zero_grad()
         try:
@@ -814,9 +820,21 @@ def check_agent_args(args: Args, where: str) -> None:
         fail(f"{where}tau must be in (0, 1], got {args.tau}")
 
 
+def check_bf16(args: Args) -> None:
+    """--bf16 needs bfloat16 kernels on the device the run will use: decided before anything is built."""
+    if not args.bf16:
+        return
+    if args.cuda and torch.cuda.is_available():
+        if not torch.cuda.is_bf16_supported():
+            fail(f"--bf16: this GPU ({torch.cuda.get_device_name()}) has no bfloat16 support; run without --bf16")
+    elif not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
+        fail("--bf16: this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX); run without --bf16")
+
+
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
+    check_bf16(args)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", PAPER_ARCHITECTURES)
     check_selection_args(args, len(agents))
     check_agent_args(args, "")
@@ -840,6 +858,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
 
     def summary_extra(agents, device):
         return {
+            "precision": "bfloat16 autocast" if args.bf16 else "float32",
             "architectures": [a.arch for a in agents],
             "learning_rates": [a.args.learning_rate for a in agents],
             "agent_updates": [a.updates for a in agents],

@@ -301,3 +301,62 @@ def test_mixed_agent_set_two_architectures_by_two_target_periods(tmp_path):
     assert summary["replay_transitions"][3] <= 150 < summary["replay_transitions"][2]
     for i in (0, 2):
         assert sum(p.numel() for p in dqn.QNetwork(summary["architectures"][i], 4).parameters()) > 0
+
+
+# ---------------------------------------------------------------------------------------
+# --bf16
+
+
+def test_bf16_run_trains_in_bfloat16_with_float32_weights(tmp_path):
+    import torch
+
+    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        pytest.skip("this CPU has no bfloat16 instructions")
+    import dqn_atari_modsel as dqn
+
+    args, specs = dqn.parse_args(["--architectures", "tiny", "--bf16", "--no-cuda", "--buffer-size", "500"])
+    agent = dqn.DQNBaseAgent(0, specs[0][2], torch.device("cpu"), 4)
+    with agent.autocast():
+        q = agent.q_network(torch.zeros(2, 4, 84, 84, dtype=torch.uint8).contiguous(memory_format=torch.channels_last))
+    assert q.dtype == torch.bfloat16  # the forward pass runs in bfloat16 ...
+    assert all(p.dtype == torch.float32 for p in agent.q_network.parameters())  # ... on float32 weights
+    agent.env.close()
+
+    proc = subprocess.run([sys.executable, SCRIPT, "--architectures", "tiny", "tiny", "--bf16", "--total-timesteps",
+                           "1500", "--learning-starts", "200", "--buffer-size", "1500", "--runs-dir", str(tmp_path),
+                           "--run-name", "bf16", "--no-progress", "--no-cuda", "--torch-threads", "1",
+                           "--save-model"], capture_output=True, text=True, timeout=600, cwd=str(tmp_path))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((tmp_path / "bf16" / "summary.json").read_text())
+    assert summary["precision"] == "bfloat16 autocast" and summary["args"]["bf16"] is True
+    assert summary["global_step"] == 1500 and sum(summary["agent_updates"]) > 100 and not summary["retired"]
+    saved = torch.load(tmp_path / "bf16" / "recommended_agent.cleanrl_model", weights_only=False)
+    assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in saved["model"].values())
+    assert all(v.dtype == torch.float32 for s in saved["optimizer"]["state"].values() for v in s.values()
+               if torch.is_tensor(v) and v.dim() > 0)  # Adam's moments stay float32
+
+
+def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
+    import time
+
+    import checkpoints
+    import dqn_atari_modsel as dqn
+
+    proc = subprocess.Popen([sys.executable, SCRIPT, "--architectures", "tiny", "--total-timesteps", "50000",
+                             "--learning-starts", "100", "--buffer-size", "2000", "--runs-dir", str(tmp_path),
+                             "--run-name", "fp32", "--no-progress", "--no-cuda", "--torch-threads", "1",
+                             "--checkpoint-every", "0.2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=str(tmp_path))
+    path = tmp_path / "fp32" / checkpoints.CHECKPOINT_NAME
+    deadline = time.monotonic() + 300
+    while not path.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[1][-2000:]
+        time.sleep(0.05)
+    proc.kill()
+    proc.communicate()
+    assert checkpoints.read_meta(str(path))["args"]["bf16"] is False  # the checkpoint records the precision
+    with pytest.raises(SystemExit) as stopped:
+        dqn.parse_args(["--resume", str(tmp_path / "fp32"), "--bf16"])
+    err = capsys.readouterr().err
+    assert stopped.value.code == 2 and len(err.strip().splitlines()) == 1
+    assert "--bf16 would change it" in err

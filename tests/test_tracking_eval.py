@@ -268,7 +268,15 @@ def frame_count(path: str) -> int:
     return frames
 
 
-@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def _mujoco_can_render() -> bool:
+    import ctypes.util
+
+    return bool(os.environ.get("DISPLAY") or ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa"))
+
+
+@pytest.mark.parametrize("algo", [
+    pytest.param("ppo", marks=pytest.mark.skipif(not _mujoco_can_render(), reason="MuJoCo needs a display, EGL or OSMesa")),
+    "dqn"])
 def test_capture_video_writes_playable_mp4(tmp_path, algo):
     command = PPO + ["--total-timesteps", "400"] if algo == "ppo" else DQN + ["--total-timesteps", "600"]
     proc = run(command + ["--capture-video", "--runs-dir", str(tmp_path), "--run-name", "v", "--no-progress",
