@@ -42,6 +42,7 @@ __all__ = [
     "EXP3",
     "UCB",
     "SuccessiveHalving",
+    "TrendHalving",
     "RoundRobin",
     "Fixed",
     "SELECTORS",
@@ -50,6 +51,7 @@ __all__ = [
     "ReturnNormalizer",
     "NORMALIZATIONS",
     "observe_return",
+    "recommendation_certainty",
 ]
 
 
@@ -572,6 +574,75 @@ class SuccessiveHalving(Selector):
         return {"active": self.active.astype(np.float64), "rung": float(self.rung)}
 
 
+class TrendHalving(SuccessiveHalving):
+    """Successive halving that ranks the survivors by where they are heading, not only by where
+    they are: a remedy for short-horizon bias (Wu et al. 2018), which successive halving and a
+    recent-mean ranking share. An extension beyond arXiv 2512.02214; its budget schedule is
+    `SuccessiveHalving`'s (rungs in shares of the step budget, each survivor's share η times its
+    share of the rung before).
+
+    At the end of a rung each survivor i gets the forecast
+
+        F_i = min(1, m_i + max(0, s_i − z·se_i) · η·p_i)
+
+    where m_i is the mean of its last `window` rewards, s_i the least-squares slope of its last
+    4·`window` rewards against its own play count, se_i that slope's standard error, and η·p_i
+    the plays it would get in the next rung (p_i: its plays in this one). The slope counts only
+    where it is significantly positive (z standard errors, default 2), so a noisy or flat agent
+    is ranked by its recent mean alone; a climbing one by its pessimistic extrapolation over the
+    next rung. The best ⌈|S|/η⌉ by F survive (ties: the higher m_i, then the lower index).
+    """
+
+    name = "trend_halving"
+
+    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: int = 2, schedule: str = "steps",
+                 window: int = 20, z: float = 2.0):
+        super().__init__(num_agents, seed=seed, horizon=horizon, eta=eta, schedule=schedule)
+        if isinstance(window, bool) or not isinstance(window, Integral) or window < 2:
+            raise ValueError(f"window must be an integer >= 2 (episodes), got {window!r}")
+        if not isinstance(z, Real) or not math.isfinite(float(z)) or float(z) < 0:
+            raise ValueError(f"z must be a finite number >= 0, got {z!r}")
+        self.window, self.z = int(window), float(z)
+
+    def trend(self, agent: int) -> tuple[float, float, float]:
+        """(recent mean m, slope s, its standard error se) of `agent`'s rewards; s = se = 0 with
+        fewer than 8 rewards."""
+        history = self.history[agent]
+        if not history:
+            return -math.inf, 0.0, 0.0
+        m = math.fsum(history[-self.window:]) / len(history[-self.window:])
+        y = np.asarray(history[-4 * self.window:], dtype=np.float64)
+        n = len(y)
+        if n < 8:
+            return m, 0.0, 0.0
+        x = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
+        sxx = float(x @ x)
+        slope = float(x @ (y - y.mean())) / sxx
+        residual = y - y.mean() - slope * x
+        se = math.sqrt(float(residual @ residual) / (n - 2) / sxx)
+        return m, slope, se
+
+    def forecast(self, agent: int) -> float:
+        m, slope, se = self.trend(agent)
+        if not math.isfinite(m):
+            return m
+        lookahead = self.eta * max(1, int(self.rung_plays[agent]))
+        return min(1.0, m + max(0.0, slope - self.z * se) * lookahead)
+
+    def _halve(self) -> None:
+        survivors = np.flatnonzero(self.active)
+        key = {i: (-self.forecast(i), -self.trend(i)[0], i) for i in survivors}
+        keep = sorted(survivors, key=lambda i: key[i])[: self.rung_sizes[self.rung + 1]]
+        self.active[:] = False
+        self.active[keep] = True
+        self.rung += 1
+        self.rung_plays[:] = 0
+
+    def _extra_stats(self) -> dict:
+        forecasts = [self.forecast(i) if self.history[i] else np.nan for i in range(self.num_agents)]
+        return {**super()._extra_stats(), "forecast": np.asarray(forecasts, dtype=np.float64)}
+
+
 class ED2RB(_BalancingSelector):
     """Estimating Data-Driven Regret Balancing (Dann et al. 2024), Algorithm 3 of arXiv 2512.02214.
 
@@ -846,7 +917,8 @@ class Fixed(Selector):
 
 SELECTORS: dict[str, type[Selector]] = {
     cls.name: cls
-    for cls in (D3RB, RecentD3RB, BudgetedD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving, RoundRobin, Fixed)
+    for cls in (D3RB, RecentD3RB, BudgetedD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving,
+                TrendHalving, RoundRobin, Fixed)
 }
 
 
@@ -884,6 +956,51 @@ def observe_return(selector: Selector, normalizer: "ReturnNormalizer", agent: in
         selector.resync(normalizer.rewards(selector.num_agents, skip_last_of=agent))
     selector.update(agent, reward)
     return reward
+
+
+def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.0) -> dict:
+    """How sure the selector's recommendation is, on its own statistics at the end of a run.
+
+    For every played agent that is not retired: m_i, the mean of its last `window` rewards,
+    w_i = z·sd_i/√n_i their interval, and s_i ± se_i the least-squares slope of its last
+    4·`window` rewards against its play count. An agent is still improving when s_i − z·se_i > 0.
+    Another agent is a contender, not ruled out, when its optimistic estimate,
+    m_i + w_i + max(0, s_i + z·se_i)·window (its interval, and the curve fit's optimistic slope
+    over one more window), reaches the recommended agent's pessimistic one, m_r − w_r. The
+    recommendation is separated when there is no contender. An extension beyond arXiv 2512.02214.
+    """
+    recommended = selector.recommend()
+    stats = {}
+    for i, history in enumerate(selector.history):
+        if not history or selector.retired[i]:
+            continue
+        recent = np.asarray(history[-window:], dtype=np.float64)
+        n = len(recent)
+        width = z * float(recent.std(ddof=1)) / math.sqrt(n) if n >= 2 else math.inf
+        y = np.asarray(history[-4 * window:], dtype=np.float64)
+        slope = se = 0.0
+        if len(y) >= 8:
+            x = np.arange(len(y), dtype=np.float64) - (len(y) - 1) / 2.0
+            sxx = float(x @ x)
+            slope = float(x @ (y - y.mean())) / sxx
+            residual = y - y.mean() - slope * x
+            se = math.sqrt(float(residual @ residual) / (len(y) - 2) / sxx)
+        stats[i] = {"mean": float(recent.mean()), "width": width, "slope": slope, "slope_se": se,
+                    "improving": bool(slope - z * se > 0),
+                    "optimistic": float(recent.mean()) + width + max(0.0, slope + z * se) * window,
+                    "pessimistic": float(recent.mean()) - width}
+    if recommended < 0 or recommended not in stats:
+        return {"recommended": None, "separated": False, "contenders": [],
+                "agents": {str(i): st for i, st in stats.items()}, "rule": "nothing to recommend"}
+    floor = stats[recommended]["pessimistic"]
+    contenders = [i for i, st in stats.items() if i != recommended and st["optimistic"] >= floor]
+    return {"recommended": recommended, "separated": not contenders, "contenders": contenders,
+            "recommended_improving": stats[recommended]["improving"],
+            "contenders_improving": [i for i in contenders if stats[i]["improving"]],
+            "agents": {str(i): st for i, st in stats.items()},
+            "rule": (f"a contender's mean of its last {window} normalised returns plus {z:g} standard errors, plus its "
+                     f"optimistic slope (+{z:g} s.e.) over {window} more plays, reaches the recommended agent's mean "
+                     f"minus {z:g} standard errors")}
 
 
 NORMALIZATIONS = ("minmax", "quantile", "arrival")

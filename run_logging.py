@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from model_selectors import Selector
+from model_selectors import Selector, recommendation_certainty
 
 
 def open_run(args, horizon: int, resume_step: int | None = None, agent_labels: list[str] | None = None):
@@ -279,7 +279,29 @@ class RoundLogger:
                               for r in summary.get("retired", []))
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
                   f"(last 10 rounds) {summary['selector_mean_return_last10']}; recommended agent "
-                  f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}")
+                  f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}; "
+                  f"{summary['certainty']['verdict']}")
+
+    def certainty(self) -> dict:
+        """How sure the recommendation is (model_selectors.recommendation_certainty), with a
+        one-line verdict; also written to TensorBoard (selector/separated and a text entry)."""
+        report = recommendation_certainty(self.selector)
+        label = lambda i: f"{i} ({self.agent_labels[i]})"  # noqa: E731
+        if report["recommended"] is None:
+            verdict = "no recommendation: every agent failed"
+        elif report["separated"]:
+            verdict = (f"the recommendation is separated from every other agent"
+                       f"{' and was still improving at the end' if report['recommended_improving'] else ''}")
+        else:
+            still = [label(i) for i in report["contenders_improving"]]
+            verdict = (f"the recommendation is not separated from agent(s) {', '.join(label(i) for i in report['contenders'])}"
+                       f"{' (still improving: ' + ', '.join(still) + ')' if still else ''}; a larger budget or fewer "
+                       f"candidates would tell them apart")
+        report["verdict"] = verdict
+        step = int(sum(self.agent_rounds)) if self.rounds else 0
+        self.writer.add_scalar("selector/separated", float(report["separated"]), step)
+        self.writer.add_text("selector/certainty", verdict, step)
+        return report
 
     def recommended_agent(self) -> int:
         return self.selector.recommend()
@@ -333,6 +355,7 @@ class RoundLogger:
                 for i in range(self.num_agents)
             ],
         }
+        summary["certainty"] = self.certainty()
         summary.update(extra or {})
         os.makedirs(run_dir, exist_ok=True)
         tmp = os.path.join(run_dir, "summary.json.tmp")

@@ -110,6 +110,7 @@ SETUPS = {
     "ucb": ["--selector", "ucb", "--selector-delta", "0.01"],
     "d3rb (paper)": ["--selector", "d3rb", "--selector-c", "1", "--selector-delta", "0.01", "--selector-d-min", "1",
                      "--return-normalization", "arrival"],
+    "trend_halving": ["--selector", "trend_halving"],
     "default": [],
 }
 LAST_FRACTION = 0.05  # a run's final return: its episodes that end in the last 5% of the budget
@@ -223,8 +224,9 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
 
 def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, args: Args):
     """The selector run these flags give, re-played from the solo runs' episodes (exact: agent i's
-    k-th episode in any run is its solo run's k-th). Returns (its rounds, recommended agent)."""
-    from model_selectors import observe_return
+    k-th episode in any run is its solo run's k-th). Returns (its rounds, recommended agent, how
+    sure the run says it is: model_selectors.recommendation_certainty)."""
+    from model_selectors import observe_return, recommendation_certainty
 
     selector, normalizer = build_from_flags(flags, env_id, seed, args)
     played = [0] * len(traces)
@@ -241,7 +243,7 @@ def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, a
             break  # cut short by the budget, not reported (selection_loop.run_selection)
         observe_return(selector, normalizer, i, episode["episodic_return"])
         rounds.append({**episode, "agent": i, "global_step": global_step})
-    return rounds, selector.recommend()
+    return rounds, selector.recommend(), recommendation_certainty(selector)
 
 
 def iqm(values) -> float:
@@ -277,7 +279,7 @@ def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
             span = best - worst if best > worst else 1.0
             cell = {"env": env_id, "seed": seed, "solo_final": solo, "best_solo": int(np.argmax(solo)), "runs": {}}
             for name, flags in setups.items():
-                rounds, rec = replay(flags, traces, env_id, seed, args)
+                rounds, rec, certainty = replay(flags, traces, env_id, seed, args)
                 final = final_return(rounds, args.total_timesteps)
                 agents = np.array([r["agent"] for r in rounds])
                 late = agents[[r["global_step"] > (1 - LAST_FRACTION) * args.total_timesteps for r in rounds]]
@@ -292,6 +294,8 @@ def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
                     "recommended_return": rec_final,
                     "recommended_score": (rec_final - worst) / span,
                     "rounds": len(rounds),
+                    "separated": certainty["separated"],
+                    "contenders": certainty["contenders"],
                 }
             cells.append(cell)
     return {"cells": cells, "setups": setups}
@@ -321,6 +325,10 @@ def summarise(result: dict, args: Args) -> list[dict]:
         row["worst_env"] = min(row["envs"], key=lambda e: row["envs"][e]["mean"])
         row["worst_env_mean"] = row["envs"][row["worst_env"]]["mean"]
         row["below_half"] = float(np.mean([r["score"] < 0.5 for r in every]))
+        # how often a run that says "separated" recommends the best solo agent
+        separated = [r["recommended"] == c["best_solo"] for r, c in zip(every, result["cells"]) if r["separated"]]
+        row["separated_share"] = len(separated) / len(every)
+        row["separated_right"] = float(np.mean(separated)) if separated else None
         rows.append(row)
     return rows
 
@@ -332,15 +340,16 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
              f"last {LAST_FRACTION:.0%} of {args.total_timesteps:,} steps; seeds {', '.join(map(str, seeds))}; "
              f"mean [95% bootstrap interval].", "",
              "| set-up | " + " | ".join(envs) + " | IQM, all cells | worst env | cells < 0.5 | rounds to best solo "
-             "| recommends best solo | recommended agent's score |",
-             "|---|" + "---:|" * (len(envs) + 6)]
+             "| recommends best solo | recommended agent's score | says separated | best when separated |",
+             "|---|" + "---:|" * (len(envs) + 8)]
     for row in rows:
         env_cells = [f"{row['envs'][e]['mean']:.2f} [{row['envs'][e]['ci'][0]:.2f}, {row['envs'][e]['ci'][1]:.2f}]"
                      if e in row["envs"] else "–" for e in envs]
         lines.append(f"| {row['setup']} | " + " | ".join(env_cells) +
                      f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] "
                      f"| {row['worst_env_mean']:.2f} ({row['worst_env']}) | {row['below_half']:.2f} | {row['best_share']:.2f} "
-                     f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} |")
+                     f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} | {row['separated_share']:.2f} "
+                     f"| {'–' if row['separated_right'] is None else format(row['separated_right'], '.2f')} |")
     cells = result["cells"]
     lines += ["", "Per cell: score, and the agent the run recommends at the end (see summary.json's "
               "`recommended_by`) with that agent's own mean return over its last 10 episodes in the run:", "",

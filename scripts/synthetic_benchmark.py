@@ -6,7 +6,9 @@ function of their own number of plays (synthetic_learners.py), so regret and all
   1. resource allocation: D3RB's fractions n_i/T against (1/d_i)^2 / sum_j (1/d_j)^2;
   2. non-stationarity: an early leader (plateau 0.6) against a late climber (0 -> 0.9);
   3. self-model selection: M copies of a learner that fails with probability gamma;
-  4. regret against T, next to the shape of D3RB's bound d* M sqrt(T) + d*^2 sqrt(M T).
+  4. regret against T, next to the shape of D3RB's bound d* M sqrt(T) + d*^2 sqrt(M T);
+  5. late bloomers: a learner flat at 0.02 for D plays, then climbing to 0.9, against plateaus
+     (M = 2 with D = 60, 200, 300, 500; and a five-agent version), the short-horizon-bias test.
 
 Tables go to stdout, one PNG per experiment and results.json to --out-dir.
 
@@ -36,7 +38,7 @@ from synthetic_learners import (  # noqa: E402
     RegretCoefficientLearner,
 )
 
-EXPERIMENTS = (1, 2, 3, 4)
+EXPERIMENTS = (1, 2, 3, 4, 5)
 
 
 @dataclass
@@ -46,7 +48,7 @@ class Args:
     quick: bool = False
     """smaller horizons, seeds and trials: the whole benchmark in under 20 s (for the tests)"""
     experiments: tuple[int, ...] = EXPERIMENTS
-    """which experiments to run (1 allocation, 2 non-stationarity, 3 self-model selection, 4 regret vs T)"""
+    """which experiments to run (1 allocation, 2 non-stationarity, 3 self-model selection, 4 regret vs T, 5 late bloomers)"""
     selectors: tuple[str, ...] = tuple(SELECTORS)
     """selectors compared in experiments 1, 2 and 4 (experiment 3 always uses d3rb)"""
     seed: int = 0
@@ -283,6 +285,52 @@ def experiment_allocation(args, horizon, seeds, out_dir):
     return result
 
 
+def late_bloomer_suite(delay: int, num_agents: int = 2):
+    """A climber flat at 0.02 for `delay` plays that then rises to 0.9 (tau = 80 plays), against
+    learners that reach their plateau fast: 0.55 (M = 2), or 0.55, 0.45, 0.35, 0.25 (M = 5).
+    The climber is agent 0."""
+    climber = LearningCurveLearner(lo=0.02, hi=0.9, tau=80, delay=delay)
+    plateaus = [0.55, 0.45, 0.35, 0.25][: num_agents - 1]
+    learners = [climber] + [LearningCurveLearner(lo=0.3 * p, hi=p, tau=10) for p in plateaus]
+    labels = [f"climber (flat {delay} plays)"] + [f"plateau {p}" for p in plateaus]
+    return learners, labels
+
+
+# ---------------------------------------------------------------------------------------------
+# Experiment 5: late bloomers (short-horizon bias)
+# ---------------------------------------------------------------------------------------------
+LATE_BLOOMER_DELAYS = (60, 200, 300, 500)
+
+
+def experiment_late_bloomer(args, horizon, seeds, out_dir):
+    """Climber's share of the last quarter and the regret, per selector, for M = 2 at each delay
+    D and for M = 5 (horizon 2.5 T) at D = 200 and 300."""
+    cells = [(2, d, horizon) for d in LATE_BLOOMER_DELAYS] + [(5, d, int(2.5 * horizon)) for d in (200, 300)]
+    shares, regrets = {}, {}
+    for num_agents, delay, t_max in cells:
+        learners, _ = late_bloomer_suite(delay, num_agents)
+        v_star = v_star_of(learners)
+        last_quarter = slice(3 * t_max // 4, t_max)
+        for name in args.selectors:
+            key = (name, num_agents, delay)
+            shares[key], regrets[key] = [], []
+            for k in range(seeds):
+                choices, expected, _ = simulate(name, learners, t_max, args.seed + k, args, 0)
+                shares[key].append(float((choices[last_quarter] == 0).mean()))
+                regrets[key].append(float(np.sum(v_star - expected)))
+    print(f"\n## Experiment 5: late bloomers (M = 2: T = {horizon}; M = 5: T = {int(2.5 * horizon)}; {seeds} seeds)\n")
+    header = ["selector"] + [f"M={m} D={d}: share / regret" for m, d, _ in cells]
+    rows = [[name] + [f"{np.mean(shares[(name, m, d)]):.2f} / {np.mean(regrets[(name, m, d)]):.0f}"
+                      for m, d, _ in cells] for name in args.selectors]
+    print(markdown_table(header, rows))
+    print("\nShare: the climber's share of the last quarter of the rounds (1 = all of them); regret against v* = 0.9.")
+    return {
+        "horizon": horizon, "seeds": seeds, "cells": [[m, d, t] for m, d, t in cells],
+        "climber_share_last_quarter": {f"{n}|M={m}|D={d}": float(np.mean(v)) for (n, m, d), v in shares.items()},
+        "regret_mean": {f"{n}|M={m}|D={d}": float(np.mean(v)) for (n, m, d), v in regrets.items()},
+    }
+
+
 # ---------------------------------------------------------------------------------------------
 # Experiment 2: non-stationarity (early leader vs late climber)
 # ---------------------------------------------------------------------------------------------
@@ -493,11 +541,11 @@ if __name__ == "__main__":
     # experiment 2 keeps T = 3000 even with --quick: with the default c, δ and d_min, D3RB flags
     # the leader only after ~700 plays of each learner (t ~ 1400), see the README
     if args.quick:
-        seeds = {1: 1, 2: 2, 4: 1}
-        horizons = {1: 1000, 2: 3000, 3: 1000, 4: 2000}
+        seeds = {1: 1, 2: 2, 4: 1, 5: 1}
+        horizons = {1: 1000, 2: 3000, 3: 1000, 4: 2000, 5: 1000}
     else:
-        seeds = {1: 8, 2: 8, 4: 3}
-        horizons = {1: 3000, 2: 3000, 3: 1000, 4: 20000}
+        seeds = {1: 8, 2: 8, 4: 3, 5: 8}
+        horizons = {1: 3000, 2: 3000, 3: 1000, 4: 20000, 5: 4000}
     if args.num_seeds is not None:
         seeds = dict.fromkeys(seeds, args.num_seeds)
     trials = args.trials or (4 if args.quick else 50)
@@ -515,8 +563,10 @@ if __name__ == "__main__":
             results["experiment2"] = experiment_nonstationary(args, horizons[2], seeds[2], args.out_dir)
         elif experiment == 3:
             results["experiment3"] = experiment_self_selection(args, horizons[3], trials, args.out_dir)
-        else:
+        elif experiment == 4:
             results["experiment4"] = experiment_regret_vs_horizon(args, horizons[4], seeds[4], args.out_dir)
+        else:
+            results["experiment5"] = experiment_late_bloomer(args, horizons[5], seeds[5], args.out_dir)
         timings[f"experiment{experiment}"] = round(time.perf_counter() - t0, 2)
     results["wall_time_s"] = timings
     with open(os.path.join(args.out_dir, "results.json"), "w") as f:

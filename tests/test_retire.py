@@ -25,7 +25,7 @@ from selection_loop import NO_AGENT_LEFT_EXIT  # noqa: E402
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
-PARAMS = {"corral": {"horizon": 400}, "successive_halving": {"horizon": 400}}
+PARAMS = {"corral": {"horizon": 400}, "successive_halving": {"horizon": 400}, "trend_halving": {"horizon": 400}}
 
 
 def drive(selector, rounds: int, retire_at: int | None, agent: int, means=(0.8, 0.5, 0.3), seed: int = 0):

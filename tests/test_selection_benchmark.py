@@ -24,7 +24,10 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     assert len(result["cells"]) == 2  # Pusher-v5, seeds 1 and 2
     names = [row["setup"] for row in result["summary"]]
     assert names == ["round_robin", "successive_halving", "successive_halving (rounds)", "ucb", "d3rb (paper)",
-                     "default"]
+                     "trend_halving", "default"]
+    for row in result["summary"]:  # the bad case and how sure the runs say they are
+        assert row["worst_env"] == "Pusher-v5" and 0.0 <= row["below_half"] <= 1.0
+        assert 0.0 <= row["separated_share"] <= 1.0
     for cell in result["cells"]:
         solo = cell["solo_final"]
         assert len(solo) == 3 and cell["best_solo"] == int(np.argmax(solo))
@@ -33,6 +36,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
             assert 0 <= run["recommended"] < 3
             # a run's final return is a mix of the solo agents' episodes, never far outside their range
             assert -1.0 < run["score"] < 2.0
+            assert isinstance(run["separated"], bool) and run["recommended"] not in run["contenders"]
     # the real selector run records its recommendation in summary.json, as the replay does
     real_dir = runs / "Pusher-v5" / "seed1" / "verify" / "default"
     (summary_path,) = list(real_dir.glob("*/summary.json"))

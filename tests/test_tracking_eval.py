@@ -187,6 +187,13 @@ def test_eval_episodes_at_the_end_of_a_run(trained_ppo_run):
     assert summary["eval"]["episodes"] == result["episodes"] == len(result["returns"]) == 3
     assert result["agent"] == summary["recommended_agent"] and result["policy"] == "the mean action"
     assert summary["eval"]["mean"] == pytest.approx(np.mean(result["returns"]))
+    # how sure the recommendation is: in summary.json and TensorBoard
+    certainty = summary["certainty"]
+    assert certainty["recommended"] == summary["recommended_agent"] and isinstance(certainty["separated"], bool)
+    assert certainty["verdict"].startswith("the recommendation is")
+    acc = ea.EventAccumulator(str(trained_ppo_run), size_guidance={ea.SCALARS: 0})
+    acc.Reload()
+    assert [e.value for e in acc.Scalars("selector/separated")] == [float(certainty["separated"])]
 
 
 def test_evaluate_script_is_reproducible_and_logs(trained_ppo_run):

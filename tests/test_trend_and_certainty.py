@@ -1,0 +1,79 @@
+"""trend_halving (short-horizon bias) and recommendation_certainty, on synthetic learners."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from model_selectors import make_selector, recommendation_certainty
+from synthetic_learners import LearningCurveLearner
+
+
+def play(selector, learners, horizon: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    for learner in learners:
+        learner.reset(rng)
+    choices = np.empty(horizon, dtype=np.int64)
+    for t in range(horizon):
+        selector.set_progress(t / horizon)
+        i = selector.sample()
+        selector.update(i, learners[i].play(rng))
+        choices[t] = i
+    return choices
+
+
+def late_bloomer(delay: int):
+    return [LearningCurveLearner(lo=0.02, hi=0.9, tau=80, delay=delay), LearningCurveLearner(lo=0.165, hi=0.55, tau=10)]
+
+
+@pytest.mark.parametrize("delay", [200, 300, 500])
+def test_trend_halving_keeps_a_late_bloomer_that_halving_drops(delay):
+    shares = {}
+    for name in ("trend_halving", "successive_halving"):
+        shares[name] = np.mean([np.mean(play(make_selector(name, 2, seed=s, horizon=4000), late_bloomer(delay), 4000,
+                                             s)[3000:] == 0) for s in range(3)])
+    assert shares["trend_halving"] == 1.0
+    if delay == 500:
+        assert shares["successive_halving"] == 0.0  # ranked by its whole-rung mean, the climber loses
+
+
+def test_trend_halving_ranks_a_flat_noisy_agent_by_its_mean():
+    selector = make_selector("trend_halving", 2, seed=0, horizon=100)
+    rng = np.random.default_rng(1)
+    for _ in range(80):  # agent 0: flat around 0.5 with noise; agent 1: flat at 0.6
+        selector.update(0, float(np.clip(0.5 + 0.2 * rng.standard_normal(), 0, 1)))
+        selector.update(1, 0.6)
+    m, slope, se = selector.trend(0)
+    assert abs(m - 0.5) < 0.1 and abs(slope) < 3 * se  # no significant trend
+    assert selector.forecast(0) == pytest.approx(m)  # so no extrapolation
+    climbing = make_selector("trend_halving", 1, seed=0, horizon=100)
+    for k in range(80):
+        climbing.update(0, 0.1 + 0.005 * k)
+    assert climbing.trend(0)[1] == pytest.approx(0.005)
+    assert climbing.forecast(0) > climbing.trend(0)[0] + 0.005 * 2 * 0.9  # extrapolated over the next rung
+
+
+def test_certainty_says_separated_only_when_the_agents_are_apart():
+    apart = make_selector("round_robin", 2, seed=0)
+    close = make_selector("round_robin", 2, seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        apart.update(0, float(np.clip(0.8 + 0.05 * rng.standard_normal(), 0, 1)))
+        apart.update(1, float(np.clip(0.3 + 0.05 * rng.standard_normal(), 0, 1)))
+        close.update(0, float(np.clip(0.52 + 0.1 * rng.standard_normal(), 0, 1)))
+        close.update(1, float(np.clip(0.50 + 0.1 * rng.standard_normal(), 0, 1)))
+    sure = recommendation_certainty(apart)
+    assert sure["recommended"] == 0 and sure["separated"] and sure["contenders"] == []
+    unsure = recommendation_certainty(close)
+    assert not unsure["separated"] and unsure["contenders"] == [1 - unsure["recommended"]]
+
+
+def test_certainty_counts_a_rising_agent_as_a_contender():
+    selector = make_selector("round_robin", 2, seed=0)
+    for k in range(80):
+        selector.update(0, 0.6)
+        selector.update(1, min(1.0, 0.2 + 0.005 * k))  # at 0.6 by now, and climbing
+    report = recommendation_certainty(selector)
+    assert report["agents"]["1"]["improving"] and not report["agents"]["0"]["improving"]
+    assert 1 in report["contenders"] or report["recommended"] == 1
+    assert not report["separated"]
