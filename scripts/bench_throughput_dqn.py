@@ -9,6 +9,7 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       decay lasts the same 10% of the full budget) and the same learning start; its time
       is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
       (the selector, M agents in one process, switching between them) at equal work;
+  (a16), (b16) the same as (a) and (b) with --bf16 (bfloat16 autocast), unless --skip-bf16;
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
       a reference figure given with --cleanrl-sps (default 120).
@@ -17,7 +18,9 @@ SPS is each run's own figure (summary.json: steps / wall time of the training lo
 CleanRL's SPS print).  Per agent, (a)'s summary also gives the SPS inside that agent's games,
 set beside the same architecture's solo SPS in (m): where the mechanism loses time shows there.  It also measures the replay memory's bytes per stored transition:
 the resident-memory growth of a FrameReplayBuffer while it is filled with real Breakout
-frames, divided by the transitions stored.
+frames, divided by the transitions stored, and the milliseconds of one nature gradient step
+(batch 32, this process, --torch-threads threads) in float32 and bf16, beside a replica of
+CleanRL's step (float32 input, default memory layout, the per-parameter Adam).
 
     python scripts/bench_throughput_dqn.py              # the default settings
     python scripts/bench_throughput_dqn.py --steps 10000 --learning-starts 2000 --buffer-size 10000
@@ -134,6 +137,64 @@ def measure_bytes_per_transition(capacity: int = 20000, env_id: str = "BreakoutN
     }
 
 
+def measure_grad_step_ms(threads: int, reps: int = 60) -> dict:
+    """Median wall time of one nature gradient step: this project's (DQNBaseAgent.train on a
+    filled replay memory) in float32 and bf16, and a replica of CleanRL's update."""
+    import numpy as np
+    import torch
+
+    sys.path.insert(0, ROOT)
+    import dqn_atari_modsel as dqn
+
+    torch.set_num_threads(threads)
+
+    class Quiet:
+        def add_scalar(self, *a, **k):
+            pass
+
+    def timed(step) -> float:
+        for _ in range(5):
+            step()
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            step()
+            times.append(time.perf_counter() - t0)
+        return 1000 * float(np.median(times))
+
+    out = {}
+    rng = np.random.default_rng(0)
+    for precision in ("float32", "bf16"):
+        if precision == "bf16" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            continue
+        argv = ["--architectures", "nature", "--no-cuda", "--buffer-size", "2000"] + (["--bf16"] if precision == "bf16" else [])
+        _, specs = dqn.parse_args(argv)
+        agent = dqn.DQNBaseAgent(0, specs[0][2], torch.device("cpu"), 4)
+        agent.rb.start_episode(rng.integers(0, 255, (84, 84), dtype=np.uint8))
+        for _ in range(1500):
+            agent.rb.add(rng.integers(0, 255, (84, 84), dtype=np.uint8), int(rng.integers(4)), 0.0, False, False)
+        out[precision] = timed(lambda: agent.train(0, Quiet(), log=False))
+        agent.env.close()
+    # CleanRL's update: float32 stacks as SB3's buffer gives them, default layout, torch's Adam
+    q = dqn.QNetwork("nature", 4)
+    target = dqn.QNetwork("nature", 4)
+    opt = torch.optim.Adam(q.parameters(), lr=1e-4)
+    obs = torch.as_tensor(rng.integers(0, 255, (32, 4, 84, 84)), dtype=torch.float32)
+    nxt = torch.as_tensor(rng.integers(0, 255, (32, 4, 84, 84)), dtype=torch.float32)
+    actions = torch.as_tensor(rng.integers(0, 4, (32, 1)))
+
+    def cleanrl_step():
+        with torch.no_grad():
+            td_target = 0.99 * target(nxt).max(dim=1).values
+        loss = torch.nn.functional.mse_loss(td_target, q(obs).gather(1, actions).squeeze())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    out["cleanrl_replica"] = timed(cleanrl_step)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env-id", default="BreakoutNoFrameskip-v4")
@@ -150,6 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--cleanrl-python", default=sys.executable,
                    help="the Python that runs --cleanrl-script (a venv with its dependencies)")
     p.add_argument("--skip-mix", action="store_true", help="skip the equal-mix baseline (m)")
+    p.add_argument("--skip-bf16", action="store_true", help="skip the --bf16 runs (a16) and (b16)")
     p.add_argument("--json", default=None, help="also write the figures to this file")
     opts = p.parse_args(argv)
     if opts.cleanrl_script and not os.path.isfile(opts.cleanrl_script):
@@ -168,6 +230,13 @@ def main(argv: list[str] | None = None) -> dict:
         out["a"]["fractions"] = [ag["fraction"] for ag in a["agents"]]
         out["b"] = {k: b[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
         out["a"]["agent_sps"] = [ag.get("sps") for ag in a["agents"]]
+        if not opts.skip_bf16:
+            a16 = run_script("(a16) d3rb, the three, --bf16", ["--total-timesteps", str(opts.steps), "--selector",
+                             "d3rb", "--architectures", *ARCHS, "--bf16"], opts, tmp)
+            b16 = run_script("(b16) nature alone, --bf16", ["--total-timesteps", str(opts.steps), "--selector",
+                             "fixed", "--architectures", "nature", "--bf16"], opts, tmp)
+            out["a16"] = {k: a16[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
+            out["b16"] = {k: b16[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
         if opts.cleanrl_script:
             cleanrl_dir = os.path.join(tmp, "cleanrl")
             os.makedirs(cleanrl_dir)
@@ -189,6 +258,8 @@ def main(argv: list[str] | None = None) -> dict:
             out["mix_sps"] = a["global_step"] / mix_time
     bpt = measure_bytes_per_transition(min(opts.buffer_size, 20000), opts.env_id)
     out["bytes"] = bpt
+    out["grad_step_ms"] = measure_grad_step_ms(opts.torch_threads)
+    out["load_end"] = load_average()
 
     print()
     shares = " ".join(f"{x / max(1, a['global_step']):.2f}" for x in out["a"]["agent_steps"])
@@ -205,6 +276,11 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"    {ag['label']:<8} inside (a) {ag['sps']:6.1f} SPS   alone {solo['sps']:6.1f} SPS   "
                       f"ratio {ag['sps'] / solo['sps']:.3f}")
     print(f"    (a) / (b) = {a['sps'] / b['sps']:.3f}   (the small networks are cheaper than nature)")
+    if "b16" in out:
+        print(f"(a16) d3rb over the three, --bf16:     {out['a16']['sps']:.1f} SPS   (a16) / (a) = "
+              f"{out['a16']['sps'] / a['sps']:.2f}")
+        print(f"(b16) nature alone, --bf16:            {out['b16']['sps']:.1f} SPS   (b16) / (b) = "
+              f"{out['b16']['sps'] / b['sps']:.2f}")
     measured = "cleanrl_sps" in out
     cleanrl = out["cleanrl_sps"] if measured else opts.cleanrl_sps
     rb_ = b["sps"] / cleanrl
@@ -213,6 +289,13 @@ def main(argv: list[str] | None = None) -> dict:
     if measured:
         print(f"    against the reference figure of {opts.cleanrl_sps:.0f} SPS: "
               f"(b) / {opts.cleanrl_sps:.0f} = {b['sps'] / opts.cleanrl_sps:.2f}")
+    if "b16" in out:
+        r16 = out["b16"]["sps"] / cleanrl
+        print(f"    (b16) / (c) = {r16:.2f}   target >= 2  {'ok' if r16 >= 2 else 'MISSED'}")
+        out["b16_over_cleanrl"] = r16
+    ms = out["grad_step_ms"]
+    print("nature gradient step, batch 32, " + f"{opts.torch_threads} thread(s): "
+          + ", ".join(f"{k} {v:.1f} ms" for k, v in ms.items()))
     out["a_over_b"] = a["sps"] / b["sps"]
     out["b_over_cleanrl"] = rb_
     print(f"replay memory: {bpt['measured_bytes_per_transition']:,.0f} bytes per stored transition, measured "

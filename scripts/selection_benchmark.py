@@ -110,7 +110,7 @@ SETUPS = {
     "ucb": ["--selector", "ucb", "--selector-delta", "0.01"],
     "d3rb (paper)": ["--selector", "d3rb", "--selector-c", "1", "--selector-delta", "0.01", "--selector-d-min", "1",
                      "--return-normalization", "arrival"],
-    "trend_halving": ["--selector", "trend_halving"],
+    "d3rb_budget (default until 2026-12-15)": ["--selector", "d3rb_budget"],
     "default": [],
 }
 LAST_FRACTION = 0.05  # a run's final return: its episodes that end in the last 5% of the budget

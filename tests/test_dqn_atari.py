@@ -156,7 +156,7 @@ def test_three_architecture_run(tmp_path):
                 "--target-network-frequency", "200")
     assert proc.returncode == 0, proc.stderr
     (run_name,) = os.listdir(tmp_path)
-    assert run_name.startswith(f"{ENV_ID}__dqn_atari_modsel__d3rb_budget__2__")
+    assert run_name.startswith(f"{ENV_ID}__dqn_atari_modsel__trend_halving__2__")
     run_dir = tmp_path / run_name
     summary = json.loads((run_dir / "summary.json").read_text())
     s = _scalars(str(run_dir))

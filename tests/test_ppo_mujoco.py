@@ -137,7 +137,7 @@ def test_three_rate_run_summary_agrees_with_events(three_rate_run):
         assert (a["sps"] is None) == (a["steps"] == 0)
     assert summary["args"]["learning_rates"] == [1e-3, 3e-4, 1e-4]
     assert summary["wall_time_s"] > 0 and summary["sps"] > 0
-    assert os.path.basename(os.path.dirname(run_dir)).startswith("HalfCheetah-v4__ppo_mujoco_modsel__d3rb_budget__3__")
+    assert os.path.basename(os.path.dirname(run_dir)).startswith("HalfCheetah-v4__ppo_mujoco_modsel__trend_halving__3__")
 
 
 def test_plain_fixed_and_repeatable_runs(tmp_path):

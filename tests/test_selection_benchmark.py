@@ -24,7 +24,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     assert len(result["cells"]) == 2  # Pusher-v5, seeds 1 and 2
     names = [row["setup"] for row in result["summary"]]
     assert names == ["round_robin", "successive_halving", "successive_halving (rounds)", "ucb", "d3rb (paper)",
-                     "trend_halving", "default"]
+                     "d3rb_budget (default until 2026-12-15)", "default"]
     for row in result["summary"]:  # the bad case and how sure the runs say they are
         assert row["worst_env"] == "Pusher-v5" and 0.0 <= row["below_half"] <= 1.0
         assert 0.0 <= row["separated_share"] <= 1.0
@@ -42,7 +42,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     (summary_path,) = list(real_dir.glob("*/summary.json"))
     summary = json.loads(summary_path.read_text())
     assert summary["recommended_agent"] == result["cells"][0]["runs"]["default"]["recommended"]
-    assert "committed" in summary["recommended_by"] and "last 10 episodes" in summary["recommended_by"]
+    assert "surviving agent" in summary["recommended_by"] and "last 10 episodes" in summary["recommended_by"]
     table = (report / "results.md").read_text()
     assert "| default |" in table and "IQM" in table
     assert (report / "selection_benchmark.png").stat().st_size > 10_000

@@ -45,12 +45,19 @@ def test_quick_run_writes_pngs_and_tables(quick_run):
         with open(path, "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n", f"{name} is not a PNG"
         assert path.stat().st_size > 10_000, f"{name} looks empty"
-    for heading in ("Experiment 1", "Experiment 2", "Experiment 3", "Experiment 4"):
+    for heading in ("Experiment 1", "Experiment 2", "Experiment 3", "Experiment 4", "Experiment 5"):
         assert f"## {heading}" in proc.stdout
     # every selector appears in the tables of experiments 1, 2 and 4
     results = json.loads((out_dir / "results.json").read_text())
     for key in ("experiment1", "experiment2"):
         assert set(results[key]["regret_mean"]) == set(SELECTORS)
+    # the late-bloomer experiment: every selector at every (M, D) cell, shares in [0, 1]
+    late = results["experiment5"]["climber_share_last_quarter"]
+    cells = results["experiment5"]["cells"]
+    assert [[m, d] for m, d, _ in cells] == [[2, 60], [2, 200], [2, 300], [2, 500], [5, 200], [5, 300]]
+    assert set(late) == {f"{n}|M={m}|D={d}" for n in SELECTORS for m, d, _ in cells}
+    assert all(0.0 <= v <= 1.0 for v in late.values())
+    assert late["fixed|M=2|D=60"] == 1.0  # fixed plays agent 0, the climber, every round
     # a fraction table sums to one per selector
     for name, fractions in results["experiment1"]["fractions"].items():
         assert sum(fractions) == pytest.approx(1.0), name
@@ -126,7 +133,7 @@ def test_invalid_learners_are_rejected():
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--experiments", "5"], "--experiments"),
+    (["--experiments", "6"], "--experiments"),
     (["--selectors", "d3rb", "thompson"], "valid choices: d3rb"),
     (["--delta", "1.5"], "delta"),
 ])
