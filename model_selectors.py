@@ -68,6 +68,20 @@ def _check_positive(name: str, value: float) -> float:
     return float(value)
 
 
+def _slope_and_error(values) -> tuple[float, float]:
+    """Least-squares slope of `values` against their index, and its standard error; (0, 0) for
+    fewer than 8 values, too few for a trend."""
+    y = np.asarray(values, dtype=np.float64)
+    n = len(y)
+    if n < 8:
+        return 0.0, 0.0
+    x = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
+    sxx = float(x @ x)
+    slope = float(x @ (y - y.mean())) / sxx
+    residual = y - y.mean() - slope * x
+    return slope, math.sqrt(float(residual @ residual) / (n - 2) / sxx)
+
+
 def _confidence_width(counts: np.ndarray, num_agents: int, c: float, delta: float) -> np.ndarray:
     """c * sqrt(ln(M * max(1, ln n) / delta) / n), the width of event E (eq. (10) of arXiv 2512.02214).
 
@@ -648,16 +662,7 @@ class TrendHalving(SuccessiveHalving):
         if not history:
             return -math.inf, 0.0, 0.0
         m = math.fsum(history[-self.window:]) / len(history[-self.window:])
-        y = np.asarray(history[-4 * self.window:], dtype=np.float64)
-        n = len(y)
-        if n < 8:
-            return m, 0.0, 0.0
-        x = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
-        sxx = float(x @ x)
-        slope = float(x @ (y - y.mean())) / sxx
-        residual = y - y.mean() - slope * x
-        se = math.sqrt(float(residual @ residual) / (n - 2) / sxx)
-        return m, slope, se
+        return (m, *_slope_and_error(history[-4 * self.window:]))
 
     def forecast(self, agent: int) -> float:
         m, slope, se = self.trend(agent)
@@ -676,7 +681,8 @@ class TrendHalving(SuccessiveHalving):
         self.rung_plays[:] = 0
 
     def _extra_stats(self) -> dict:
-        forecasts = [self.forecast(i) if self.history[i] else np.nan for i in range(self.num_agents)]
+        # 0 while unplayed, like mean_reward: a NaN would break the equality of resumed runs' scalars
+        forecasts = [self.forecast(i) if self.history[i] else 0.0 for i in range(self.num_agents)]
         return {**super()._extra_stats(), "forecast": np.asarray(forecasts, dtype=np.float64)}
 
 
@@ -1014,14 +1020,7 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
         recent = np.asarray(history[-window:], dtype=np.float64)
         n = len(recent)
         width = z * float(recent.std(ddof=1)) / math.sqrt(n) if n >= 2 else math.inf
-        y = np.asarray(history[-4 * window:], dtype=np.float64)
-        slope = se = 0.0
-        if len(y) >= 8:
-            x = np.arange(len(y), dtype=np.float64) - (len(y) - 1) / 2.0
-            sxx = float(x @ x)
-            slope = float(x @ (y - y.mean())) / sxx
-            residual = y - y.mean() - slope * x
-            se = math.sqrt(float(residual @ residual) / (len(y) - 2) / sxx)
+        slope, se = _slope_and_error(history[-4 * window:])
         stats[i] = {"mean": float(recent.mean()), "width": width, "slope": slope, "slope_se": se,
                     "improving": bool(slope - z * se > 0),
                     "optimistic": float(recent.mean()) + width + max(0.0, slope + z * se) * window,

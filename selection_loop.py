@@ -415,11 +415,13 @@ def finish_tracking(args: SelectionArgs, summary: dict | None, exit_code: int = 
     if wandb.run is None:
         return
     if summary is not None:
-        figures = {key: summary[key] for key in ("recommended_agent", "recommended_label", "selector_mean_return_last10",
-                                                 "global_step", "rounds", "sps", "wall_time_s")}
-        figures["retired"] = len(summary["retired"])
+        # under run/: W&B's TensorBoard sync keeps its own global_step (and _step) in the summary
+        figures = {f"run/{key}": summary[key] for key in ("recommended_agent", "recommended_label", "global_step",
+                                                          "selector_mean_return_last10", "rounds", "sps", "wall_time_s")}
+        figures["run/retired"] = len(summary["retired"])
+        figures["run/separated"] = summary["certainty"]["separated"]
         for agent in summary["agents"]:
-            figures[f"fraction/{agent['index']}"] = agent["fraction"]
+            figures[f"run/fraction/{agent['index']}"] = agent["fraction"]
         if "eval" in summary:
             figures["eval/mean_return"], figures["eval/std_return"] = summary["eval"]["mean"], summary["eval"]["std"]
         wandb.run.summary.update(figures)

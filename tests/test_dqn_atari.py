@@ -254,7 +254,9 @@ def test_same_command_same_run_on_cpu(tmp_path):
         assert proc.returncode == 0, proc.stderr
         (run_name,) = os.listdir(tmp_path / str(k))
         s = _scalars(str(tmp_path / str(k) / run_name))
-        runs.append((s["selector/agent"], s["charts/episodic_return"], s["agents/0/losses/td_loss"]))
+        losses = {tag: v for tag, v in s.items() if tag.endswith("losses/td_loss")}
+        assert losses  # some agent learned
+        runs.append((s["selector/agent"], s["charts/episodic_return"], losses))
     assert runs[0] == runs[1]
 
 

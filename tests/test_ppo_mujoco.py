@@ -82,7 +82,7 @@ def test_three_rate_run_tags(three_rate_run):
     expected += [f"selector/fraction/{i}" for i in range(m)]
     played = sorted({int(v) for v in values(scalars, "selector/agent")})
     expected += [f"agents/{i}/episodic_return" for i in played]
-    stats = make_selector("d3rb", m, seed=3).stats()
+    stats = make_selector(summary["selector"], m, seed=3).stats()  # the default selector's own statistics
     for key, value in stats.items():
         expected += [f"selector/{key}"] if np.ndim(value) == 0 else [f"selector/{key}/{i}" for i in range(m)]
     updated = [i for i, a in enumerate(summary["agents"]) if a["steps"] >= 256]

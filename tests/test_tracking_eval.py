@@ -128,9 +128,10 @@ def test_track_offline_syncs_config_scalars_and_summary(tmp_path, algo):
     assert [int(v) for _, v in tracked["history"]["selector/agent"]] == [int(r["agent"]) for r in rounds]
     assert "selector/fraction/1" in tracked["history"]
     # summary.json's figures are the W&B summary
-    assert tracked["summary"]["recommended_agent"] == summary["recommended_agent"]
-    assert tracked["summary"]["global_step"] == summary["global_step"]
-    assert tracked["summary"]["fraction/0"] == pytest.approx(summary["agents"][0]["fraction"])
+    assert tracked["summary"]["run/recommended_agent"] == summary["recommended_agent"]
+    assert tracked["summary"]["run/global_step"] == summary["global_step"]
+    assert tracked["summary"]["run/fraction/0"] == pytest.approx(summary["agents"][0]["fraction"])
+    assert tracked["summary"]["run/separated"] == summary["certainty"]["separated"]
 
 
 def test_track_resume_continues_the_same_wandb_run(tmp_path):
@@ -153,7 +154,7 @@ def test_track_resume_continues_the_same_wandb_run(tmp_path):
     ids = {run_id for run_id, _, _ in tracked["runs"]}
     assert len(tracked["runs"]) == 2 and ids == {(tmp_path / "r" / "wandb_run_id").read_text().strip()}
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert tracked["summary"]["global_step"] == summary["global_step"] == 30000
+    assert tracked["summary"]["run/global_step"] == summary["global_step"] == 30000
 
 
 def test_track_without_wandb_is_one_line(tmp_path):
