@@ -205,7 +205,6 @@ class Selector:
         if not mask.any():
             return -1
         recent = [np.mean(h[-self.recommend_window:]) if h and mask[i] else -np.inf for i, h in enumerate(self.history)]
-        recent = np.where(mask, recent, -np.inf)
         return int(np.argmax(recent)) if np.isfinite(recent).any() else int(np.flatnonzero(mask)[0])
 
     def state_dict(self) -> dict:
