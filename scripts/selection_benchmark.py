@@ -21,18 +21,23 @@ env and seed and checks that their rounds.csv equals the replay, round for round
     python scripts/selection_benchmark.py --quick              # a few minutes; the tests run it
     python scripts/selection_benchmark.py --skip-runs          # re-score the runs already on disk
 
-Solo runs already finished (their summary.json exists) are not run again, so an interrupted
-benchmark continues where it stopped.
+Every finished solo run's episodes (return and length, exactly as its rounds.csv has them) are
+copied into --traces-dir, by default benchmark_traces/ in the repository, which is committed: the
+grid outlives the machine that ran it, and scoring needs only those traces. A solo run whose trace
+or finished run folder exists is not run again, so an interrupted benchmark continues where it
+stopped, on this machine or on a fresh clone.
 """
 
 from __future__ import annotations
 
 import csv
 import glob
+import gzip
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -63,6 +68,10 @@ class Args:
     runs_dir: str = "runs/selection_benchmark"
     """where the solo runs go, one folder per env/seed/agent (under a task folder for tasks other
     than step_size)"""
+    traces_dir: str | None = None
+    """where each finished solo run's episodes are kept for scoring (committed, so that the grid
+    survives the machine); default: benchmark_traces/ in the repository, or RUNS_DIR/traces with
+    --quick"""
     out_dir: str = "runs/selection_benchmark/report"
     """where the results table (results.md), results.json and the figure go"""
     jobs: int = 2
@@ -140,6 +149,71 @@ def finished_run(parent: str) -> str | None:
     return os.path.dirname(done[-1]) if done else None
 
 
+def trace_path(args: Args, env_id: str, seed: int, agent: int) -> str:
+    return os.path.join(args.traces_dir, args.task, env_id, f"seed{seed}", f"solo{agent}.csv.gz")
+
+
+def trace_settings(args: Args) -> dict:
+    """What a trace depends on beyond env, seed and agent; a trace made with other settings is refused."""
+    return {"agents": agent_labels(args), "total_timesteps": args.total_timesteps,
+            "extra_flags": ["--num-steps", "256"] if args.quick else []}
+
+
+_index_lock = threading.Lock()
+
+
+def save_trace(args: Args, env_id: str, seed: int, agent: int, run_dir: str) -> None:
+    """Copy a finished solo run's episodes (the rounds.csv strings, so that scores stay exact) into
+    the traces folder, and record the settings it was made with in the task's index.json."""
+    path = trace_path(args, env_id, seed, agent)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(os.path.join(run_dir, "rounds.csv")) as f:
+        rows = [(r["episodic_return"], r["episodic_length"]) for r in csv.DictReader(f)]
+    with gzip.open(path + ".tmp", "wt", compresslevel=9) as f:
+        f.write("episodic_return,episodic_length\n")
+        f.writelines(f"{ret},{length}\n" for ret, length in rows)
+    os.replace(path + ".tmp", path)
+    with _index_lock:
+        index_path = os.path.join(args.traces_dir, args.task, "index.json")
+        index = json.load(open(index_path)) if os.path.exists(index_path) else {}
+        index[os.path.relpath(path, os.path.dirname(index_path))] = trace_settings(args)
+        with open(index_path + ".tmp", "w") as f:
+            json.dump(dict(sorted(index.items())), f, indent=1)
+        os.replace(index_path + ".tmp", index_path)
+
+
+def has_trace(args: Args, env_id: str, seed: int, agent: int) -> bool:
+    path = trace_path(args, env_id, seed, agent)
+    if not os.path.exists(path):
+        return False
+    index_path = os.path.join(args.traces_dir, args.task, "index.json")
+    settings = json.load(open(index_path)).get(os.path.relpath(path, os.path.dirname(index_path)))
+    if settings != trace_settings(args):
+        sys.exit(f"error: {path} was made with {settings}, not this benchmark's {trace_settings(args)}; "
+                 f"use another --traces-dir")
+    return True
+
+
+def read_trace(path: str) -> list[dict]:
+    """A solo run's episodes; its global step after an episode is the sum of the lengths so far."""
+    with gzip.open(path, "rt") as f:
+        rows = list(csv.DictReader(f))
+    steps = np.cumsum([int(r["episodic_length"]) for r in rows])
+    return [{"global_step": int(step), "agent": -1, "episodic_return": float(r["episodic_return"]),
+             "episodic_length": int(r["episodic_length"])} for r, step in zip(rows, steps)]
+
+
+def solo_trace(args: Args, env_id: str, seed: int, agent: int) -> list[dict] | None:
+    """Agent `agent`'s solo episodes in this cell: from the traces folder, or from a finished run
+    folder (whose trace is then saved); None while neither exists."""
+    if not has_trace(args, env_id, seed, agent):
+        run_dir = finished_run(solo_run_dir(args, env_id, seed, agent))
+        if run_dir is None:
+            return None
+        save_trace(args, env_id, seed, agent, run_dir)
+    return read_trace(trace_path(args, env_id, seed, agent))
+
+
 def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[str]) -> list[str]:
     cmd = [args.python, PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
            "--total-timesteps", str(args.total_timesteps), "--torch-threads", str(args.torch_threads),
@@ -149,19 +223,22 @@ def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[s
     return cmd + extra
 
 
-def run_jobs(jobs: list[tuple[str, list[str], str]], parallel: int) -> None:
-    """Run (name, command, log path) jobs, `parallel` at a time; stop with one line if one fails."""
+def run_jobs(jobs: list[tuple], parallel: int) -> None:
+    """Run (name, command, log path[, call when done]) jobs, `parallel` at a time; stop with one
+    line if one fails."""
     if not jobs:
         return
 
     def one(job):
-        name, cmd, log = job
+        name, cmd, log, *when_done = job
         os.makedirs(os.path.dirname(log), exist_ok=True)
         t0 = time.time()
         with open(log, "w") as f:
             rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=os.path.dirname(log))
         print(f"  {name}: {'ok' if rc == 0 else f'FAILED (exit {rc}), see {log}'} in {time.time() - t0:.0f} s",
               flush=True)
+        if rc == 0 and when_done:
+            when_done[0]()
         return rc
 
     print(f"{len(jobs)} run(s), {parallel} at a time", flush=True)
@@ -177,11 +254,15 @@ def make_solo_runs(args: Args) -> None:
         for env_id in args.envs:
             for i, label in enumerate(agent_labels(args)):
                 parent = solo_run_dir(args, env_id, seed, i)
+                if has_trace(args, env_id, seed, i):
+                    continue
                 if finished_run(parent):
+                    save_trace(args, env_id, seed, i, finished_run(parent))
                     continue
                 cmd = ppo_command(args, env_id, seed, parent,
                                   ["--selector", "fixed", "--fixed-agent", str(i), "--exp-name", f"solo{i}"])
-                jobs.append((f"{env_id} seed {seed} solo {label}", cmd, os.path.join(parent, "log.txt")))
+                done = (lambda e=env_id, s=seed, a=i, p=parent: save_trace(args, e, s, a, finished_run(p)))
+                jobs.append((f"{env_id} seed {seed} solo {label}", cmd, os.path.join(parent, "log.txt"), done))
     run_jobs(jobs, args.jobs)
 
 
@@ -270,10 +351,9 @@ def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
     cells = []
     for env_id in args.envs:
         for seed in args.seeds:
-            dirs = [finished_run(solo_run_dir(args, env_id, seed, i)) for i in range(len(agent_labels(args)))]
-            if not all(dirs):
+            traces = [solo_trace(args, env_id, seed, i) for i in range(len(agent_labels(args)))]
+            if not all(traces):
                 continue  # this cell's grid is not finished yet
-            traces = [read_rounds(d) for d in dirs]
             solo = [final_return(t, args.total_timesteps) for t in traces]
             best, worst = max(solo), min(solo)
             span = best - worst if best > worst else 1.0
@@ -405,7 +485,7 @@ def plot(rows: list[dict], path: str) -> None:
 def verify(args: Args, setups: dict[str, list[str]], names: list[str]) -> None:
     """Run the named set-ups for real on the first env and seed; their rounds must equal the replay."""
     env_id, seed = args.envs[0], args.seeds[0]
-    traces = [read_rounds(finished_run(solo_run_dir(args, env_id, seed, i))) for i in range(len(agent_labels(args)))]
+    traces = [solo_trace(args, env_id, seed, i) for i in range(len(agent_labels(args)))]
     jobs = []
     for name in names:
         parent = os.path.join(args.runs_dir, env_id, f"seed{seed}", "verify", name.replace(" ", "_"))
@@ -433,7 +513,10 @@ def main(args: Args) -> None:
     held_out = [e for e in args.envs if e.lower().startswith(HELD_OUT)]
     if held_out:
         sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
+    if args.traces_dir is None:
+        args.traces_dir = os.path.join(args.runs_dir, "traces") if args.quick else os.path.join(REPO, "benchmark_traces")
     args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
+    args.traces_dir = os.path.abspath(args.traces_dir)
     os.makedirs(args.runs_dir, exist_ok=True)
     if not args.skip_runs:
         make_solo_runs(args)
@@ -452,7 +535,8 @@ def main(args: Args) -> None:
         verify(args, setups, args.verify)
     result = score_all(args, setups)
     if not result["cells"]:
-        sys.exit(f"error: no finished env/seed grid under {args.runs_dir}; run without --skip-runs first")
+        sys.exit(f"error: no finished env/seed grid under {args.runs_dir} or {args.traces_dir}; "
+                 f"run without --skip-runs first")
     rows = summarise(result, args)
     os.makedirs(args.out_dir, exist_ok=True)
     table = markdown(rows, result, args)

@@ -3,6 +3,7 @@ every selector set-up checked against real selector runs, and the scored table."
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -50,3 +51,27 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     # a second call finds the solo runs done and only re-scores them
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert again.returncode == 0 and "run(s), 2 at a time" not in again.stdout
+
+    # the traces alone (what the repository keeps) score the same as the run folders
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import selection_benchmark as bench
+
+    trace = bench.read_trace(str(runs / "traces" / "step_size" / "Pusher-v5" / "seed2" / "solo1.csv.gz"))
+    (rounds_path,) = list((runs / "Pusher-v5" / "seed2" / "solo1").glob("*/rounds.csv"))
+    assert trace == [{**r, "agent": -1} for r in bench.read_rounds(str(rounds_path.parent))]
+    for solo in (runs / "Pusher-v5").glob("seed*/solo*"):
+        shutil.rmtree(solo)
+    only_traces = [*cmd[:cmd.index("--verify")], "--skip-runs", "--out-dir", str(tmp_path / "report2"),
+                   "--traces-dir", str(runs / "traces"), "--bootstrap", "200"]
+    proc = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    rescored = json.loads((tmp_path / "report2" / "results.json").read_text())
+    assert rescored["cells"] == result["cells"]
+
+    # a trace made with other settings is refused with one line, not mixed into the score
+    index_path = runs / "traces" / "step_size" / "index.json"
+    index = json.loads(index_path.read_text())
+    index["Pusher-v5/seed1/solo0.csv.gz"]["total_timesteps"] = 7000
+    index_path.write_text(json.dumps(index))
+    other = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert other.returncode != 0 and "not this benchmark's" in other.stderr
