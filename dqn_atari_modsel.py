@@ -31,6 +31,11 @@
 # Replay memory: each 84x84 frame is stored once (about 7.1 KB per transition instead of
 # CleanRL's 28 KB 4x84x84 stacks); stacks are rebuilt from indices at sampling time.
 #
+# --share-replay (opt-in; the paper's future work) gives all agents ONE replay memory
+# (SharedReplay): every game any agent plays goes into it and every agent samples from it.
+# --train-agents acting: only the agent that plays learns, as without sharing; all: every
+# agent takes its gradient step every train_frequency steps of the run, whoever plays.
+#
 # Usage:  python dqn_atari_modsel.py --env-id BreakoutNoFrameskip-v4
 #         python dqn_atari_modsel.py --architectures nature              # plain DQN
 #         python dqn_atari_modsel.py --architectures nature nature nature  # self model selection
@@ -54,8 +59,8 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
-from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, check_finite_arrays,
-                            check_selection_args, fail, one_line, run_experiment)
+from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
+                            check_finite_arrays, check_selection_args, fail, one_line, run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -110,6 +115,10 @@ class Args(SelectionArgs):
     """own steps between two gradient steps"""
     torch_threads: int = os.cpu_count() or 1
     """torch intra-op threads: all cores by default (the gradient step is compute-bound); 1 when several runs share the machine"""
+    share_replay: bool = False
+    """one replay memory for all agents (--buffer-size counted once): every agent's games go into it and every agent samples from it"""
+    train_agents: str = "acting"
+    """with --share-replay, which agents learn: acting (the agent that plays, on its own steps) or all (every agent, every train_frequency steps of the run)"""
     bf16: bool = False
     """run the Q and target networks' forward and backward passes in bfloat16 autocast (AMX/AVX-512 BF16 CPUs, CUDA); weights, Adam and the TD loss stay float32"""
 
@@ -482,13 +491,14 @@ class FrameReplayBuffer:
         since = self.since[t % self.capacity].astype(np.int64)
         return (t >= self.tail) & (t < self.head) & (t - since >= self.tail)
 
-    def sample_indices(self, batch_size: int) -> np.ndarray:
+    def sample_indices(self, batch_size: int, rng: np.random.Generator | None = None) -> np.ndarray:
+        rng = self.rng if rng is None else rng
         lo, hi = self.tail, self.head
-        t = self.rng.integers(lo, hi, size=batch_size)
+        t = rng.integers(lo, hi, size=batch_size)
         if lo > 0:  # at most 4 transitions at the tail lack a frame: draw those again
             bad = ~self.valid(t)
             while bad.any():
-                t[bad] = self.rng.integers(lo, hi, size=int(bad.sum()))
+                t[bad] = rng.integers(lo, hi, size=int(bad.sum()))
                 bad = ~self.valid(t)
         return t
 
@@ -523,9 +533,10 @@ class FrameReplayBuffer:
         g = self.gather(t)
         return g[:, :4], g[:, 1:]
 
-    def sample(self, batch_size: int):
-        """(frames (B, 5, 84, 84) uint8, actions int64, rewards float32, terminated float32)."""
-        t = self.sample_indices(batch_size)
+    def sample(self, batch_size: int, rng: np.random.Generator | None = None):
+        """(frames (B, 5, 84, 84) uint8, actions int64, rewards float32, terminated float32),
+        drawn with `rng` (default: the memory's own generator)."""
+        t = self.sample_indices(batch_size, rng)
         p = t % self.capacity
         return (self.gather(t), self.actions[p].astype(np.int64), self.rewards[p],
                 self.terminated[p].astype(np.float32))
@@ -577,7 +588,9 @@ class DQNBaseAgent:
         except (RuntimeError, TypeError, ValueError):  # pragma: no cover - older torch / odd devices
             self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=args.learning_rate)
         self.rng = np.random.default_rng(int(explore_seed))
-        self.rb = FrameReplayBuffer(args.buffer_size, rng=np.random.default_rng(int(replay_seed)))
+        self.replay_rng = np.random.default_rng(int(replay_seed))  # draws this agent's minibatches
+        self.rb = FrameReplayBuffer(args.buffer_size, rng=self.replay_rng)
+        self.shared: SharedReplay | None = None  # set by SharedReplay with --share-replay
         self.eps_duration = args.exploration_fraction * args.total_timesteps  # a solo run's schedule
         self.steps = 0  # this agent's own steps
         self.games = 0  # games started (real resets)
@@ -586,7 +599,8 @@ class DQNBaseAgent:
 
     def epsilon(self) -> float:
         a = self.args
-        return linear_schedule(a.start_e, a.end_e, self.eps_duration, self.steps)
+        clock = self.steps if self.shared is None else self.shared.clock(self)
+        return linear_schedule(a.start_e, a.end_e, self.eps_duration, clock)
 
     def play_round(self, global_step: int, max_steps: int, writer: SummaryWriter, tick) -> tuple[bool, float, int, int]:
         """Play one whole game (all lives) from a real reset, at most `max_steps` steps.
@@ -616,13 +630,10 @@ class DQNBaseAgent:
                 raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
             rb.add(next_obs[-1], action, float(np.sign(reward)), terminated, truncated)
             self.steps = s + 1
-            if s > args.learning_starts:
-                if s % args.train_frequency == 0:
-                    self.train(global_step + t + 1, writer, log=(s % 100 == 0))
-                if s % args.target_network_frequency == 0:
-                    self.update_target()
-                    self.target_updates += 1
-                    writer.add_scalar(f"agents/{i}/target_updates", self.target_updates, global_step + t + 1)
+            if self.shared is not None:
+                self.shared.after_step(self, global_step + t + 1, writer)
+            elif s > args.learning_starts:
+                self.learn_step(s, global_step + t + 1, writer)
             if s % 100 == 0:
                 writer.add_scalar(f"agents/{i}/epsilon", eps, global_step + t + 1)
             if (t & 127) == 127:
@@ -649,9 +660,22 @@ class DQNBaseAgent:
         check_finite_arrays("Q-network parameters at the end of a game", self.q_network.parameters())
         return True, self.stats_env.final_score, length, length
 
+    def learn_step(self, s: int, global_step: int, writer: SummaryWriter) -> None:
+        """What step `s` of this agent's learning clock brings, once learning has started: a
+        gradient step every train_frequency steps, a target refresh every
+        target_network_frequency steps. The clock is its own steps, or the run's with
+        --share-replay --train-agents all (SharedReplay.clock)."""
+        args = self.args
+        if s % args.train_frequency == 0:
+            self.train(global_step, writer, log=(s % 100 == 0))
+        if s % args.target_network_frequency == 0:
+            self.update_target()
+            self.target_updates += 1
+            writer.add_scalar(f"agents/{self.index}/target_updates", self.target_updates, global_step)
+
     def train(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
         args, dev = self.args, self.device
-        frames, actions, rewards, dones = self.rb.sample(args.batch_size)
+        frames, actions, rewards, dones = self.rb.sample(args.batch_size, self.replay_rng)
         x = torch.from_numpy(frames).to(dev)
         with torch.no_grad(), self.autocast():
             target_max = self.target_network(x[:, 1:]).max(dim=1).values.float()
@@ -708,7 +732,10 @@ class DQNBaseAgent:
         life, skip = _find_wrapper(env, EpisodicLife), _find_wrapper(env, MaxAndSkip)
         return {
             "q_network": self.q_network.state_dict(), "target_network": self.target_network.state_dict(),
-            "optimizer": self.optimizer.state_dict(), "replay": self.rb.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            # a shared memory is saved once, by SharedReplay; this agent keeps only its own draws
+            **({"replay": self.rb.state_dict()} if self.shared is None else
+               {"replay_rng": self.replay_rng.bit_generator.state}),
             "steps": self.steps, "games": self.games, "updates": self.updates, "target_updates": self.target_updates,
             "rng": self.rng.bit_generator.state,
             "ale": env.unwrapped.ale.cloneState(include_rng=True),
@@ -729,7 +756,10 @@ class DQNBaseAgent:
             for key, value in moments.items():
                 if torch.is_tensor(value) and value.shape == param.shape:
                     moments[key] = torch.empty_like(param).copy_(value)
-        self.rb.load_state_dict(state["replay"])
+        if self.shared is None:
+            self.rb.load_state_dict(state["replay"])  # its generator is self.replay_rng
+        else:
+            self.replay_rng.bit_generator.state = state["replay_rng"]
         self.steps, self.games = int(state["steps"]), int(state["games"])
         self.updates, self.target_updates = int(state["updates"]), int(state["target_updates"])
         self.rng.bit_generator.state = state["rng"]
@@ -741,6 +771,61 @@ class DQNBaseAgent:
         life.lives, life.was_real_done = state["life"]["lives"], state["life"]["was_real_done"]
         _find_wrapper(env, MaxAndSkip)._buf[...] = state["skip_frames"]
         checkpoints.restore_env_state(env, state["env"])
+
+
+class SharedReplay(SharedLearning):
+    """--share-replay: one replay memory for all base agents, as CERL (Khadka et al. 2019) and
+    SEARL (Franke et al. 2021) share one memory between the members of a population; the
+    paper (arXiv 2512.02214, Discussion) names sharing data between base agents as its future
+    work. Agents play whole games one at a time, so their games go into the memory one after
+    the other, each from its own reset; every agent samples its minibatches with its own
+    generator. Capacity is the run's --buffer-size, counted once.
+
+    Which step count each schedule runs on (`clock`, the steps before the current one):
+      - learning starts once the memory holds more than an agent's learning_starts
+        transitions, whoever collected them: the wait exists to fill the memory;
+      - --train-agents acting: only the playing agent learns, and its train frequency, target
+        period and ε run on its own steps, as without sharing. Gradient work equals
+        independent agents';
+      - --train-agents all: every live agent takes its gradient step every train_frequency
+        steps of the run, so each has as many gradient steps between target refreshes as a
+        solo run of the whole budget; its ε also runs on the run's steps, because its
+        greedy policy has learned from all of them (an agent picked late would otherwise
+        play almost at random). About M times the gradient work.
+    An agent that fails while another one plays is retired after the round (`failures`).
+    """
+
+    def __init__(self, agents: list[DQNBaseAgent], is_live, buffer_size: int, train_agents: str):
+        super().__init__()
+        self.rb = FrameReplayBuffer(buffer_size)  # its own generator is never drawn from
+        self.agents, self.is_live, self.train_all = agents, is_live, train_agents == "all"
+        for agent in agents:
+            agent.rb, agent.shared = self.rb, self
+
+    def clock(self, agent: DQNBaseAgent) -> int:
+        """The count an agent's ε runs on: the run's transitions (all) or its own steps (acting)."""
+        return self.rb.head if self.train_all else agent.steps
+
+    def after_step(self, actor: DQNBaseAgent, global_step: int, writer: SummaryWriter) -> None:
+        """The learning that one step of `actor` brings (it has just been added to the memory)."""
+        run_clock = self.rb.head - 1
+        for agent in (self.agents if self.train_all else [actor]):
+            if run_clock <= agent.args.learning_starts:
+                continue
+            if agent is actor:
+                agent.learn_step(run_clock if self.train_all else agent.steps - 1, global_step, writer)
+            elif not self.has_failed(agent.index) and self.is_live(agent.index):
+                try:
+                    agent.learn_step(run_clock, global_step, writer)
+                except AgentFailure as e:  # retired after this round; the actor plays on
+                    self.record_failure(agent.index, f"while agent {actor.index} played: {e.reason}")
+
+    def checkpoint_state(self) -> dict:
+        return {"replay": self.rb.state_dict(), **super().checkpoint_state()}
+
+    def restore(self, state: dict) -> None:
+        self.rb.load_state_dict(state["replay"])
+        super().restore(state)
 
 
 def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper:
@@ -820,6 +905,23 @@ def check_agent_args(args: Args, where: str) -> None:
         fail(f"{where}tau must be in (0, 1], got {args.tau}")
 
 
+TRAIN_AGENTS = ("acting", "all")
+
+
+def check_sharing(args: Args, agents: list) -> None:
+    """--share-replay and --train-agents: one line and exit on a combination that cannot run."""
+    if args.train_agents not in TRAIN_AGENTS:
+        fail(f"unknown --train-agents {args.train_agents!r}; valid: {', '.join(TRAIN_AGENTS)}")
+    if args.train_agents != "acting" and not args.share_replay:
+        fail(f"--train-agents {args.train_agents} needs --share-replay (without it each agent learns "
+             f"only from its own memory)")
+    if args.share_replay:
+        sized = [f"agent {i} ({label})" for i, (label, overrides, _) in enumerate(agents) if "buffer_size" in overrides]
+        if sized:
+            fail(f"--share-replay has one memory of --buffer-size transitions, but {sized[0]} sets its own "
+                 f"buffer_size; drop it from --agents")
+
+
 def check_bf16(args: Args) -> None:
     """--bf16 needs bfloat16 kernels on the device the run will use: decided before anything is built."""
     if not args.bf16:
@@ -836,6 +938,7 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     check_bf16(args)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", PAPER_ARCHITECTURES)
+    check_sharing(args, agents)
     check_selection_args(args, len(agents))
     check_agent_args(args, "")
     for i, (label, _, agent_args) in enumerate(agents):
@@ -851,7 +954,12 @@ def main(argv: Optional[list[str]] = None) -> dict:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
         except ImportError:
             fail("--capture-video needs moviepy: pip install moviepy")
-    replay_worst_case = preflight_memory([a.buffer_size for _, _, a in agent_specs], args.total_timesteps)
+    memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
+    replay_worst_case = preflight_memory(memories, args.total_timesteps)
+    link_agents = None
+    if args.share_replay:
+        def link_agents(agents, is_live):
+            return SharedReplay(agents, is_live, args.buffer_size, args.train_agents)
 
     def make_agent(i, agent_args, device, video):
         return DQNBaseAgent(i, agent_args, device, num_actions, video)
@@ -864,13 +972,15 @@ def main(argv: Optional[list[str]] = None) -> dict:
             "agent_updates": [a.updates for a in agents],
             "agent_games": [a.games for a in agents],
             "agent_target_updates": [a.target_updates for a in agents],
-            "replay_transitions": [len(a.rb) for a in agents],
-            "replay_bytes": [a.rb.nbytes for a in agents],
+            "replay_memories": 1 if args.share_replay else len(agents),
+            "train_agents": args.train_agents,
+            "replay_transitions": [len(agents[0].rb)] if args.share_replay else [len(a.rb) for a in agents],
+            "replay_bytes": [agents[0].rb.nbytes] if args.share_replay else [a.rb.nbytes for a in agents],
             "replay_worst_case_bytes": replay_worst_case,
             "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(),
         }
 
-    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra, SCRIPT)
+    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra, SCRIPT, link_agents)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,10 @@
 #
 # Agents differ by --learning-rates (the paper's task) or by any per-agent flag via --agents.
 #
+# --share-rollouts (opt-in; the paper's future work and its appendix "Sharing data via importance
+# sampling"): when an agent's rollout is full and it has updated on it, every other agent also
+# updates on it, off-policy (SharedRollouts, PPOBaseAgent.learn_from).
+#
 # Why the code looks the way it does:
 #  - acting runs the actor's mean network in numpy on the single observation, and on CPU the
 #    update runs in NumpyPPOLearner, CleanRL's minibatch step with the backward pass written
@@ -74,8 +78,8 @@ import torch.optim as optim
 import tyro
 
 import checkpoints
-from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, check_finite_arrays,
-                            check_selection_args, fail, one_line, run_experiment)
+from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
+                            check_finite_arrays, check_selection_args, fail, one_line, run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -136,6 +140,8 @@ class Args(SelectionArgs):
     """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these tiny networks)"""
+    share_rollouts: bool = False
+    """every full rollout also updates the other agents, off-policy: importance-weighted clipped ratio, V-trace-truncated advantages and value targets (about M times the update work)"""
 
     # to be filled in runtime
     batch_size: int = 0
@@ -218,7 +224,10 @@ class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
     the cost per step.
     """
 
+    raw = None  # the last observation before normalisation (--share-rollouts reads it)
+
     def observation(self, observation):
+        self.raw = observation
         rms = self.obs_rms
         if self._update_running_mean:
             _update_running_mean_one(rms, np.asarray(observation))
@@ -228,8 +237,11 @@ class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
 class FastNormalizeReward(gym.wrappers.NormalizeReward):
     """gymnasium's NormalizeReward with the same single-sample shortcut (bit-identical)."""
 
+    raw_reward = 0.0  # the last reward before scaling (--share-rollouts reads it)
+
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self.raw_reward = reward
         self.discounted_reward = self.discounted_reward * self.gamma * (1 - terminated) + float(reward)
         rms = self.return_rms
         if self._update_running_mean:
@@ -654,6 +666,28 @@ class PPOBaseAgent:
         self.updates = 0  # this agent's PPO updates
         self.episodes = 0
         self.num_updates_solo = max(1, args.total_timesteps // n)  # for --anneal-lr
+        self.buffer_names = self._BUFFER
+        self.share: SharedRollouts | None = None  # set by SharedRollouts with --share-rollouts
+        self.shared_updates = 0  # updates on other agents' rollouts
+
+    def enable_sharing(self, share: SharedRollouts) -> None:
+        """Also keep the raw (unnormalised) observations and rewards, which other agents
+        re-normalise with their own statistics, and a generator for the shared updates' shuffles
+        (the own updates keep theirs, as in the solo run)."""
+        n, env = self.args.num_steps, self.env
+        self.share = share
+        self.raw_obs = np.zeros((n, self.obs_dim), dtype=np.float64)
+        self.raw_rewards = np.zeros(n, dtype=np.float64)
+        self.raw_final_obs = np.zeros((n, self.obs_dim), dtype=np.float64)
+        self.buffer_names = self._BUFFER + ("raw_obs", "raw_rewards", "raw_final_obs")
+        while isinstance(env, gym.Wrapper):
+            if isinstance(env, FastNormalizeObservation):
+                self._obs_norm = env
+            if isinstance(env, FastNormalizeReward):
+                self._reward_norm = env
+            env = env.env
+        seed = np.random.SeedSequence(entropy=self.args.seed, spawn_key=(self.index, 1)).generate_state(1)[0]
+        self.share_rng = np.random.default_rng(int(seed))
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
@@ -679,11 +713,14 @@ class PPOBaseAgent:
         self.episodes += 1
         env_step = self.env.step
         n = self.args.num_steps
+        sharing = self.share is not None
         for t in range(max_steps):
             action = self._act(obs)
             p = self.pos
             self.obs[p] = obs
             self.actions[p] = action
+            if sharing:
+                self.raw_obs[p] = self._obs_norm.raw
             try:
                 obs, reward, terminated, truncated, info = env_step(action)
             except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
@@ -691,8 +728,12 @@ class PPOBaseAgent:
             self.rewards[p] = reward
             self.terminated[p] = terminated
             self.truncated[p] = truncated
+            if sharing:
+                self.raw_rewards[p] = self._reward_norm.raw_reward
             if truncated and not terminated:
                 self.final_obs[p] = obs
+                if sharing:
+                    self.raw_final_obs[p] = self._obs_norm.raw
             self.pos = p + 1
             self.steps += 1
             if self.pos == n:
@@ -734,7 +775,6 @@ class PPOBaseAgent:
 
     def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
         args, learner = self.args, self.learner
-        n, mb = args.num_steps, args.minibatch_size
         if args.anneal_lr:  # over this agent's own progress, as in its solo run
             frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
             learner.set_lr(frac * self.lr)
@@ -744,33 +784,14 @@ class PPOBaseAgent:
         # A diverging agent is caught here, once per update: its rollout (actions, observations,
         # rewards), any overflow inside the numpy update, its losses and its parameters afterwards.
         check_finite_arrays("actions, observations or rewards in the rollout", [self.actions, self.obs, self.rewards])
-        clipfracs = []
-        stats: dict = {}
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
                 values, adv, ret = self.compute_gae(next_obs)
                 logprobs = learner.logprob(self.obs, self.actions)
-                learner.begin_update(
-                    self.obs, self.actions, logprobs.astype(np.float32), adv.astype(np.float32),
-                    ret.astype(np.float32), values.astype(np.float32),
-                )
-                for epoch in range(args.update_epochs):
-                    perm = self.shuffle_rng.permutation(n)
-                    for start in range(0, n, mb):
-                        # the KL estimates are only read from each epoch's last minibatch
-                        stats = learner.train_minibatch(perm[start : start + mb], want_kl=start + mb >= n)
-                        clipfracs.append(stats["clipfrac"])
-                    if args.target_kl is not None and float(stats["approx_kl"]) > args.target_kl:
-                        break
+                stats, clipfracs = self._optimise(self.obs, self.actions, logprobs, adv, ret, values, self.shuffle_rng)
         except ArithmeticError as e:
             raise AgentFailure(f"floating-point error in update {self.updates + 1}: {one_line(e)}") from e
-        if hasattr(learner, "end_update"):
-            learner.end_update()
-        losses = {key: float(stats[key]) for key in ("v_loss", "pg_loss", "entropy")}
-        if not all(math.isfinite(v) for v in losses.values()):
-            raise AgentFailure(f"non-finite loss in update {self.updates + 1}: "
-                               + ", ".join(f"{k} {v}" for k, v in losses.items()))
-        check_finite_arrays(f"parameters after update {self.updates + 1}", learner.parameters())
+        self._check_update(stats, f"update {self.updates + 1}")
         var_y = np.var(ret)
         explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
         self.updates += 1
@@ -786,6 +807,85 @@ class PPOBaseAgent:
         writer.add_scalar(f"agents/{i}/losses/approx_kl", float(stats["approx_kl"]), global_step)
         writer.add_scalar(f"agents/{i}/losses/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
         writer.add_scalar(f"agents/{i}/losses/explained_variance", float(explained_var), global_step)
+        if self.share is not None:
+            rollout = (self.raw_obs, self.actions, self.raw_rewards, self.terminated, self.truncated,
+                       self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
+            self.share.after_update(self, rollout, logprobs, global_step, writer)
+
+    def _optimise(self, obs, actions, logprobs, adv, ret, values, rng) -> tuple[dict, list]:
+        """CleanRL's epochs of shuffled minibatches on one batch (stopping early past target_kl);
+        returns the last minibatch's statistics and every minibatch's clip fraction."""
+        args, learner, n = self.args, self.learner, len(obs)
+        learner.begin_update(obs, actions, logprobs.astype(np.float32), adv.astype(np.float32),
+                             ret.astype(np.float32), values.astype(np.float32))
+        clipfracs, stats = [], {}
+        for epoch in range(args.update_epochs):
+            perm = rng.permutation(n)
+            # minibatches of minibatch_size (another agent's rollout may be of another length:
+            # its remainder joins the last minibatch)
+            minibatches = np.array_split(perm, max(1, n // args.minibatch_size))
+            for k, idx in enumerate(minibatches):
+                # the KL estimates are only read from each epoch's last minibatch
+                stats = learner.train_minibatch(idx, want_kl=k == len(minibatches) - 1)
+                clipfracs.append(stats["clipfrac"])
+            if args.target_kl is not None and float(stats["approx_kl"]) > args.target_kl:
+                break
+        if hasattr(learner, "end_update"):
+            learner.end_update()
+        return stats, clipfracs
+
+    def _check_update(self, stats: dict, what: str) -> None:
+        losses = {key: float(stats[key]) for key in ("v_loss", "pg_loss", "entropy")}
+        if not all(math.isfinite(v) for v in losses.values()):
+            raise AgentFailure(f"non-finite loss in {what}: " + ", ".join(f"{k} {v}" for k, v in losses.items()))
+        check_finite_arrays(f"parameters after {what}", self.learner.parameters())
+
+    def learn_from(self, rollout: tuple, behaviour_logprobs: np.ndarray, global_step: int, writer) -> None:
+        """One PPO update on another agent's full rollout (--share-rollouts; the paper's appendix
+        "Sharing data via importance sampling", arXiv 2512.02214).
+
+        - The raw observations and rewards are normalised with THIS agent's statistics, frozen:
+          they describe the states its own policy visits and its network was trained on.
+        - The surrogate's ratio is pi_self / pi_behaviour (the collecting agent's policy, before
+          its own update), clipped as PPO clips: samples this agent would rarely take are
+          clipped out, which bounds how far another agent's data moves it.
+        - Advantages and value targets: V-trace (Espeholt et al. 2018) with rho_bar = c_bar = 1
+          and GAE's lambda in the traces, rho_t = c_t = min(1, ratio_t):
+              D_t = rho_t delta_t + gamma lambda c_t D_{t+1}   (0 past an episode's end)
+              value target_t = V(s_t) + D_t,   advantage_t = delta_t + gamma lambda D_{t+1}.
+          The advantage leaves out rho_t, because the surrogate's ratio already weights step
+          t. Where the data is this agent's own (ratio 1) both are exactly its GAE.
+        - Episode ends and time-limit truncations are handled as in compute_gae.
+        """
+        raw_obs, actions, raw_rewards, terminated, truncated, raw_final_obs, raw_next_obs = rollout
+        args, learner = self.args, self.learner
+        obs_rms, obs_eps = self._obs_norm.obs_rms, self._obs_norm.epsilon
+        scale = np.sqrt(self._reward_norm.return_rms.var + self._reward_norm.epsilon)
+        what = f"shared update {self.shared_updates + 1}"
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                def normalise(x):
+                    return _clip10(np.float32((x - obs_rms.mean) / np.sqrt(obs_rms.var + obs_eps)))
+
+                obs = normalise(raw_obs)
+                rewards = _clip10(raw_rewards / scale).astype(np.float64)
+                trunc_idx = np.flatnonzero(truncated & ~terminated)
+                v = learner.value(obs).astype(np.float64)
+                boot_v = learner.value(np.concatenate([normalise(raw_final_obs[trunc_idx]),
+                                                       normalise(raw_next_obs)[None]])).astype(np.float64)
+                ratio = np.exp(learner.logprob(obs, actions).astype(np.float64) - behaviour_logprobs)
+                truncated_ratio = np.minimum(1.0, ratio)
+                adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
+                                                 args.gamma, args.gae_lambda)
+                stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v, self.share_rng)
+        except ArithmeticError as e:
+            raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
+        self._check_update(stats, what)
+        self.shared_updates += 1
+        i = self.index
+        writer.add_scalar(f"agents/{i}/shared/updates", self.shared_updates, global_step)
+        writer.add_scalar(f"agents/{i}/shared/mean_truncated_ratio", float(truncated_ratio.mean()), global_step)
+        writer.add_scalar(f"agents/{i}/shared/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
 
     def state_dict(self) -> dict:
         obs_rms = self.env.get_wrapper_attr("obs_rms")
@@ -811,21 +911,26 @@ class PPOBaseAgent:
         env = self.env
         return {
             "learner": self.learner.checkpoint_state(),
-            "buffer": {name: getattr(self, name)[: self.pos] for name in self._BUFFER},
+            "buffer": {name: getattr(self, name)[: self.pos] for name in self.buffer_names},
             "pos": self.pos, "steps": self.steps, "updates": self.updates, "episodes": self.episodes,
             "noise_rng": self.noise_rng.bit_generator.state, "shuffle_rng": self.shuffle_rng.bit_generator.state,
             "obs_rms": checkpoints.rms_state(env.get_wrapper_attr("obs_rms")),
             "return_rms": checkpoints.rms_state(env.get_wrapper_attr("return_rms")),
             "discounted_reward": np.array(env.get_wrapper_attr("discounted_reward")),
             "env": checkpoints.env_state(env),
+            **({} if self.share is None else {"share_rng": self.share_rng.bit_generator.state,
+                                              "shared_updates": self.shared_updates}),
         }
 
     def restore(self, state: dict) -> None:
         """Take up the state `checkpoint_state` gave, on a freshly built agent."""
         self.learner.restore(state["learner"])
         self.pos = int(state["pos"])
-        for name in self._BUFFER:
+        for name in self.buffer_names:
             getattr(self, name)[: self.pos] = state["buffer"][name]
+        if self.share is not None:
+            self.share_rng.bit_generator.state = state["share_rng"]
+            self.shared_updates = int(state["shared_updates"])
         self.steps, self.updates, self.episodes = int(state["steps"]), int(state["updates"]), int(state["episodes"])
         self.noise_rng.bit_generator.state = state["noise_rng"]
         self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
@@ -834,6 +939,55 @@ class PPOBaseAgent:
         checkpoints.restore_rms(env.get_wrapper_attr("return_rms"), state["return_rms"])
         env.set_wrapper_attr("discounted_reward", np.array(state["discounted_reward"]))
         checkpoints.restore_env_state(env, state["env"])
+
+
+def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, gamma: float, lam: float):
+    """Advantages and value targets of a rollout collected by another policy (PPOBaseAgent.learn_from):
+    V-trace's corrections with truncated weights c_t = rho_t = min(1, pi/pi_behaviour) and lambda
+    in the traces. `boot_values` are V at the truncated steps' final observations, then V after
+    the rollout's last step, as in compute_gae. With c = 1 this is compute_gae's GAE exactly."""
+    n = len(rewards)
+    trunc_idx = np.flatnonzero(truncated & ~terminated)
+    next_v = np.empty(n, dtype=np.float64)
+    next_v[:-1] = values[1:]
+    next_v[-1] = boot_values[-1]
+    next_v[trunc_idx] = boot_values[:-1]
+    next_v[terminated] = 0.0
+    deltas = rewards + gamma * next_v - values
+    cont = (gamma * lam) * ~(terminated | truncated)
+    correction = np.empty(n, dtype=np.float64)  # D_t = v_t - V(s_t)
+    adv = np.empty(n, dtype=np.float64)
+    later = 0.0  # D_{t+1}
+    for t in range(n - 1, -1, -1):
+        adv[t] = deltas[t] + cont[t] * later
+        later = c[t] * deltas[t] + cont[t] * c[t] * later
+        correction[t] = later
+    return adv, values + correction
+
+
+class SharedRollouts(SharedLearning):
+    """--share-rollouts: after an agent's own update on its full rollout, every other live
+    agent updates on that rollout too (PPOBaseAgent.learn_from), as the paper's appendix
+    "Sharing data via importance sampling" (arXiv 2512.02214) proposes. Each agent still
+    collects and updates on its own rollouts exactly as without sharing; the extra updates
+    cost about M times the update work. An agent whose shared update fails is retired after
+    the round; the agent that plays goes on."""
+
+    def __init__(self, agents: list[PPOBaseAgent], is_live):
+        super().__init__()
+        self.agents, self.is_live = agents, is_live
+        for agent in agents:
+            agent.enable_sharing(self)
+
+    def after_update(self, source: PPOBaseAgent, rollout: tuple, behaviour_logprobs, global_step: int, writer) -> None:
+        behaviour = np.asarray(behaviour_logprobs, dtype=np.float64)
+        for agent in self.agents:
+            if agent is source or self.has_failed(agent.index) or not self.is_live(agent.index):
+                continue
+            try:
+                agent.learn_from(rollout, behaviour, global_step, writer)
+            except AgentFailure as e:  # retired after this round; the agent that plays goes on
+                self.record_failure(agent.index, f"on agent {source.index}'s rollout: {e.reason}")
 
 
 # --------------------------------------------------------------------------------------
@@ -883,9 +1037,13 @@ def main(argv: Optional[list[str]] = None) -> dict:
             fail("--capture-video needs moviepy: pip install moviepy")
 
     def summary_extra(agents, device):
-        return {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
+        extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
+        if args.share_rollouts:
+            extra["agent_shared_updates"] = [a.shared_updates for a in agents]
+        return extra
 
-    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra, SCRIPT)
+    link_agents = SharedRollouts if args.share_rollouts else None
+    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra, SCRIPT, link_agents)
 
 
 if __name__ == "__main__":

@@ -51,6 +51,36 @@ class AgentFailure(Exception):
         self.steps_taken = 0
 
 
+class SharedLearning:
+    """What connects base agents that learn from each other's data (run_experiment's
+    `link_agents`; the scripts' SharedReplay and SharedRollouts): it keeps the agents that
+    failed while another one played, for the loop to retire after the round, and saves them
+    in the checkpoint."""
+
+    def __init__(self):
+        self._failed: dict[int, str] = {}
+        self._reported: set[int] = set()
+
+    def record_failure(self, agent: int, reason: str) -> None:
+        self._failed[agent] = reason
+
+    def has_failed(self, agent: int) -> bool:
+        return agent in self._failed
+
+    def failures(self) -> list[tuple[int, str]]:
+        """The failures not reported yet, [(agent, reason)]."""
+        new = [(j, reason) for j, reason in self._failed.items() if j not in self._reported]
+        self._reported.update(j for j, _ in new)
+        return new
+
+    def checkpoint_state(self) -> dict:
+        return {"failed": dict(self._failed)}
+
+    def restore(self, state: dict) -> None:
+        self._failed = {int(j): reason for j, reason in state["failed"].items()}
+        self._reported = set(self._failed)
+
+
 def check_finite_arrays(what: str, arrays) -> None:
     """Raise AgentFailure naming `what` if any of the numpy arrays or torch tensors holds NaN/inf."""
     import numpy as np
@@ -340,7 +370,7 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
 
 def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
                   play, *, start_step: int = 0, agent_seconds: list[float] | None = None,
-                  after_round=None) -> tuple[int, list[float]]:
+                  after_round=None, side_failures=None) -> tuple[int, list[float]]:
     """The paper's Algorithm 2 over one step budget, shared by both scripts.
 
     Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
@@ -351,7 +381,9 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     partial episode is not reported, its steps stay counted. The loop also ends when the
     selector has no agent left to play. `after_round(global_step, agent_seconds)` runs at every
     round boundary (checkpoints); a resumed run starts at `start_step` with the `agent_seconds`
-    it had.
+    it had. With agents that learn from each other's data, an agent may fail while another one
+    plays: `side_failures()` gives those [(agent, reason)] after each round, and they are retired
+    the same way.
 
     Returns (global step reached, seconds spent inside each agent's episodes).
     """
@@ -380,6 +412,10 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
             continue
         agent_seconds[i] += time.perf_counter() - t0
         global_step += taken
+        for j, reason in side_failures() if side_failures is not None else ():
+            if not selector.retired[j]:
+                selector.retire(j)
+                logger.log_retired(global_step, j, reason)
         if not finished:
             break
         try:
@@ -429,7 +465,7 @@ def finish_tracking(args: SelectionArgs, summary: dict | None, exit_code: int = 
 
 
 def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
-                   summary_extra, script: str) -> dict:
+                   summary_extra, script: str, link_agents=None) -> dict:
     """One whole run of a script, around its base agents: selector and normaliser, run folder,
     seeding, the agents, `run_selection` with checkpoints and preemption signals, --save-model,
     summary.json. With --resume, everything is first restored from the run's checkpoint.
@@ -439,6 +475,11 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     `play_round(global_step, steps_left, writer, tick)`, `steps`, `env`, `state_dict()`
     (--save-model) and `checkpoint_state()` / `restore(state)` (everything it needs to go on);
     `summary_extra(agents, device)` gives the script's own summary.json entries.
+
+    `link_agents(agents, is_live)`, where agents learn from each other's data, returns the object
+    that connects them (or None): its `checkpoint_state()` / `restore(state)` keep what the agents
+    share (saved once, not per agent), and its `failures()` gives [(agent, reason)] for agents
+    that failed while another one played; `is_live(j)` says whether agent j is still in play.
     """
     import gymnasium as gym
 
@@ -468,9 +509,12 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
+    sharing = link_agents(agents, lambda j: not selector.retired[j]) if link_agents is not None else None
     start_step, agent_seconds = 0, None
     if resumed is not None:
         selector.load_state_dict(resumed["selector"])
+        if sharing is not None:
+            sharing.restore(resumed["sharing"])
         normalizer.load_state_dict(resumed["normalizer"])
         for agent, state in zip(agents, resumed["agents"]):
             if state is not None:  # None: retired with a broken env, its state could not be kept
@@ -487,6 +531,8 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
                  "agents": [retired_state(a) if selector.retired[k] else a.checkpoint_state()
                             for k, a in enumerate(agents)],
                  "rng": checkpoints.global_rng_state()}
+        if sharing is not None:
+            state["sharing"] = sharing.checkpoint_state()
         meta = {"script": script, "args": args_dict, "round": logger.rounds, "global_step": global_step,
                 "commit": checkpoints.git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
         last_checkpoint[0] = time.monotonic()  # a failed write is tried again one interval later
@@ -545,7 +591,8 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
              f"{'the checkpoint is as it was' if args.resume is not None else 'no checkpoint was written'}")
     try:
         _, agent_seconds = run_selection(selector, normalizer, logger, args.total_timesteps, play,
-                                         start_step=start_step, agent_seconds=agent_seconds, after_round=after_round)
+                                         start_step=start_step, agent_seconds=agent_seconds, after_round=after_round,
+                                         side_failures=None if sharing is None else sharing.failures)
     except checkpoints.EpisodeDropped:
         last = os.path.join(run_dir, checkpoints.CHECKPOINT_NAME)
         kept = (f"the last checkpoint ({checkpoints.describe_checkpoint(last)}) stays" if os.path.exists(last)

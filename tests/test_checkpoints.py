@@ -185,9 +185,14 @@ def assert_same_run(resumed, reference) -> None:
     assert a["summary"] == b["summary"]
 
 
-@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+# DQN with one shared replay memory that every agent trains on (saved once in the checkpoint)
+DQN_SHARED = DQN + ["--share-replay", "--train-agents", "all"]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn", "dqn_shared"])
 def test_a_killed_run_resumes_exactly(tmp_path, algo):
-    command, min_step = (PPO, 0) if algo == "ppo" else (DQN, 250)  # DQN: past both agents' learning start
+    # DQN: past both agents' learning start
+    command, min_step = {"ppo": (PPO, 0), "dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250)}[algo]
     reference = start(command, tmp_path, "reference")
     killed = start(command, tmp_path, "killed")
     wait_for_checkpoint(tmp_path / "killed", killed, min_step)
@@ -197,6 +202,10 @@ def test_a_killed_run_resumes_exactly(tmp_path, algo):
     killed.kill()  # SIGKILL, from outside the process
     killed.communicate()
     meta = checkpoints.read_meta(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
+    if algo == "dqn_shared":  # the shared memory is saved once, not with every agent
+        state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
+        assert state["sharing"]["replay"]["head"] == meta["global_step"]
+        assert all("replay" not in agent and "replay_rng" in agent for agent in state["agents"])
     result = resume(command, tmp_path / "killed")
     assert result.returncode == 0, result.stderr[-3000:]
     finished(reference)
