@@ -1,0 +1,203 @@
+"""What sharing data between base agents buys: real runs with and without it, at equal budget.
+
+Runs with sharing cannot be replayed from solo traces (an agent's episodes now depend on the
+others'), so every set-up here is a real run. Runs already finished (summary.json exists) are
+not run again; the table is written after every run, so a partial benchmark is readable.
+
+PPO (--algo ppo): the default selector with and without --share-rollouts, scored as
+scripts/selection_benchmark.py scores (1.0 = the best rate trained alone, 0 = the worst), against
+the same solo grid (its traces in benchmark_traces/, made by selection_benchmark.py). The run
+without sharing is replayed from those traces (exact); the run with sharing is real. Also each
+agent's own return inside the shared run (its last 10 episodes) beside its solo run's final one.
+
+    python scripts/sharing_benchmark.py --algo ppo --envs HalfCheetah-v4 Hopper-v4 --seeds 1 2 3
+
+DQN (--algo dqn): the independent default, --share-replay with --train-agents acting and all,
+and each architecture alone, all real runs: the last 10 / 50 games, the recommended agent's
+evaluation (10 games, ε = 0.05), the replay memory's size and the SPS.
+
+    python scripts/sharing_benchmark.py --algo dqn --envs BreakoutNoFrameskip-v4 --seeds 1 2
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import tyro
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, "scripts"))
+sys.path.insert(0, REPO)
+
+import selection_benchmark as grid  # noqa: E402
+
+
+@dataclass
+class Args:
+    algo: str = "ppo"
+    """ppo (--share-rollouts, scored against the solo grid) or dqn (--share-replay)"""
+    envs: list[str] = field(default_factory=lambda: ["HalfCheetah-v4", "Hopper-v4"])
+    """environment ids (Walker2d and Ant are held out and refused)"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
+    """seeds"""
+    total_timesteps: int = 1_000_000
+    """the budget of every run (PPO: the solo grid's, 1M)"""
+    dqn_flags: list[str] = field(default_factory=lambda: ["--learning-starts", "10000", "--buffer-size", "100000"])
+    """flags every DQN run gets (the 200k-step Breakout set-up of docs/results.md); quoted groups are split at spaces"""
+    runs_dir: str = "runs/sharing_benchmark"
+    """where the runs go"""
+    traces_dir: str = os.path.join(REPO, "benchmark_traces")
+    """the solo grid's traces (PPO)"""
+    out_dir: str = "runs/sharing_benchmark/report"
+    """where results.md and results.json go"""
+    jobs: int = 1
+    """runs in parallel"""
+    torch_threads: int = 1
+    """--torch-threads of every run"""
+    python: str = sys.executable
+    """interpreter for the runs"""
+    skip_runs: bool = False
+    """only score what is already in --runs-dir"""
+
+
+PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts"]}
+DQN_SETUPS = {
+    "independent (default)": [],
+    "--share-replay, acting": ["--share-replay", "--train-agents", "acting"],
+    "--share-replay, all": ["--share-replay", "--train-agents", "all"],
+    "nature alone": ["--selector", "fixed", "--architectures", "nature"],
+    "shallow alone": ["--selector", "fixed", "--architectures", "shallow"],
+    "tiny alone": ["--selector", "fixed", "--architectures", "tiny"],
+}
+
+
+def run_dir(args: Args, env_id: str, seed: int, name: str) -> str:
+    slug = name.replace(" ", "_").replace(",", "").replace("(", "").replace(")", "").replace("--", "")
+    return os.path.join(args.runs_dir, env_id, f"seed{seed}", slug)
+
+
+def command(args: Args, env_id: str, seed: int, flags: list[str], parent: str) -> list[str]:
+    script = "ppo_mujoco_modsel.py" if args.algo == "ppo" else "dqn_atari_modsel.py"
+    cmd = [args.python, os.path.join(REPO, script), "--env-id", env_id, "--seed", str(seed), "--total-timesteps",
+           str(args.total_timesteps), "--torch-threads", str(args.torch_threads), "--runs-dir", parent, "--no-progress"]
+    if args.algo == "ppo":
+        cmd += ["--learning-rates", *[repr(lr) for lr in grid.Args().learning_rates]]
+    else:
+        cmd += [*(word for flags in args.dqn_flags for word in flags.split()), "--save-model", "--eval-episodes", "10"]
+    return cmd + flags
+
+
+def read_rounds(path: str) -> list[dict]:
+    with open(os.path.join(path, "rounds.csv")) as f:
+        return [{"global_step": int(r["global_step"]), "agent": int(r["agent"]),
+                 "episodic_return": float(r["episodic_return"])} for r in csv.DictReader(f)]
+
+
+def ppo_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict | None:
+    grid_args = grid.Args(total_timesteps=args.total_timesteps, traces_dir=args.traces_dir)
+    labels = grid.agent_labels(grid_args)
+    traces = [grid.solo_trace(grid_args, env_id, seed, i) if grid.has_trace(grid_args, env_id, seed, i) else None
+              for i in range(len(labels))]
+    if not all(traces):
+        return None  # the solo grid of this cell is not there yet
+    solo = [grid.final_return(t, args.total_timesteps) for t in traces]
+    best, worst = max(solo), min(solo)
+    span = best - worst if best > worst else 1.0
+    rounds, _, _ = grid.replay([], traces, env_id, seed, grid_args)
+    unshared = grid.final_return(rounds, args.total_timesteps)
+    with open(os.path.join(path, "summary.json")) as f:
+        summary = json.load(f)
+    shared_rounds = read_rounds(path)
+    final = grid.final_return(shared_rounds, args.total_timesteps)
+    own = []
+    for i in range(len(labels)):
+        mine = [r for r in shared_rounds if r["agent"] == i]
+        own.append({"last10": float(np.mean([r["episodic_return"] for r in mine[-10:]])) if mine else None,
+                    "last_step": mine[-1]["global_step"] if mine else None, "episodes": len(mine),
+                    "steps": summary["agents"][i]["steps"]})
+    return {"env": env_id, "seed": seed, "setup": name, "solo_final": solo, "labels": labels,
+            "score": (final - worst) / span, "final_return": final, "unshared_score": (unshared - worst) / span,
+            "unshared_final_return": unshared, "recommended": summary["recommended_agent"], "sps": summary["sps"],
+            "own": own, "retired": [r["agent"] for r in summary["retired"]]}
+
+
+def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
+    with open(os.path.join(path, "summary.json")) as f:
+        summary = json.load(f)
+    returns = [r["episodic_return"] for r in read_rounds(path)]
+    return {"env": env_id, "seed": seed, "setup": name, "last10": float(np.mean(returns[-10:])),
+            "last50": float(np.mean(returns[-50:])), "games": len(returns),
+            "eval_mean": summary.get("eval", {}).get("mean"), "eval_std": summary.get("eval", {}).get("std"),
+            "recommended": summary["recommended_label"], "replay_bytes": sum(summary["replay_bytes"]),
+            "replay_memories": summary["replay_memories"], "sps": summary["sps"],
+            "updates": summary["agent_updates"]}
+
+
+def markdown(cells: list[dict], args: Args) -> str:
+    if args.algo == "ppo":
+        lines = ["| env | seed | score, default | score, default + --share-rollouts | recommended | SPS (shared run) | "
+                 "each agent in the shared run: last 10 episodes (own steps) / solo final |", "|---|---:|---:|---:|---|---:|---|"]
+        for c in cells:
+            own = "; ".join(f"{label}: {o['last10']:.0f} ({o['steps'] / 1e3:.0f}k) / {s:.0f}" if o["last10"] is not None
+                            else f"{label}: – / {s:.0f}" for label, o, s in zip(c["labels"], c["own"], c["solo_final"]))
+            lines.append(f"| {c['env']} | {c['seed']} | {c['unshared_score']:.2f} | {c['score']:.2f} | "
+                         f"{c['labels'][c['recommended']] if c['recommended'] is not None else '–'} | {c['sps']:.0f} | {own} |")
+        if cells:
+            lines += ["", f"IQM over {len(cells)} cells: default {grid.iqm([c['unshared_score'] for c in cells]):.2f}, "
+                      f"default + --share-rollouts {grid.iqm([c['score'] for c in cells]):.2f}"]
+        return "\n".join(lines) + "\n"
+    lines = ["| game | seed | set-up | last 10 / 50 games | games | recommended | eval (10 games) | replay memory | "
+             "SPS | gradient steps |", "|---|---:|---|---:|---:|---|---:|---:|---:|---|"]
+    for c in cells:
+        ev = f"{c['eval_mean']:.1f} ± {c['eval_std']:.1f}" if c["eval_mean"] is not None else "–"
+        lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {c['games']} | "
+                     f"{c['recommended']} | {ev} | {c['replay_bytes'] / 2**20:.0f} MiB ({c['replay_memories']}) | "
+                     f"{c['sps']:.0f} | {', '.join(f'{u:,}' for u in c['updates'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(args: Args) -> None:
+    if args.algo not in ("ppo", "dqn"):
+        sys.exit(f"error: unknown --algo {args.algo!r}; valid: ppo, dqn")
+    held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
+    if held_out:
+        sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
+    args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
+    args.traces_dir = os.path.abspath(args.traces_dir)
+    setups = PPO_SETUPS if args.algo == "ppo" else DQN_SETUPS
+    todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
+
+    def report() -> None:
+        cells = []
+        for env_id, seed, name, _ in todo:
+            path = grid.finished_run(run_dir(args, env_id, seed, name))
+            if path is not None:
+                cell = ppo_cell(args, env_id, seed, name, path) if args.algo == "ppo" else dqn_cell(args, env_id, seed, name, path)
+                if cell is not None:
+                    cells.append(cell)
+        os.makedirs(args.out_dir, exist_ok=True)
+        with open(os.path.join(args.out_dir, "results.json"), "w") as f:
+            json.dump({"cells": cells, "args": vars(args)}, f, indent=1)
+        with open(os.path.join(args.out_dir, "results.md"), "w") as f:
+            f.write(markdown(cells, args))
+
+    jobs = []
+    for env_id, seed, name, flags in todo:
+        parent = run_dir(args, env_id, seed, name)
+        if args.skip_runs or grid.finished_run(parent):
+            continue
+        jobs.append((f"{env_id} seed {seed} {name}", command(args, env_id, seed, flags, parent),
+                     os.path.join(parent, "log.txt"), report))
+    grid.run_jobs(jobs, args.jobs)
+    report()
+    print(open(os.path.join(args.out_dir, "results.md")).read())
+    print(f"results in {args.out_dir}", flush=True)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
