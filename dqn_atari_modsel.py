@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import sys
 import warnings
 from dataclasses import dataclass
 from typing import Optional
@@ -922,21 +923,44 @@ def check_sharing(args: Args, agents: list) -> None:
                  f"buffer_size; drop it from --agents")
 
 
-def check_bf16(args: Args) -> None:
-    """--bf16 needs bfloat16 kernels on the device the run will use: decided before anything is built."""
+def cpu_flags() -> set[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo (None where there is no such file)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return None
+
+
+NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def check_bf16(args: Args) -> str:
+    """--bf16 needs bfloat16 kernels on the device the run will use: decided before anything is
+    built. Returns the precision summary.json records."""
     if not args.bf16:
-        return
+        return "float32"
     if args.cuda and torch.cuda.is_available():
         if not torch.cuda.is_bf16_supported():
             fail(f"--bf16: this GPU ({torch.cuda.get_device_name()}) has no bfloat16 support; run without --bf16")
-    elif not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
+        return "bfloat16 autocast"
+    if not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
         fail("--bf16: this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX); run without --bf16")
+    flags = cpu_flags()
+    if flags is not None and not flags.intersection(NATIVE_BF16_FLAGS):
+        # oneDNN still runs bf16 on plain AVX-512, converting in software: same numbers, slower
+        print("warning: --bf16: this CPU has no AMX or AVX512_BF16 units, so bfloat16 is emulated and slower "
+              "than float32 here; drop --bf16 for speed", file=sys.stderr, flush=True)
+        return "bfloat16 autocast (emulated: no AMX or AVX512_BF16)"
+    return "bfloat16 autocast"
 
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
-    check_bf16(args)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", PAPER_ARCHITECTURES)
     check_sharing(args, agents)
     check_selection_args(args, len(agents))
@@ -948,6 +972,7 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
 
 def main(argv: Optional[list[str]] = None) -> dict:
     args, agent_specs = parse_args(argv)
+    precision = check_bf16(args)
     num_actions, max_game_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
     if args.capture_video:
         try:
@@ -966,7 +991,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
 
     def summary_extra(agents, device):
         return {
-            "precision": "bfloat16 autocast" if args.bf16 else "float32",
+            "precision": precision,
             "architectures": [a.arch for a in agents],
             "learning_rates": [a.args.learning_rate for a in agents],
             "agent_updates": [a.updates for a in agents],

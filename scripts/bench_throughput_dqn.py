@@ -10,6 +10,9 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
       (the selector, M agents in one process, switching between them) at equal work;
   (a16), (b16) the same as (a) and (b) with --bf16 (bfloat16 autocast), unless --skip-bf16;
+  (sa), (sl) the same as (a) with --share-replay, --train-agents acting (sa) and all (sl): the
+      cost of one shared memory, and of every agent learning every train_frequency steps,
+      unless --skip-sharing;
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
       a reference figure given with --cleanrl-sps (default 120).
@@ -212,6 +215,7 @@ def main(argv: list[str] | None = None) -> dict:
                    help="the Python that runs --cleanrl-script (a venv with its dependencies)")
     p.add_argument("--skip-mix", action="store_true", help="skip the equal-mix baseline (m)")
     p.add_argument("--skip-bf16", action="store_true", help="skip the --bf16 runs (a16) and (b16)")
+    p.add_argument("--skip-sharing", action="store_true", help="skip the --share-replay runs (sa) and (sl)")
     p.add_argument("--json", default=None, help="also write the figures to this file")
     opts = p.parse_args(argv)
     if opts.cleanrl_script and not os.path.isfile(opts.cleanrl_script):
@@ -237,6 +241,13 @@ def main(argv: list[str] | None = None) -> dict:
                              "fixed", "--architectures", "nature", "--bf16"], opts, tmp)
             out["a16"] = {k: a16[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
             out["b16"] = {k: b16[k] for k in ("sps", "wall_time_s", "global_step", "rounds")}
+        if not opts.skip_sharing:
+            for key, mode in (("sa", "acting"), ("sl", "all")):
+                run = run_script(f"({key}) d3rb, --share-replay {mode}", ["--total-timesteps", str(opts.steps),
+                                 "--selector", "d3rb", "--architectures", *ARCHS, "--share-replay", "--train-agents",
+                                 mode], opts, tmp)
+                out[key] = {k: run[k] for k in ("sps", "wall_time_s", "global_step", "rounds", "agent_updates",
+                                                "replay_bytes")}
         if opts.cleanrl_script:
             cleanrl_dir = os.path.join(tmp, "cleanrl")
             os.makedirs(cleanrl_dir)
@@ -281,6 +292,12 @@ def main(argv: list[str] | None = None) -> dict:
               f"{out['a16']['sps'] / a['sps']:.2f}")
         print(f"(b16) nature alone, --bf16:            {out['b16']['sps']:.1f} SPS   (b16) / (b) = "
               f"{out['b16']['sps'] / b['sps']:.2f}")
+    for key, mode in (("sa", "acting"), ("sl", "all")):
+        if key in out:
+            print(f"({key}) d3rb, --share-replay {mode:<6}:   {out[key]['sps']:.1f} SPS   ({key}) / (a) = "
+                  f"{out[key]['sps'] / a['sps']:.2f}; gradient steps {sum(out[key]['agent_updates']):,} "
+                  f"(a: {sum(a['agent_updates']):,}); replay {sum(out[key]['replay_bytes']) / 2**20:.0f} MiB "
+                  f"(a: {sum(a['replay_bytes']) / 2**20:.0f} MiB)")
     measured = "cleanrl_sps" in out
     cleanrl = out["cleanrl_sps"] if measured else opts.cleanrl_sps
     rb_ = b["sps"] / cleanrl

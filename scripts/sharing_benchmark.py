@@ -53,6 +53,9 @@ class Args:
     """where the runs go"""
     traces_dir: str = os.path.join(REPO, "benchmark_traces")
     """the solo grid's traces (PPO)"""
+    reference: list[str] = field(default_factory=lambda: [os.path.join(REPO, "docs", "broad_benchmark_seed1.json")])
+    """selection_benchmark.py results.json files that give a cell's solo finals and its default run's
+    score where the traces are not here (PPO)"""
     out_dir: str = "runs/sharing_benchmark/report"
     """where results.md and results.json go"""
     jobs: int = 1
@@ -103,13 +106,18 @@ def ppo_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict |
     labels = grid.agent_labels(grid_args)
     traces = [grid.solo_trace(grid_args, env_id, seed, i) if grid.has_trace(grid_args, env_id, seed, i) else None
               for i in range(len(labels))]
-    if not all(traces):
-        return None  # the solo grid of this cell is not there yet
-    solo = [grid.final_return(t, args.total_timesteps) for t in traces]
+    if all(traces):
+        solo = [grid.final_return(t, args.total_timesteps) for t in traces]
+        rounds, _, _ = grid.replay([], traces, env_id, seed, grid_args)
+        unshared = grid.final_return(rounds, args.total_timesteps)
+    else:  # the grid scored earlier, on traces not kept here
+        cells = [c for path in args.reference for c in json.load(open(path))["cells"]
+                 if c["env"] == env_id and c["seed"] == seed]
+        if not cells:
+            return None  # the solo grid of this cell is not there yet
+        solo, unshared = cells[0]["solo_final"], cells[0]["runs"]["default"]["final_return"]
     best, worst = max(solo), min(solo)
     span = best - worst if best > worst else 1.0
-    rounds, _, _ = grid.replay([], traces, env_id, seed, grid_args)
-    unshared = grid.final_return(rounds, args.total_timesteps)
     with open(os.path.join(path, "summary.json")) as f:
         summary = json.load(f)
     shared_rounds = read_rounds(path)

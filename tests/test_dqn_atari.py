@@ -330,12 +330,36 @@ def test_bf16_run_trains_in_bfloat16_with_float32_weights(tmp_path):
                            "--save-model"], capture_output=True, text=True, timeout=600, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((tmp_path / "bf16" / "summary.json").read_text())
-    assert summary["precision"] == "bfloat16 autocast" and summary["args"]["bf16"] is True
+    assert summary["precision"].startswith("bfloat16 autocast") and summary["args"]["bf16"] is True
+    flags = dqn.cpu_flags()
+    if flags is not None:  # a CPU without bf16 units is told so, once, and the summary says emulated
+        native = bool(flags.intersection(dqn.NATIVE_BF16_FLAGS))
+        assert ("emulated" in summary["precision"]) is (not native)
+        assert proc.stderr.count("warning: --bf16") == (0 if native else 1)
     assert summary["global_step"] == 1500 and sum(summary["agent_updates"]) > 100 and not summary["retired"]
     saved = torch.load(tmp_path / "bf16" / "recommended_agent.cleanrl_model", weights_only=False)
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in saved["model"].values())
     assert all(v.dtype == torch.float32 for s in saved["optimizer"]["state"].values() for v in s.values()
                if torch.is_tensor(v) and v.dim() > 0)  # Adam's moments stay float32
+
+
+@pytest.mark.parametrize("flags, emulated", [({"avx512f", "avx512bw"}, True), ({"avx512f", "amx_bf16"}, False),
+                                             ({"avx512f", "avx512_bf16"}, False)])
+def test_bf16_without_bf16_units_warns_that_it_is_emulated(monkeypatch, capsys, flags, emulated):
+    import torch
+
+    import dqn_atari_modsel as dqn
+
+    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        pytest.skip("this CPU has no bfloat16 instructions")
+    monkeypatch.setattr(dqn, "cpu_flags", lambda: flags)
+    args, _ = dqn.parse_args(["--bf16", "--no-cuda"])
+    precision = dqn.check_bf16(args)
+    err = capsys.readouterr().err
+    assert ("emulated" in precision) is emulated
+    assert err.count("warning: --bf16") == int(emulated) and len(err.strip().splitlines()) == int(emulated)
+    args, _ = dqn.parse_args(["--no-cuda"])
+    assert dqn.check_bf16(args) == "float32"
 
 
 def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
