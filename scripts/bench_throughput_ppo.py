@@ -3,6 +3,7 @@
 Measures, side by side in one run on this machine (HalfCheetah-v4, 40,960 steps by default):
   (a) the script with 5 rates and d3rb,
   (b) the script with one rate (plain PPO),
+  (s) with --with-sharing: (a) with --share-rollouts (every rollout also updates the 4 others),
   (c) for reference, CleanRL's ppo_continuous_action.py on this machine, as a reference figure given to the script:
       about 1,150-1,190 SPS (its own steady-state SPS print, 40,960 steps, torch 2.13 CPU,
       gymnasium 1.4); Stable-Baselines3 PPO about 1,380-1,510 steps/s on the same work.
@@ -41,16 +42,17 @@ def _child(argv: list[str]) -> None:
     """Run ppo_mujoco_modsel.main(argv) in this process and print one JSON line of figures."""
     sys.path.insert(0, ROOT)
     import ppo_mujoco_modsel
+    import run_logging
 
     cpu_start = []
 
-    class TimedRoundLogger(ppo_mujoco_modsel.RoundLogger):
+    class TimedRoundLogger(run_logging.RoundLogger):
         # the script's SPS clock starts when its RoundLogger is made; start the CPU clock there too
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
             cpu_start.append(time.process_time())
 
-    ppo_mujoco_modsel.RoundLogger = TimedRoundLogger
+    run_logging.RoundLogger = TimedRoundLogger  # selection_loop.run_experiment imports it from there
     update_cpu = [0.0]
     original_update = ppo_mujoco_modsel.PPOBaseAgent.update
 
@@ -70,7 +72,7 @@ def _child(argv: list[str]) -> None:
         "cpu_s": cpu,
         "maxrss_mb": maxrss_kb / 1024.0,
         "rounds": summary["rounds"],
-        "updates": int(sum(summary["agent_updates"])),
+        "updates": int(sum(summary["agent_updates"]) + sum(summary.get("agent_shared_updates", []))),
         "update_cpu_s": update_cpu[0],
     }), flush=True)
 
@@ -97,6 +99,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=2, help="runs of (a) and of (b) each, alternating (default 2)")
     ap.add_argument("--with-torch-update", action="store_true",
                     help="also time (b) with --no-numpy-update (torch autograd PPO update), for information")
+    ap.add_argument("--with-sharing", action="store_true",
+                    help="also time (a) with --share-rollouts, the cost of every agent learning from every rollout")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
@@ -106,6 +110,8 @@ def main(argv: list[str] | None = None) -> dict:
     }
     if args.with_torch_update:
         configs["b_torch"] = ("(b') 1 rate, torch autograd update", ["--learning-rates", "3e-4", "--no-numpy-update"])
+    if args.with_sharing:
+        configs["s"] = ("(s) 5 rates, d3rb, --share-rollouts", ["--selector", "d3rb", "--share-rollouts"])
 
     print(f"PPO throughput, {args.env_id}, {args.steps:,} steps per run, {args.repeats} run(s) each, "
           f"{os.cpu_count()} CPU(s); load average at start {os.getloadavg()[0]:.2f}", flush=True)
@@ -156,6 +162,10 @@ def main(argv: list[str] | None = None) -> dict:
     }
     if "b_torch" in results:
         out["b_torch_sps"] = best("b_torch")["sps"]
+    if "s" in results:
+        sh = best("s")
+        out.update(s_sps=sh["sps"], s_cpu_sps=sh["steps"] / sh["cpu_s"], s_updates=sh["updates"],
+                   s_cpu_ms_per_update=per_update_ms(sh))
 
     ok = lambda cond: "ok" if cond else "MISSED"  # noqa: E731
     print()
@@ -164,6 +174,10 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  (b) ppo_mujoco_modsel.py, 1 rate        : {b['sps']:7.0f} SPS  (CPU SPS {out['b_cpu_sps']:.0f})")
     if "b_torch_sps" in out:
         print(f"  (b') same, --no-numpy-update (torch)    : {out['b_torch_sps']:7.0f} SPS")
+    if "s_sps" in out:
+        print(f"  (s) (a) with --share-rollouts          : {out['s_sps']:7.0f} SPS  (CPU SPS {out['s_cpu_sps']:.0f}); "
+              f"(s)/(a) = {out['s_sps'] / a['sps']:.2f}, by CPU time {out['s_cpu_sps'] / out['a_cpu_sps']:.2f}; "
+              f"{out['s_updates']} updates (own and shared) against {a['updates']}")
     print(f"  (c) CleanRL ppo_continuous_action.py    : about {CLEANRL_REFERENCE_SPS[0]:,}-{CLEANRL_REFERENCE_SPS[1]:,} SPS "
           f"(reference figure for this machine); SB3 PPO about "
           f"{SB3_REFERENCE_SPS[0]:,}-{SB3_REFERENCE_SPS[1]:,}")
