@@ -92,6 +92,10 @@ class Args:
     extra_setups: list[str] = field(default_factory=list)
     """more set-ups to score, each "NAME: FLAGS" with FLAGS the selector flags of ppo_mujoco_modsel.py,
     e.g. 'c0.25: --selector d3rb --selector-c 0.25'"""
+    with_cells: list[str] = field(default_factory=list)
+    """earlier results.json files whose cells are added where this benchmark has no traces for
+    that env and seed (the runs are deterministic, so an earlier score of a cell is its score);
+    they must hold every set-up being scored"""
     bootstrap: int = 2000
     """bootstrap resamples for the intervals"""
     quick: bool = False
@@ -534,6 +538,20 @@ def main(args: Args) -> None:
     if args.verify:
         verify(args, setups, args.verify)
     result = score_all(args, setups)
+    here = {(c["env"], c["seed"]) for c in result["cells"]}
+    for path in args.with_cells:
+        for cell in json.load(open(path))["cells"]:
+            key = (cell["env"], cell["seed"])
+            if key in here or cell["env"] not in args.envs or cell["seed"] not in args.seeds:
+                continue
+            missing = [name for name in setups if name not in cell["runs"]]
+            if missing:
+                sys.exit(f"error: {path} has no {missing[0]!r} run for {key[0]} seed {key[1]}; score it from "
+                         f"traces or leave that set-up out")
+            result["cells"].append({**cell, "runs": {name: cell["runs"][name] for name in setups},
+                                    "from": os.path.basename(path)})
+            here.add(key)
+    result["cells"].sort(key=lambda c: (args.envs.index(c["env"]), c["seed"]))
     if not result["cells"]:
         sys.exit(f"error: no finished env/seed grid under {args.runs_dir} or {args.traces_dir}; "
                  f"run without --skip-runs first")

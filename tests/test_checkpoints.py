@@ -185,14 +185,17 @@ def assert_same_run(resumed, reference) -> None:
     assert a["summary"] == b["summary"]
 
 
-# DQN with one shared replay memory that every agent trains on (saved once in the checkpoint)
+# DQN with one shared replay memory that every agent trains on (saved once in the checkpoint),
+# and PPO agents that also update on each other's rollouts
 DQN_SHARED = DQN + ["--share-replay", "--train-agents", "all"]
+PPO_SHARED = PPO + ["--share-rollouts"]
 
 
-@pytest.mark.parametrize("algo", ["ppo", "dqn", "dqn_shared"])
+@pytest.mark.parametrize("algo", ["ppo", "dqn", "dqn_shared", "ppo_shared"])
 def test_a_killed_run_resumes_exactly(tmp_path, algo):
     # DQN: past both agents' learning start
-    command, min_step = {"ppo": (PPO, 0), "dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250)}[algo]
+    command, min_step = {"ppo": (PPO, 0), "dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250),
+                         "ppo_shared": (PPO_SHARED, 2000)}[algo]
     reference = start(command, tmp_path, "reference")
     killed = start(command, tmp_path, "killed")
     wait_for_checkpoint(tmp_path / "killed", killed, min_step)
