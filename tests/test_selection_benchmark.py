@@ -68,6 +68,18 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     rescored = json.loads((tmp_path / "report2" / "results.json").read_text())
     assert rescored["cells"] == result["cells"]
 
+    # a cell whose traces are gone can come from an earlier results.json (--with-cells)
+    for path in (runs / "traces" / "step_size" / "Pusher-v5" / "seed2").glob("*.csv.gz"):
+        path.unlink()
+    merged_cmd = [*cmd[:cmd.index("--out-dir")], "--skip-runs", "--traces-dir", str(runs / "traces"),
+                  "--out-dir", str(tmp_path / "report3"), "--bootstrap", "200", "--with-cells",
+                  str(report / "results.json")]
+    proc = subprocess.run(merged_cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    merged = json.loads((tmp_path / "report3" / "results.json").read_text())["cells"]
+    assert [c.get("from") for c in merged] == [None, "results.json"]
+    assert [{k: v for k, v in c.items() if k != "from"} for c in merged] == result["cells"]
+
     # a trace made with other settings is refused with one line, not mixed into the score
     index_path = runs / "traces" / "step_size" / "index.json"
     index = json.loads(index_path.read_text())
