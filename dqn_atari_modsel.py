@@ -869,11 +869,13 @@ def preflight_memory(buffer_sizes: list[int], total_timesteps: int) -> int:
     if need > usable:
         largest = max(0, usable // (len(buffer_sizes) * bpt))
         fit = f"the largest --buffer-size that fits is {largest:,}" if largest > 0 else "no --buffer-size fits"
+        if len(buffer_sizes) > 1:
+            fit += " for every agent"
         sizes = " + ".join(f"{size:,}" for size in buffer_sizes)
         fail(
             f"replay memory needs up to {need / 2**30:.1f} GiB (min({sizes}, {total_timesteps:,}) transitions x "
             f"{bpt:,} bytes) but only {avail / 2**30:.1f} GiB is available "
-            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit} for every agent"
+            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit}"
         )
     return need
 
