@@ -141,7 +141,9 @@ class Args(SelectionArgs):
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these tiny networks)"""
     share_rollouts: bool = False
-    """every full rollout also updates the other agents, off-policy: importance-weighted clipped ratio, V-trace-truncated advantages and value targets (about M times the update work)"""
+    """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
+    share_correction: str = "behaviour"
+    """with --share-rollouts, the policy loss on another agent's rollout: behaviour (PPO's clipped ratio to the collecting policy) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
 
     # to be filled in runtime
     batch_size: int = 0
@@ -398,8 +400,10 @@ class NumpyPPOLearner:
         z = (a - mu) * np.exp(-p["logstd"])
         return (-0.5 * np.square(z) - p["logstd"] - np.float32(0.5 * LOG_2PI)).sum(1)
 
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values):
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None):
+        """One update's batch; `norm_adv` (default: the flag) normalises each minibatch's advantages."""
         self.b = (obs, actions, logprobs, advantages, returns, values)
+        self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         args, p, g = self.args, self.p, self.g
@@ -432,7 +436,7 @@ class NumpyPPOLearner:
         else:
             old_approx_kl = approx_kl = float("nan")
         mb_adv = b_adv[idx]
-        if args.norm_adv:
+        if self.norm_adv:
             centred = mb_adv - np.add.reduce(mb_adv) * inv_b
             std = np.sqrt(np.dot(centred, centred) / np.float32(B - 1))  # torch's unbiased std
             mb_adv = centred / (std + np.float32(1e-8))
@@ -563,9 +567,10 @@ class TorchPPOLearner:
         t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
         return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
 
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values):
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None):
         t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
         self.b = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
+        self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         args = self.args
@@ -579,7 +584,7 @@ class TorchPPOLearner:
             approx_kl = ((ratio - 1) - logratio).mean()
             clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
         mb_advantages = b_advantages[mb_inds]
-        if args.norm_adv:
+        if self.norm_adv:
             mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
         pg_loss1 = -mb_advantages * ratio
         pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
@@ -812,12 +817,13 @@ class PPOBaseAgent:
                        self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
             self.share.after_update(self, rollout, logprobs, global_step, writer)
 
-    def _optimise(self, obs, actions, logprobs, adv, ret, values, rng) -> tuple[dict, list]:
+    def _optimise(self, obs, actions, logprobs, adv, ret, values, rng,
+                  norm_adv: bool | None = None) -> tuple[dict, list]:
         """CleanRL's epochs of shuffled minibatches on one batch (stopping early past target_kl);
         returns the last minibatch's statistics and every minibatch's clip fraction."""
         args, learner, n = self.args, self.learner, len(obs)
         learner.begin_update(obs, actions, logprobs.astype(np.float32), adv.astype(np.float32),
-                             ret.astype(np.float32), values.astype(np.float32))
+                             ret.astype(np.float32), values.astype(np.float32), norm_adv)
         clipfracs, stats = [], {}
         for epoch in range(args.update_epochs):
             perm = rng.permutation(n)
@@ -846,9 +852,15 @@ class PPOBaseAgent:
 
         - The raw observations and rewards are normalised with THIS agent's statistics, frozen:
           they describe the states its own policy visits and its network was trained on.
-        - The surrogate's ratio is pi_self / pi_behaviour (the collecting agent's policy, before
-          its own update), clipped as PPO clips: samples this agent would rarely take are
-          clipped out, which bounds how far another agent's data moves it.
+        - `--share-correction behaviour`: the surrogate's ratio is pi_self / pi_behaviour (the
+          collecting agent's policy, before its own update), clipped as PPO clips.
+          `decoupled` (Hilton et al. 2021, "Batch size-invariance for policy optimization"):
+          the ratio is pi_self / pi_proximal, pi_proximal being this agent's policy before this
+          update, clipped as PPO clips, so the trust region sits around this agent's policy;
+          each sample's loss is weighted by rho_t = min(1, pi_proximal / pi_behaviour), V-trace's
+          truncated policy-gradient weight. The advantages are normalised over the rollout
+          before the weighting (a per-minibatch normalisation would give the samples weighted
+          near 0 an advantage again).
         - Advantages and value targets: V-trace (Espeholt et al. 2018) with rho_bar = c_bar = 1
           and GAE's lambda in the traces, rho_t = c_t = min(1, ratio_t):
               D_t = rho_t delta_t + gamma lambda c_t D_{t+1}   (0 past an episode's end)
@@ -877,7 +889,15 @@ class PPOBaseAgent:
                 truncated_ratio = np.minimum(1.0, ratio)
                 adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
                                                  args.gamma, args.gae_lambda)
-                stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v, self.share_rng)
+                if args.share_correction == "decoupled":
+                    if args.norm_adv:
+                        adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
+                    proximal = learner.logprob(obs, actions)
+                    stats, clipfracs = self._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
+                                                      self.share_rng, norm_adv=False)
+                else:
+                    stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v,
+                                                      self.share_rng)
         except ArithmeticError as e:
             raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
         self._check_update(stats, what)
@@ -1001,6 +1021,9 @@ AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", 
               "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "hidden_size")
 
 
+SHARE_CORRECTIONS = ("behaviour", "decoupled")
+
+
 def check_agent_args(args: Args, label: str) -> None:
     """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
     where = "" if label is None else f"agent {label}: "
@@ -1021,6 +1044,8 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
     check_selection_args(args, len(agents))
+    if args.share_correction not in SHARE_CORRECTIONS:
+        fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
     check_agent_args(args, None)
     for i, (label, _, agent_args) in enumerate(agents):
         check_agent_args(agent_args, f"{i} ({label})")

@@ -68,7 +68,8 @@ class Args:
     """only score what is already in --runs-dir"""
 
 
-PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts"]}
+PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts", "--share-correction", "behaviour"],
+              "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"]}
 DQN_SETUPS = {
     "independent (default)": [],
     "--share-replay, acting": ["--share-replay", "--train-agents", "acting"],
@@ -148,16 +149,18 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
 
 def markdown(cells: list[dict], args: Args) -> str:
     if args.algo == "ppo":
-        lines = ["| env | seed | score, default | score, default + --share-rollouts | recommended | SPS (shared run) | "
-                 "each agent in the shared run: last 10 episodes (own steps) / solo final |", "|---|---:|---:|---:|---|---:|---|"]
+        lines = ["| env | seed | set-up | score, default | score, with sharing | recommended | SPS (shared run) | "
+                 "each agent in the shared run: last 10 episodes (own steps) / solo final |",
+                 "|---|---:|---|---:|---:|---|---:|---|"]
         for c in cells:
             own = "; ".join(f"{label}: {o['last10']:.0f} ({o['steps'] / 1e3:.0f}k) / {s:.0f}" if o["last10"] is not None
                             else f"{label}: – / {s:.0f}" for label, o, s in zip(c["labels"], c["own"], c["solo_final"]))
-            lines.append(f"| {c['env']} | {c['seed']} | {c['unshared_score']:.2f} | {c['score']:.2f} | "
+            lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['unshared_score']:.2f} | {c['score']:.2f} | "
                          f"{c['labels'][c['recommended']] if c['recommended'] is not None else '–'} | {c['sps']:.0f} | {own} |")
-        if cells:
-            lines += ["", f"IQM over {len(cells)} cells: default {grid.iqm([c['unshared_score'] for c in cells]):.2f}, "
-                      f"default + --share-rollouts {grid.iqm([c['score'] for c in cells]):.2f}"]
+        for name in dict.fromkeys(c["setup"] for c in cells):
+            mine = [c for c in cells if c["setup"] == name]
+            lines += ["", f"{name}: IQM over {len(mine)} cell(s) {grid.iqm([c['score'] for c in mine]):.2f}, against "
+                      f"{grid.iqm([c['unshared_score'] for c in mine]):.2f} for the default on the same cells"]
         return "\n".join(lines) + "\n"
     lines = ["| game | seed | set-up | last 10 / 50 games | games | recommended | eval (10 games) | replay memory | "
              "SPS | gradient steps |", "|---|---:|---|---:|---:|---|---:|---:|---:|---|"]
