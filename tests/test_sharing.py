@@ -127,8 +127,10 @@ PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4
               "--num-minibatches", "8", "--update-epochs", "2", "--total-timesteps", "6000", "--share-rollouts"]
 
 
-def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path):
-    runs = [run("ppo_mujoco_modsel.py", [*PPO_SHARED, "--run-name", name], tmp_path) for name in ("a", "b")]
+@pytest.mark.parametrize("correction", ["behaviour", "decoupled"])
+def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, correction):
+    runs = [run("ppo_mujoco_modsel.py", [*PPO_SHARED, "--share-correction", correction, "--run-name", name], tmp_path)
+            for name in ("a", "b")]
     assert all(p.returncode == 0 for p in runs), runs[0].stderr[-3000:]
     (sa, ra, ta), (sb, rb, tb) = read_run(tmp_path, "a"), read_run(tmp_path, "b")
     assert ra == rb
@@ -223,3 +225,10 @@ def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, flags, message):
     errors = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(errors) == 1 and message in errors[0], proc.stderr
     assert not os.listdir(tmp_path) or not glob.glob(str(tmp_path / "*" / "events*"))
+
+
+def test_an_unknown_share_correction_gives_one_line(tmp_path):
+    proc = run("ppo_mujoco_modsel.py", ["--share-rollouts", "--share-correction", "importance"], tmp_path, timeout=120)
+    assert proc.returncode == 2
+    errors = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert errors == ["error: unknown --share-correction 'importance'; valid: behaviour, decoupled"]
