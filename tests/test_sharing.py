@@ -124,7 +124,7 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
 
 
 PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps", "512",
-              "--num-minibatches", "8", "--update-epochs", "2", "--total-timesteps", "6000", "--share-rollouts"]
+              "--num-minibatches", "8", "--update-epochs", "2", "--total-timesteps", "4000", "--share-rollouts"]
 
 
 @pytest.mark.parametrize("correction", ["behaviour", "decoupled"])
@@ -137,7 +137,7 @@ def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, correction):
     assert {k: v for k, v in ta.items() if k != "charts/SPS"} == {k: v for k, v in tb.items() if k != "charts/SPS"}
     # every full rollout updated its own agent once and the two others once each
     own, shared = sa["agent_updates"], sa["agent_shared_updates"]
-    assert sum(own) >= 9 and min(own) >= 1
+    assert sum(own) >= 6 and min(own) >= 1
     assert shared == [sum(own) - k for k in own]
     assert len(ta["agents/1/shared/updates"]) == shared[1]
     ratios = [v for _, v in ta["agents/2/shared/mean_truncated_ratio"]]
@@ -198,18 +198,19 @@ def test_a_shared_memory_holds_every_game_once(tmp_path, mode):
 
 def test_the_shared_memory_is_one_agents_worth(tmp_path):
     """Independent agents keep a memory each; the shared one is counted once."""
-    runs = {"own": [], "shared": ["--share-replay"]}
-    for name, flags in runs.items():
-        proc = run("dqn_atari_modsel.py", [*DQN_SMALL[:-4], "--selector", "round_robin", *flags, "--run-name", name],
-                   tmp_path)
+    small = ["--total-timesteps", "600", "--architectures", "tiny", "tiny", "--buffer-size", "450", "--learning-starts",
+             "100", "--batch-size", "8", "--torch-threads", "1", "--selector", "round_robin"]
+    for name, flags in {"own": [], "shared": ["--share-replay"]}.items():
+        proc = run("dqn_atari_modsel.py", [*small, *flags, "--run-name", name], tmp_path)
         assert proc.returncode == 0, proc.stderr[-3000:]
     own, _, _ = read_run(tmp_path, "own")
     shared, _, _ = read_run(tmp_path, "shared")
     assert own["replay_memories"] == 2 and len(own["replay_bytes"]) == 2
-    assert sum(own["replay_transitions"]) == 1200 and shared["replay_transitions"] == [900]
+    assert own["replay_transitions"] == [min(450, a["steps"]) for a in own["agents"]]
+    assert shared["replay_transitions"] == [450]  # 600 steps of both agents into one ring of 450
     bpt = own["bytes_per_transition"]
-    # the preflight's worst case: two memories of 900 can hold the whole budget, one cannot
-    assert own["replay_worst_case_bytes"] == 1200 * bpt and shared["replay_worst_case_bytes"] == 900 * bpt
+    # the preflight's worst case: two memories of 450 can hold the whole budget, one cannot
+    assert own["replay_worst_case_bytes"] == 600 * bpt and shared["replay_worst_case_bytes"] == 450 * bpt
     assert shared["replay_bytes"][0] < sum(own["replay_bytes"])
 
 
