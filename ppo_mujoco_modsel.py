@@ -142,6 +142,8 @@ class Args(SelectionArgs):
     """torch intra-op threads (1 is fastest for these tiny networks)"""
     share_rollouts: bool = False
     """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
+    share_epochs: Optional[int] = None
+    """with --share-rollouts, the epochs of each update on another agent's rollout (None: the agent's update_epochs)"""
     share_correction: str = "behaviour"
     """with --share-rollouts, the policy loss on another agent's rollout: behaviour (PPO's clipped ratio to the collecting policy) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
 
@@ -817,15 +819,15 @@ class PPOBaseAgent:
                        self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
             self.share.after_update(self, rollout, logprobs, global_step, writer)
 
-    def _optimise(self, obs, actions, logprobs, adv, ret, values, rng,
-                  norm_adv: bool | None = None) -> tuple[dict, list]:
+    def _optimise(self, obs, actions, logprobs, adv, ret, values, rng, norm_adv: bool | None = None,
+                  epochs: int | None = None) -> tuple[dict, list]:
         """CleanRL's epochs of shuffled minibatches on one batch (stopping early past target_kl);
         returns the last minibatch's statistics and every minibatch's clip fraction."""
         args, learner, n = self.args, self.learner, len(obs)
         learner.begin_update(obs, actions, logprobs.astype(np.float32), adv.astype(np.float32),
                              ret.astype(np.float32), values.astype(np.float32), norm_adv)
         clipfracs, stats = [], {}
-        for epoch in range(args.update_epochs):
+        for epoch in range(args.update_epochs if epochs is None else epochs):
             perm = rng.permutation(n)
             # minibatches of minibatch_size (another agent's rollout may be of another length:
             # its remainder joins the last minibatch)
@@ -894,10 +896,10 @@ class PPOBaseAgent:
                         adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
                     proximal = learner.logprob(obs, actions)
                     stats, clipfracs = self._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
-                                                      self.share_rng, norm_adv=False)
+                                                      self.share_rng, norm_adv=False, epochs=args.share_epochs)
                 else:
                     stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v,
-                                                      self.share_rng)
+                                                      self.share_rng, epochs=args.share_epochs)
         except ArithmeticError as e:
             raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
         self._check_update(stats, what)
@@ -1046,6 +1048,8 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     check_selection_args(args, len(agents))
     if args.share_correction not in SHARE_CORRECTIONS:
         fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
+    if args.share_epochs is not None and args.share_epochs <= 0:
+        fail(f"--share-epochs must be positive, got {args.share_epochs}")
     check_agent_args(args, None)
     for i, (label, _, agent_args) in enumerate(agents):
         check_agent_args(agent_args, f"{i} ({label})")

@@ -69,7 +69,9 @@ class Args:
 
 
 PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts", "--share-correction", "behaviour"],
-              "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"]}
+              "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"],
+              "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
+                                                                 "--share-epochs", "1"]}
 DQN_SETUPS = {
     "independent (default)": [],
     "--share-replay, acting": ["--share-replay", "--train-agents", "acting"],
