@@ -127,10 +127,10 @@ PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4
               "--num-minibatches", "8", "--update-epochs", "2", "--total-timesteps", "4000", "--share-rollouts"]
 
 
-@pytest.mark.parametrize("correction", ["behaviour", "decoupled"])
-def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, correction):
-    runs = [run("ppo_mujoco_modsel.py", [*PPO_SHARED, "--share-correction", correction, "--run-name", name], tmp_path)
-            for name in ("a", "b")]
+@pytest.mark.parametrize("flags", [["--share-correction", "behaviour"],
+                                   ["--share-correction", "decoupled", "--share-epochs", "1"]])
+def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, flags):
+    runs = [run("ppo_mujoco_modsel.py", [*PPO_SHARED, *flags, "--run-name", name], tmp_path) for name in ("a", "b")]
     assert all(p.returncode == 0 for p in runs), runs[0].stderr[-3000:]
     (sa, ra, ta), (sb, rb, tb) = read_run(tmp_path, "a"), read_run(tmp_path, "b")
     assert ra == rb
@@ -228,8 +228,12 @@ def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, flags, message):
     assert not os.listdir(tmp_path) or not glob.glob(str(tmp_path / "*" / "events*"))
 
 
-def test_an_unknown_share_correction_gives_one_line(tmp_path):
-    proc = run("ppo_mujoco_modsel.py", ["--share-rollouts", "--share-correction", "importance"], tmp_path, timeout=120)
+@pytest.mark.parametrize("flags, message", [
+    (["--share-correction", "importance"], "error: unknown --share-correction 'importance'; valid: behaviour, decoupled"),
+    (["--share-epochs", "0"], "error: --share-epochs must be positive, got 0"),
+])
+def test_bad_sharing_flags_give_one_line(tmp_path, flags, message):
+    proc = run("ppo_mujoco_modsel.py", ["--share-rollouts", *flags], tmp_path, timeout=120)
     assert proc.returncode == 2
     errors = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert errors == ["error: unknown --share-correction 'importance'; valid: behaviour, decoupled"]
+    assert errors == [message]
