@@ -163,35 +163,33 @@ def trace_settings(args: Args) -> dict:
             "extra_flags": ["--num-steps", "256"] if args.quick else []}
 
 
-_index_lock = threading.Lock()
-
-
 def save_trace(args: Args, env_id: str, seed: int, agent: int, run_dir: str) -> None:
     """Copy a finished solo run's episodes (the rounds.csv strings, so that scores stay exact) into
-    the traces folder, and record the settings it was made with in the task's index.json."""
+    the traces folder. The first line records the settings the run was made with, so that each
+    file stands alone (several benchmark processes may write traces at once)."""
     path = trace_path(args, env_id, seed, agent)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(os.path.join(run_dir, "rounds.csv")) as f:
         rows = [(r["episodic_return"], r["episodic_length"]) for r in csv.DictReader(f)]
-    with gzip.open(path + ".tmp", "wt", compresslevel=9) as f:
+    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
+    with gzip.open(tmp, "wt", compresslevel=9) as f:
+        f.write("# " + json.dumps(trace_settings(args)) + "\n")
         f.write("episodic_return,episodic_length\n")
         f.writelines(f"{ret},{length}\n" for ret, length in rows)
-    os.replace(path + ".tmp", path)
-    with _index_lock:
-        index_path = os.path.join(args.traces_dir, args.task, "index.json")
-        index = json.load(open(index_path)) if os.path.exists(index_path) else {}
-        index[os.path.relpath(path, os.path.dirname(index_path))] = trace_settings(args)
-        with open(index_path + ".tmp", "w") as f:
-            json.dump(dict(sorted(index.items())), f, indent=1)
-        os.replace(index_path + ".tmp", index_path)
+    os.replace(tmp, path)
+
+
+def trace_header(path: str) -> dict:
+    with gzip.open(path, "rt") as f:
+        first = f.readline()
+    return json.loads(first[2:]) if first.startswith("# ") else {}
 
 
 def has_trace(args: Args, env_id: str, seed: int, agent: int) -> bool:
     path = trace_path(args, env_id, seed, agent)
     if not os.path.exists(path):
         return False
-    index_path = os.path.join(args.traces_dir, args.task, "index.json")
-    settings = json.load(open(index_path)).get(os.path.relpath(path, os.path.dirname(index_path)))
+    settings = trace_header(path)
     if settings != trace_settings(args):
         sys.exit(f"error: {path} was made with {settings}, not this benchmark's {trace_settings(args)}; "
                  f"use another --traces-dir")
@@ -201,7 +199,7 @@ def has_trace(args: Args, env_id: str, seed: int, agent: int) -> bool:
 def read_trace(path: str) -> list[dict]:
     """A solo run's episodes; its global step after an episode is the sum of the lengths so far."""
     with gzip.open(path, "rt") as f:
-        rows = list(csv.DictReader(f))
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
     steps = np.cumsum([int(r["episodic_length"]) for r in rows])
     return [{"global_step": int(step), "agent": -1, "episodic_return": float(r["episodic_return"]),
              "episodic_length": int(r["episodic_length"])} for r, step in zip(rows, steps)]

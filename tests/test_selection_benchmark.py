@@ -1,6 +1,7 @@
 """scripts/selection_benchmark.py --quick end to end: real Pusher-v5 solo runs, the exact replay of
 every selector set-up checked against real selector runs, and the scored table."""
 
+import gzip
 import json
 import os
 import shutil
@@ -81,9 +82,10 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     assert [{k: v for k, v in c.items() if k != "from"} for c in merged] == result["cells"]
 
     # a trace made with other settings is refused with one line, not mixed into the score
-    index_path = runs / "traces" / "step_size" / "index.json"
-    index = json.loads(index_path.read_text())
-    index["Pusher-v5/seed1/solo0.csv.gz"]["total_timesteps"] = 7000
-    index_path.write_text(json.dumps(index))
+    trace_path = runs / "traces" / "step_size" / "Pusher-v5" / "seed1" / "solo0.csv.gz"
+    header, rest = gzip.decompress(trace_path.read_bytes()).decode().split("\n", 1)
+    settings = json.loads(header[2:])
+    assert settings["total_timesteps"] == 6000 and len(settings["agents"]) == 3
+    trace_path.write_bytes(gzip.compress(("# " + json.dumps({**settings, "total_timesteps": 7000}) + "\n" + rest).encode()))
     other = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert other.returncode != 0 and "not this benchmark's" in other.stderr
