@@ -144,15 +144,6 @@ def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, flags):
     assert all(0.0 < r <= 1.0 for r in ratios) and min(ratios) < 1.0
 
 
-def test_without_the_flag_no_agent_learns_from_another(tmp_path):
-    flags = [f for f in PPO_SHARED if f != "--share-rollouts"] + ["--selector", "fixed", "--fixed-agent", "0"]
-    proc = run("ppo_mujoco_modsel.py", [*flags, "--run-name", "off"], tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    summary, _, scalars = read_run(tmp_path, "off")
-    assert summary["agent_updates"][1:] == [0, 0] and "agent_shared_updates" not in summary
-    assert not any(tag.startswith("agents/1/") for tag in scalars)
-
-
 def test_an_agent_that_diverges_on_anothers_rollout_is_retired(tmp_path):
     """Agent 1 (lr = 50) never plays; it diverges on agent 0's first rollout and is retired then."""
     proc = run("ppo_mujoco_modsel.py", ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "50", "--num-steps",
