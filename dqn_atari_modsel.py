@@ -786,8 +786,8 @@ class SharedReplay(SharedLearning):
       - learning starts once the memory holds more than an agent's learning_starts
         transitions, whoever collected them: the wait exists to fill the memory;
       - --train-agents acting: only the playing agent learns, and its train frequency, target
-        period and ε run on its own steps, as without sharing. Gradient work equals
-        independent agents';
+        period and ε run on its own steps, as without sharing. Each gradient step costs what
+        it costs without sharing; there are more of them, as learning starts earlier;
       - --train-agents all: every live agent takes its gradient step every train_frequency
         steps of the run, so each has as many gradient steps between target refreshes as a
         solo run of the whole budget; its ε also runs on the run's steps, because its
@@ -992,6 +992,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
         return DQNBaseAgent(i, agent_args, device, num_actions, video)
 
     def summary_extra(agents, device):
+        memories = [agents[0].rb] if args.share_replay else [a.rb for a in agents]
         return {
             "precision": precision,
             "architectures": [a.arch for a in agents],
@@ -999,10 +1000,10 @@ def main(argv: Optional[list[str]] = None) -> dict:
             "agent_updates": [a.updates for a in agents],
             "agent_games": [a.games for a in agents],
             "agent_target_updates": [a.target_updates for a in agents],
-            "replay_memories": 1 if args.share_replay else len(agents),
+            "replay_memories": len(memories),
             "train_agents": args.train_agents,
-            "replay_transitions": [len(agents[0].rb)] if args.share_replay else [len(a.rb) for a in agents],
-            "replay_bytes": [agents[0].rb.nbytes] if args.share_replay else [a.rb.nbytes for a in agents],
+            "replay_transitions": [len(rb) for rb in memories],
+            "replay_bytes": [rb.nbytes for rb in memories],
             "replay_worst_case_bytes": replay_worst_case,
             "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(),
         }

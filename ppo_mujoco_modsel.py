@@ -761,15 +761,8 @@ class PPOBaseAgent:
         v = learner.value(self.obs).astype(np.float64)
         boot_obs = np.concatenate([self.final_obs[trunc_idx], np.asarray(next_obs, dtype=np.float32)[None]])
         boot_v = learner.value(boot_obs).astype(np.float64)
-        # Value of the state after each transition.  GAE restarts at every episode
-        # boundary inside the buffer.  On time-limit truncation we bootstrap from
-        # V(final observation) instead of treating it as terminal: this knowingly
-        # differs from CleanRL, which treats truncation like termination.
-        next_v = np.empty(n, dtype=np.float64)
-        next_v[:-1] = v[1:]
-        next_v[-1] = boot_v[-1]  # the episode goes on past the buffer (or ended right here)
-        next_v[trunc_idx] = boot_v[:-1]
-        next_v[self.terminated] = 0.0
+        # GAE restarts at every episode boundary inside the buffer.
+        next_v = next_state_values(v, boot_v, self.terminated, self.truncated)
         done = self.terminated | self.truncated
         deltas = self.rewards.astype(np.float64) + args.gamma * next_v - v
         cont = (args.gamma * args.gae_lambda) * (~done)
@@ -867,8 +860,9 @@ class PPOBaseAgent:
           and GAE's lambda in the traces, rho_t = c_t = min(1, ratio_t):
               D_t = rho_t delta_t + gamma lambda c_t D_{t+1}   (0 past an episode's end)
               value target_t = V(s_t) + D_t,   advantage_t = delta_t + gamma lambda D_{t+1}.
-          The advantage leaves out rho_t, because the surrogate's ratio already weights step
-          t. Where the data is this agent's own (ratio 1) both are exactly its GAE.
+          The advantage leaves out rho_t, because the surrogate's ratio (behaviour) or the
+          sample weight (decoupled) already weights step t. Where the data is this agent's own
+          (ratio 1) both are exactly its GAE.
         - Episode ends and time-limit truncations are handled as in compute_gae.
         """
         raw_obs, actions, raw_rewards, terminated, truncated, raw_final_obs, raw_next_obs = rollout
@@ -887,14 +881,13 @@ class PPOBaseAgent:
                 v = learner.value(obs).astype(np.float64)
                 boot_v = learner.value(np.concatenate([normalise(raw_final_obs[trunc_idx]),
                                                        normalise(raw_next_obs)[None]])).astype(np.float64)
-                ratio = np.exp(learner.logprob(obs, actions).astype(np.float64) - behaviour_logprobs)
-                truncated_ratio = np.minimum(1.0, ratio)
+                proximal = learner.logprob(obs, actions)  # this agent's policy before the update
+                truncated_ratio = np.minimum(1.0, np.exp(proximal.astype(np.float64) - behaviour_logprobs))
                 adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
                                                  args.gamma, args.gae_lambda)
                 if args.share_correction == "decoupled":
                     if args.norm_adv:
                         adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
-                    proximal = learner.logprob(obs, actions)
                     stats, clipfracs = self._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
                                                       self.share_rng, norm_adv=False, epochs=args.share_epochs)
                 else:
@@ -963,19 +956,26 @@ class PPOBaseAgent:
         checkpoints.restore_env_state(env, state["env"])
 
 
+def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
+    """V of the state after each transition of a rollout. `boot_values` are V at the truncated
+    steps' final observations, then V after the rollout's last step. On time-limit truncation
+    this bootstraps from V(final observation) instead of treating it as terminal: this knowingly
+    differs from CleanRL, which treats truncation like termination."""
+    next_v = np.empty(len(values), dtype=np.float64)
+    next_v[:-1] = values[1:]
+    next_v[-1] = boot_values[-1]  # the episode goes on past the buffer (or ended right here)
+    next_v[np.flatnonzero(truncated & ~terminated)] = boot_values[:-1]
+    next_v[terminated] = 0.0
+    return next_v
+
+
 def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, gamma: float, lam: float):
     """Advantages and value targets of a rollout collected by another policy (PPOBaseAgent.learn_from):
     V-trace's corrections with truncated weights c_t = rho_t = min(1, pi/pi_behaviour) and lambda
     in the traces. `boot_values` are V at the truncated steps' final observations, then V after
     the rollout's last step, as in compute_gae. With c = 1 this is compute_gae's GAE exactly."""
     n = len(rewards)
-    trunc_idx = np.flatnonzero(truncated & ~terminated)
-    next_v = np.empty(n, dtype=np.float64)
-    next_v[:-1] = values[1:]
-    next_v[-1] = boot_values[-1]
-    next_v[trunc_idx] = boot_values[:-1]
-    next_v[terminated] = 0.0
-    deltas = rewards + gamma * next_v - values
+    deltas = rewards + gamma * next_state_values(values, boot_values, terminated, truncated) - values
     cont = (gamma * lam) * ~(terminated | truncated)
     correction = np.empty(n, dtype=np.float64)  # D_t = v_t - V(s_t)
     adv = np.empty(n, dtype=np.float64)
