@@ -26,6 +26,7 @@ import json
 import os
 import sys
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import tyro
@@ -66,6 +67,8 @@ class Args:
     """interpreter for the runs"""
     skip_runs: bool = False
     """only score what is already in --runs-dir"""
+    setups: Optional[list[str]] = None
+    """the set-ups to run, by name (None: all of --algo's; the names are listed by an unknown one)"""
 
 
 PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts", "--share-correction", "behaviour"],
@@ -183,6 +186,11 @@ def main(args: Args) -> None:
     args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
     args.traces_dir = os.path.abspath(args.traces_dir)
     setups = PPO_SETUPS if args.algo == "ppo" else DQN_SETUPS
+    unknown = [name for name in args.setups or [] if name not in setups]
+    if unknown:
+        sys.exit(f"error: unknown --setups {unknown[0]!r} for --algo {args.algo}; valid: " + ", ".join(map(repr, setups)))
+    if args.setups:
+        setups = {name: setups[name] for name in args.setups}
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:

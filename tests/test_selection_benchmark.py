@@ -89,3 +89,16 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     trace_path.write_bytes(gzip.compress(("# " + json.dumps({**settings, "total_timesteps": 7000}) + "\n" + rest).encode()))
     other = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert other.returncode != 0 and "not this benchmark's" in other.stderr
+
+
+def test_sharing_benchmark_refuses_bad_input_in_one_line(tmp_path):
+    script = os.path.join(ROOT, "scripts", "sharing_benchmark.py")
+    for flags, expected in [(["--setups", "sharing"], "unknown --setups 'sharing' for --algo ppo; valid: "
+                                                      "'default + --share-rollouts'"),
+                            (["--algo", "a2c"], "unknown --algo 'a2c'; valid: ppo, dqn"),
+                            (["--envs", "Walker2d-v4"], "Walker2d-v4 is held out")]:
+        proc = subprocess.run([sys.executable, script, "--runs-dir", str(tmp_path / "runs"), *flags],
+                              capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert proc.returncode != 0 and expected in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "runs").exists()  # refused before anything is made
