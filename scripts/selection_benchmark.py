@@ -99,7 +99,7 @@ class Args:
     bootstrap: int = 2000
     """bootstrap resamples for the intervals"""
     quick: bool = False
-    """Pusher-v5, seeds 1 2, 3 rates, 6,000 steps, --num-steps 256: a few minutes, for the tests"""
+    """Pusher-v5, seeds 1 2, 3 rates, 3,000 steps, --num-steps 256: about a minute, for the tests"""
 
 
 # The broad benchmark: seven MuJoCo envs of different kinds (locomotion with and without early
@@ -509,7 +509,7 @@ def verify(args: Args, setups: dict[str, list[str]], names: list[str]) -> None:
 def main(args: Args) -> None:
     if args.quick:
         args.envs, args.seeds = ["Pusher-v5"], [1, 2]
-        args.learning_rates, args.total_timesteps = [1e-2, 1e-3, 1e-5], 6000
+        args.learning_rates, args.total_timesteps = [1e-2, 1e-3, 1e-5], 3000
     if args.task not in TASKS:
         sys.exit(f"error: unknown --task {args.task!r}; valid: {', '.join(TASKS)}")
     held_out = [e for e in args.envs if e.lower().startswith(HELD_OUT)]

@@ -36,7 +36,8 @@ PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--t
 # Two tiny-network agents that start learning after 60 of their own steps, with a replay memory
 # that wraps around, so that the optimizer and the replay memory both carry over.
 DQN = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--total-timesteps", "700", "--architectures", "tiny", "tiny",
-       "--buffer-size", "300", "--learning-starts", "60", "--batch-size", "8", "--target-network-frequency", "40"]
+       "--buffer-size", "300", "--learning-starts", "60", "--batch-size", "8", "--target-network-frequency", "40",
+       "--torch-threads", "1"]
 QUIET = ["--no-progress", "--no-cuda", "--checkpoint-every", "0.2"]
 TIMES = ("wall_time_s", "sps", "checkpoint_seconds")
 
@@ -191,11 +192,12 @@ DQN_SHARED = DQN + ["--share-replay", "--train-agents", "all"]
 PPO_SHARED = PPO + ["--share-rollouts"]
 
 
-@pytest.mark.parametrize("algo", ["ppo", "dqn", "dqn_shared", "ppo_shared"])
+# Plain PPO after SIGKILL: test_a_killed_run_with_a_retired_agent_resumes_exactly below (and after
+# SIGTERM, test_a_sigterm_stopped_run_resumes_exactly).
+@pytest.mark.parametrize("algo", ["dqn", "dqn_shared", "ppo_shared"])
 def test_a_killed_run_resumes_exactly(tmp_path, algo):
     # DQN: past both agents' learning start
-    command, min_step = {"ppo": (PPO, 0), "dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250),
-                         "ppo_shared": (PPO_SHARED, 2000)}[algo]
+    command, min_step = {"dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250), "ppo_shared": (PPO_SHARED, 2000)}[algo]
     reference = start(command, tmp_path, "reference")
     killed = start(command, tmp_path, "killed")
     wait_for_checkpoint(tmp_path / "killed", killed, min_step)

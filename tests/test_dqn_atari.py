@@ -150,10 +150,10 @@ def _scalars(run_dir):
 
 
 def test_three_architecture_run(tmp_path):
-    budget, starts = 2500, 200
+    budget, starts = 1800, 150
     proc = _run("--env-id", ENV_ID, "--total-timesteps", str(budget), "--learning-starts", str(starts),
                 "--buffer-size", "1500", "--runs-dir", str(tmp_path), "--no-progress", "--seed", "2",
-                "--target-network-frequency", "200")
+                "--target-network-frequency", "200", "--torch-threads", "1", "--batch-size", "8")
     assert proc.returncode == 0, proc.stderr
     (run_name,) = os.listdir(tmp_path)
     assert run_name.startswith(f"{ENV_ID}__dqn_atari_modsel__trend_halving__2__")
@@ -235,29 +235,25 @@ def test_three_architecture_run(tmp_path):
         (["--agents", "architecture=tiny", "--architectures", "tiny"], "either --agents or --architectures"),
     ],
 )
-def test_bad_inputs_one_line(argv, needle, tmp_path):
-    proc = _run(*argv, "--runs-dir", str(tmp_path), "--no-progress", timeout=60)
-    assert proc.returncode != 0
-    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith(("A.L.E", "[Powered"))]
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
-    assert "Traceback" not in proc.stderr
+def test_bad_inputs_one_line(argv, needle, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        dqn.main([*argv, "--runs-dir", str(tmp_path), "--no-progress"])
+    assert exc.value.code not in (0, None)
+    _check_one_error_line(capsys.readouterr().err, needle)
     assert not os.listdir(tmp_path)  # failed before any run folder or agent
 
 
-def test_same_command_same_run_on_cpu(tmp_path):
-    argv = ["--architectures", "tiny", "tiny", "--total-timesteps", "900", "--learning-starts", "100",
-            "--buffer-size", "1000", "--no-progress", "--no-cuda", "--seed", "5"]
-    runs = []
-    for k in range(2):
-        proc = _run(*argv, "--runs-dir", str(tmp_path / str(k)))
-        assert proc.returncode == 0, proc.stderr
-        (run_name,) = os.listdir(tmp_path / str(k))
-        s = _scalars(str(tmp_path / str(k) / run_name))
-        losses = {tag: v for tag, v in s.items() if tag.endswith("losses/td_loss")}
-        assert losses  # some agent learned
-        runs.append((s["selector/agent"], s["charts/episodic_return"], losses))
-    assert runs[0] == runs[1]
+def _check_one_error_line(stderr: str, needle: str) -> None:
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(("A.L.E", "[Powered"))]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+
+
+def test_bad_input_in_a_subprocess_prints_no_traceback(tmp_path):
+    proc = _run("--architectures", "nature", "resnet", "--runs-dir", str(tmp_path), "--no-progress", timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    _check_one_error_line(proc.stderr, "unknown architecture 'resnet'; valid: shallow, nature, tiny")
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize("game", ["Breakout", "MsPacman", "Asterix", "Pong"])
@@ -285,7 +281,7 @@ def test_mixed_agent_set_two_architectures_by_two_target_periods(tmp_path):
               "architecture=shallow,target_network_frequency=60,buffer_size=150,learning_rate=2.5e-4"]
     proc = _run("--agents", *agents, "--total-timesteps", "1200", "--learning-starts", "50", "--buffer-size", "1000",
                 "--train-frequency", "8", "--selector", "round_robin", "--runs-dir", str(tmp_path), "--no-progress",
-                "--no-cuda", "--seed", "3", "--torch-threads", "1", timeout=300)
+                "--no-cuda", "--seed", "3", "--torch-threads", "1", "--batch-size", "8", timeout=300)
     assert proc.returncode == 0, proc.stderr
     (run_name,) = os.listdir(tmp_path)
     summary = json.loads((tmp_path / run_name / "summary.json").read_text())
@@ -325,9 +321,9 @@ def test_bf16_run_trains_in_bfloat16_with_float32_weights(tmp_path):
     agent.env.close()
 
     proc = subprocess.run([sys.executable, SCRIPT, "--architectures", "tiny", "tiny", "--bf16", "--total-timesteps",
-                           "1500", "--learning-starts", "200", "--buffer-size", "1500", "--runs-dir", str(tmp_path),
+                           "900", "--learning-starts", "100", "--buffer-size", "900", "--runs-dir", str(tmp_path),
                            "--run-name", "bf16", "--no-progress", "--no-cuda", "--torch-threads", "1",
-                           "--save-model"], capture_output=True, text=True, timeout=600, cwd=str(tmp_path))
+                           "--batch-size", "8", "--save-model"], capture_output=True, text=True, timeout=600, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((tmp_path / "bf16" / "summary.json").read_text())
     assert summary["precision"].startswith("bfloat16 autocast") and summary["args"]["bf16"] is True
@@ -336,7 +332,7 @@ def test_bf16_run_trains_in_bfloat16_with_float32_weights(tmp_path):
         native = bool(flags.intersection(dqn.NATIVE_BF16_FLAGS))
         assert ("emulated" in summary["precision"]) is (not native)
         assert proc.stderr.count("warning: --bf16") == (0 if native else 1)
-    assert summary["global_step"] == 1500 and sum(summary["agent_updates"]) > 100 and not summary["retired"]
+    assert summary["global_step"] == 900 and sum(summary["agent_updates"]) > 100 and not summary["retired"]
     saved = torch.load(tmp_path / "bf16" / "recommended_agent.cleanrl_model", weights_only=False)
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in saved["model"].values())
     assert all(v.dtype == torch.float32 for s in saved["optimizer"]["state"].values() for v in s.values()

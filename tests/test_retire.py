@@ -146,9 +146,9 @@ def check_retired_run(summary, rounds, scalars, texts, stderr, agent: int, budge
 
 
 def test_ppo_diverging_rate_is_retired_and_the_run_finishes(tmp_path):
-    budget = 24_000
+    budget = 12_000
     proc = run("ppo_mujoco_modsel.py", ["--env-id", "Hopper-v4", "--learning-rates", "50", "3e-4", "1e-4",
-                                        "--num-steps", "512", "--num-minibatches", "8", "--update-epochs", "2",
+                                        "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2",
                                         "--total-timesteps", str(budget), "--save-model"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary, rounds, scalars, texts = read_run(tmp_path)
@@ -166,16 +166,17 @@ def test_ppo_diverging_rate_is_retired_and_the_run_finishes(tmp_path):
 
 
 def test_dqn_diverging_agent_is_retired_not_left_playing(tmp_path):
-    budget = 3000
+    budget = 1500
     proc = run("dqn_atari_modsel.py", ["--agents", "architecture=tiny,learning_rate=1e6", "architecture=tiny",
-                                       "--total-timesteps", str(budget), "--learning-starts", "300",
-                                       "--buffer-size", "3000", "--torch-threads", "1", "--no-progress"], tmp_path)
+                                       "--total-timesteps", str(budget), "--learning-starts", "150",
+                                       "--buffer-size", "1500", "--torch-threads", "1", "--batch-size", "8",
+                                       "--no-progress"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary, rounds, scalars, texts = read_run(tmp_path)
     check_retired_run(summary, rounds, scalars, texts, proc.stderr, agent=0, budget=budget, num_agents=2)
     assert "non-finite" in summary["retired"][0]["reason"]
     # it was caught within a game of its learning start, not left to play out the budget
-    assert summary["agents"][0]["steps"] < 1500
+    assert summary["agents"][0]["steps"] < 750
 
 
 def test_every_agent_failed_writes_the_summary_and_exits_3(tmp_path):

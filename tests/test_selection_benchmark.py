@@ -85,7 +85,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     trace_path = runs / "traces" / "step_size" / "Pusher-v5" / "seed1" / "solo0.csv.gz"
     header, rest = gzip.decompress(trace_path.read_bytes()).decode().split("\n", 1)
     settings = json.loads(header[2:])
-    assert settings["total_timesteps"] == 6000 and len(settings["agents"]) == 3
+    assert settings["total_timesteps"] == 3000 and len(settings["agents"]) == 3
     trace_path.write_bytes(gzip.compress(("# " + json.dumps({**settings, "total_timesteps": 7000}) + "\n" + rest).encode()))
     other = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert other.returncode != 0 and "not this benchmark's" in other.stderr

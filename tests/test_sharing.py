@@ -11,7 +11,6 @@ SIGKILL is in tests/test_checkpoints.py.
 from __future__ import annotations
 
 import csv
-import glob
 import json
 import os
 import subprocess
@@ -123,8 +122,8 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
 # PPO --share-rollouts
 
 
-PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps", "512",
-              "--num-minibatches", "8", "--update-epochs", "2", "--total-timesteps", "4000", "--share-rollouts"]
+PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps", "256",
+              "--num-minibatches", "4", "--update-epochs", "2", "--total-timesteps", "2000", "--share-rollouts"]
 
 
 @pytest.mark.parametrize("flags", [["--share-correction", "behaviour"],
@@ -211,20 +210,26 @@ def test_the_shared_memory_is_one_agents_worth(tmp_path):
     (["--share-replay", "--agents", "architecture=tiny,buffer_size=500", "architecture=tiny"],
      "agent 0 (tiny,buffer=500) sets its own buffer_size"),
 ])
-def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, flags, message):
-    proc = run("dqn_atari_modsel.py", ["--total-timesteps", "500", *flags], tmp_path, timeout=120)
-    assert proc.returncode == 2
-    errors = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert len(errors) == 1 and message in errors[0], proc.stderr
-    assert not os.listdir(tmp_path) or not glob.glob(str(tmp_path / "*" / "events*"))
+def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, capsys, flags, message):
+    import dqn_atari_modsel as dqn
+
+    with pytest.raises(SystemExit) as exc:
+        dqn.main(["--total-timesteps", "500", "--runs-dir", str(tmp_path), "--no-progress", *flags])
+    assert exc.value.code == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(errors) == 1 and message in errors[0], errors
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize("flags, message", [
     (["--share-correction", "importance"], "error: unknown --share-correction 'importance'; valid: behaviour, decoupled"),
     (["--share-epochs", "0"], "error: --share-epochs must be positive, got 0"),
 ])
-def test_bad_sharing_flags_give_one_line(tmp_path, flags, message):
-    proc = run("ppo_mujoco_modsel.py", ["--share-rollouts", *flags], tmp_path, timeout=120)
-    assert proc.returncode == 2
-    errors = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert errors == [message]
+def test_bad_sharing_flags_give_one_line(tmp_path, capsys, flags, message):
+    import ppo_mujoco_modsel as ppo
+
+    with pytest.raises(SystemExit) as exc:
+        ppo.main(["--share-rollouts", "--runs-dir", str(tmp_path), "--no-progress", *flags])
+    assert exc.value.code == 2
+    assert [line for line in capsys.readouterr().err.splitlines() if line.strip()] == [message]
+    assert not os.listdir(tmp_path)

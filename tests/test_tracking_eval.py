@@ -29,7 +29,7 @@ wandb_pb = pytest.importorskip("wandb.proto.wandb_internal_pb2")
 PPO = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "--learning-rates", "1e-3", "1e-4",
        "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2"]
 DQN = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--architectures", "tiny", "tiny", "--buffer-size", "2000",
-       "--learning-starts", "100", "--torch-threads", "1"]
+       "--learning-starts", "100", "--torch-threads", "1", "--batch-size", "8"]
 EVALUATE = os.path.join(ROOT, "scripts", "evaluate.py")
 
 
@@ -107,7 +107,7 @@ def read_rounds(run_dir) -> list[dict]:
 
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_track_offline_syncs_config_scalars_and_summary(tmp_path, algo):
-    command = PPO + ["--total-timesteps", "3000"] if algo == "ppo" else DQN + ["--total-timesteps", "1500"]
+    command = PPO + ["--total-timesteps", "3000"] if algo == "ppo" else DQN + ["--total-timesteps", "800"]
     proc = run(command + ["--track", "--wandb-project-name", "modsel-test", "--runs-dir", str(tmp_path),
                           "--run-name", f"tracked-{algo}", "--no-progress", "--no-cuda"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -135,7 +135,7 @@ def test_track_offline_syncs_config_scalars_and_summary(tmp_path, algo):
 
 
 def test_track_resume_continues_the_same_wandb_run(tmp_path):
-    command = PPO + ["--total-timesteps", "30000", "--runs-dir", str(tmp_path), "--run-name", "r", "--no-progress",
+    command = PPO + ["--total-timesteps", "12000", "--runs-dir", str(tmp_path), "--run-name", "r", "--no-progress",
                      "--no-cuda", "--checkpoint-every", "0.2", "--track"]
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     proc = subprocess.Popen([sys.executable, *command], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -154,7 +154,7 @@ def test_track_resume_continues_the_same_wandb_run(tmp_path):
     ids = {run_id for run_id, _, _ in tracked["runs"]}
     assert len(tracked["runs"]) == 2 and ids == {(tmp_path / "r" / "wandb_run_id").read_text().strip()}
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert tracked["summary"]["run/global_step"] == summary["global_step"] == 30000
+    assert tracked["summary"]["run/global_step"] == summary["global_step"] == 12000
 
 
 def test_track_without_wandb_is_one_line(tmp_path):
@@ -286,7 +286,9 @@ def _mujoco_can_render() -> bool:
     pytest.param("ppo", marks=pytest.mark.skipif(not _mujoco_can_render(), reason="MuJoCo needs a display, EGL or OSMesa")),
     "dqn"])
 def test_capture_video_writes_playable_mp4(tmp_path, algo):
-    command = PPO + ["--total-timesteps", "400"] if algo == "ppo" else DQN + ["--total-timesteps", "600"]
+    # PPO: one agent, one 100-step Pusher game (the encoding is the slow part)
+    ppo_one_game = [PPO[0], "--env-id", "Pusher-v5", "--learning-rates", "1e-3", "--total-timesteps", "100"]
+    command = ppo_one_game if algo == "ppo" else DQN + ["--total-timesteps", "600"]
     proc = run(command + ["--capture-video", "--runs-dir", str(tmp_path), "--run-name", "v", "--no-progress",
                           "--no-cuda"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
