@@ -219,6 +219,12 @@ def test_three_architecture_run(tmp_path):
         assert a["sps"] == pytest.approx(a["steps"] / a["seconds"])
 
 
+def _check_one_error_line(stderr: str, needle: str) -> None:
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(("A.L.E", "[Powered"))]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [
@@ -241,12 +247,6 @@ def test_bad_inputs_one_line(argv, needle, tmp_path, capsys):
     assert exc.value.code not in (0, None)
     _check_one_error_line(capsys.readouterr().err, needle)
     assert not os.listdir(tmp_path)  # failed before any run folder or agent
-
-
-def _check_one_error_line(stderr: str, needle: str) -> None:
-    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(("A.L.E", "[Powered"))]
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
 
 
 def test_bad_input_in_a_subprocess_prints_no_traceback(tmp_path):

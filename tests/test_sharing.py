@@ -10,7 +10,6 @@ SIGKILL is in tests/test_checkpoints.py.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import subprocess
@@ -134,6 +133,8 @@ def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, flags):
     (sa, ra, ta), (sb, rb, tb) = read_run(tmp_path, "a"), read_run(tmp_path, "b")
     assert ra == rb
     assert {k: v for k, v in ta.items() if k != "charts/SPS"} == {k: v for k, v in tb.items() if k != "charts/SPS"}
+    for key in ("agent_updates", "agent_shared_updates", "recommended_agent", "global_step"):
+        assert sa[key] == sb[key], key
     # every full rollout updated its own agent once and the two others once each
     own, shared = sa["agent_updates"], sa["agent_shared_updates"]
     assert sum(own) >= 6 and min(own) >= 1
