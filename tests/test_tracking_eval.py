@@ -286,7 +286,8 @@ def _mujoco_can_render() -> bool:
     pytest.param("ppo", marks=pytest.mark.skipif(not _mujoco_can_render(), reason="MuJoCo needs a display, EGL or OSMesa")),
     "dqn"])
 def test_capture_video_writes_playable_mp4(tmp_path, algo):
-    # PPO: one agent, one 100-step Pusher game (the encoding is the slow part)
+    # PPO: one agent and one 100-step Pusher game, the least that makes a video (rendering and
+    # writing each recorded game is what costs the time here)
     ppo_one_game = [PPO[0], "--env-id", "Pusher-v5", "--learning-rates", "1e-3", "--total-timesteps", "100"]
     command = ppo_one_game if algo == "ppo" else DQN + ["--total-timesteps", "600"]
     proc = run(command + ["--capture-video", "--runs-dir", str(tmp_path), "--run-name", "v", "--no-progress",
