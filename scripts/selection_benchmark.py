@@ -18,7 +18,7 @@ the real return normaliser. `--verify SELECTOR...` also runs those selectors for
 env and seed and checks that their rounds.csv equals the replay, round for round.
 
     python scripts/selection_benchmark.py -j 2                 # the full benchmark (hours of CPU)
-    python scripts/selection_benchmark.py --quick              # a few minutes; the tests run it
+    python scripts/selection_benchmark.py --quick              # about a minute; the tests run it
     python scripts/selection_benchmark.py --skip-runs          # re-score the runs already on disk
 
 Every finished solo run's episodes (return and length, exactly as its rounds.csv has them) are
