@@ -25,7 +25,8 @@ Every finished solo run's episodes (return and length, exactly as its rounds.csv
 copied into --traces-dir, by default benchmark_traces/ in the repository, which is committed: the
 grid outlives the machine that ran it, and scoring needs only those traces. A solo run whose trace
 or finished run folder exists is not run again, so an interrupted benchmark continues where it
-stopped, on this machine or on a fresh clone.
+stopped, on this machine or on a fresh clone. A run that was stopped part-way (killed, or its
+machine's session ended) is resumed from its last checkpoint (`--resume`), on the same machine.
 """
 
 from __future__ import annotations
@@ -153,6 +154,23 @@ def finished_run(parent: str) -> str | None:
     return os.path.dirname(done[-1]) if done else None
 
 
+def stopped_run(parent: str) -> str | None:
+    """The newest run folder under `parent` that has a checkpoint but no summary.json: a run that
+    was stopped part-way and can go on with --resume."""
+    stopped = [os.path.dirname(ckpt) for ckpt in glob.glob(os.path.join(parent, "*", "checkpoint.ckpt"))
+               if not os.path.exists(os.path.join(os.path.dirname(ckpt), "summary.json"))]
+    return max(stopped, key=os.path.getmtime) if stopped else None
+
+
+def start_or_resume(cmd: list[str], parent: str, torch_threads: int) -> list[str]:
+    """`cmd` (python, script, flags...), or, where a run under `parent` was stopped part-way, the
+    same script resuming it: --resume takes every other flag from the run's checkpoint."""
+    stopped = stopped_run(parent)
+    if stopped is None:
+        return cmd
+    return [cmd[0], cmd[1], "--resume", stopped, "--torch-threads", str(torch_threads), "--no-progress"]
+
+
 def trace_path(args: Args, env_id: str, seed: int, agent: int) -> str:
     return os.path.join(args.traces_dir, args.task, env_id, f"seed{seed}", f"solo{agent}.csv.gz")
 
@@ -225,6 +243,12 @@ def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[s
     return cmd + extra
 
 
+def solo_command(args: Args, env_id: str, seed: int, agent: int) -> list[str]:
+    """The command of agent `agent`'s solo run: all M agents built, only this one ever selected."""
+    return ppo_command(args, env_id, seed, solo_run_dir(args, env_id, seed, agent),
+                       ["--selector", "fixed", "--fixed-agent", str(agent), "--exp-name", f"solo{agent}"])
+
+
 def run_jobs(jobs: list[tuple], parallel: int) -> None:
     """Run (name, command, log path[, call when done]) jobs, `parallel` at a time; stop with one
     line if one fails."""
@@ -235,7 +259,7 @@ def run_jobs(jobs: list[tuple], parallel: int) -> None:
         name, cmd, log, *when_done = job
         os.makedirs(os.path.dirname(log), exist_ok=True)
         t0 = time.time()
-        with open(log, "w") as f:
+        with open(log, "a") as f:  # a resumed run's log goes on after the stopped part's
             rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=os.path.dirname(log))
         print(f"  {name}: {'ok' if rc == 0 else f'FAILED (exit {rc}), see {log}'} in {time.time() - t0:.0f} s",
               flush=True)
@@ -261,10 +285,10 @@ def make_solo_runs(args: Args) -> None:
                 if finished_run(parent):
                     save_trace(args, env_id, seed, i, finished_run(parent))
                     continue
-                cmd = ppo_command(args, env_id, seed, parent,
-                                  ["--selector", "fixed", "--fixed-agent", str(i), "--exp-name", f"solo{i}"])
+                cmd = start_or_resume(solo_command(args, env_id, seed, i), parent, args.torch_threads)
                 done = (lambda e=env_id, s=seed, a=i, p=parent: save_trace(args, e, s, a, finished_run(p)))
-                jobs.append((f"{env_id} seed {seed} solo {label}", cmd, os.path.join(parent, "log.txt"), done))
+                resumed = " (resumed)" if "--resume" in cmd else ""
+                jobs.append((f"{env_id} seed {seed} solo {label}{resumed}", cmd, os.path.join(parent, "log.txt"), done))
     run_jobs(jobs, args.jobs)
 
 
@@ -506,10 +530,16 @@ def verify(args: Args, setups: dict[str, list[str]], names: list[str]) -> None:
             sys.exit(f"error: the replay of {name!r} differs from its real run; the scores cannot be trusted")
 
 
-def main(args: Args) -> None:
+def apply_quick(args: Args) -> Args:
+    """With --quick: the small benchmark's envs, seeds, rates and budget in place of the given ones."""
     if args.quick:
         args.envs, args.seeds = ["Pusher-v5"], [1, 2]
         args.learning_rates, args.total_timesteps = [1e-2, 1e-3, 1e-5], 3000
+    return args
+
+
+def main(args: Args) -> None:
+    apply_quick(args)
     if args.task not in TASKS:
         sys.exit(f"error: unknown --task {args.task!r}; valid: {', '.join(TASKS)}")
     held_out = [e for e in args.envs if e.lower().startswith(HELD_OUT)]

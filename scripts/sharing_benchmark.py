@@ -2,7 +2,8 @@
 
 Runs with sharing cannot be replayed from solo traces (an agent's episodes now depend on the
 others'), so every set-up here is a real run. Runs already finished (summary.json exists) are
-not run again; the table is written after every run, so a partial benchmark is readable.
+not run again, and one stopped part-way resumes from its checkpoint; the table is written after
+every run, so a partial benchmark is readable.
 
 PPO (--algo ppo): the default selector with and without --share-rollouts, scored as
 scripts/selection_benchmark.py scores (1.0 = the best rate trained alone, 0 = the worst), against
@@ -212,7 +213,8 @@ def main(args: Args) -> None:
         parent = run_dir(args, env_id, seed, name)
         if args.skip_runs or grid.finished_run(parent):
             continue
-        jobs.append((f"{env_id} seed {seed} {name}", command(args, env_id, seed, flags, parent),
+        jobs.append((f"{env_id} seed {seed} {name}",
+                     grid.start_or_resume(command(args, env_id, seed, flags, parent), parent, args.torch_threads),
                      os.path.join(parent, "log.txt"), report))
     grid.run_jobs(jobs, args.jobs)
     report()

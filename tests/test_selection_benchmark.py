@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -53,10 +54,35 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert again.returncode == 0 and "run(s), 2 at a time" not in again.stdout
 
-    # the traces alone (what the repository keeps) score the same as the run folders
+    # a solo run killed part-way (as when a machine's session ends) is resumed by the next call
+    # from its checkpoint, and its trace comes out as the unbroken run's
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import selection_benchmark as bench
 
+    trace_file = runs / "traces" / "step_size" / "Pusher-v5" / "seed1" / "solo0.csv.gz"
+    unbroken = bench.read_trace(str(trace_file))
+    trace_file.unlink()
+    parent = runs / "Pusher-v5" / "seed1" / "solo0"
+    shutil.rmtree(parent)
+    parent.mkdir()
+    solo = bench.solo_command(bench.apply_quick(bench.Args(quick=True, runs_dir=str(runs))), "Pusher-v5", 1, 0)
+    killed = subprocess.Popen([*solo, "--checkpoint-every", "0.001"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True, cwd=parent)
+    deadline = time.monotonic() + 300
+    while not list(parent.glob("*/checkpoint.ckpt")) and time.monotonic() < deadline:
+        assert killed.poll() is None, killed.communicate()[1][-2000:]
+        time.sleep(0.02)
+    killed.kill()
+    killed.wait()
+    (stopped,) = list(parent.glob("*/checkpoint.ckpt"))
+    assert not (stopped.parent / "summary.json").exists()
+    resumed = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
+    assert "1 run(s), 2 at a time" in resumed.stdout and "seed 1 solo lr=0.01 (resumed): ok" in resumed.stdout
+    assert "resumed from" in (parent / "log.txt").read_text() + (stopped.parent / "checkpoints.log").read_text()
+    assert bench.read_trace(str(trace_file)) == unbroken
+
+    # the traces alone (what the repository keeps) score the same as the run folders
     trace = bench.read_trace(str(runs / "traces" / "step_size" / "Pusher-v5" / "seed2" / "solo1.csv.gz"))
     (rounds_path,) = list((runs / "Pusher-v5" / "seed2" / "solo1").glob("*/rounds.csv"))
     assert trace == [{**r, "agent": -1} for r in bench.read_rounds(str(rounds_path.parent))]
