@@ -10,12 +10,14 @@ import sys
 import time
 
 import numpy as np
+import pytest
+import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "scripts", "selection_benchmark.py")
 
 
-def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
+def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatch):
     runs, report = tmp_path / "runs", tmp_path / "report"
     cmd = [sys.executable, SCRIPT, "--quick", "--runs-dir", str(runs), "--out-dir", str(report),
            "--verify", "default", "successive_halving", "--bootstrap", "200"]
@@ -50,15 +52,23 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     assert "| default |" in table and "IQM" in table
     assert (report / "selection_benchmark.png").stat().st_size > 10_000
 
-    # a second call finds the solo runs done and only re-scores them
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert again.returncode == 0 and "run(s), 2 at a time" not in again.stdout
-
-    # a solo run killed part-way (as when a machine's session ends) is resumed by the next call
-    # from its checkpoint, and its trace comes out as the unbroken run's
+    # The calls below run in this process (each subprocess would pay torch's import again).
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import selection_benchmark as bench
 
+    def call(argv: list[str]) -> str:
+        """selection_benchmark's main on these flags; what it printed."""
+        capsys.readouterr()
+        bench.main(tyro.cli(bench.Args, args=argv))
+        return capsys.readouterr().out
+
+    flags = cmd[2:]
+    monkeypatch.chdir(tmp_path)
+    # a second call finds the solo runs done and only re-scores them
+    assert "run(s), 2 at a time" not in call(flags)
+
+    # a solo run killed part-way (as when a machine's session ends) is resumed by the next call
+    # from its checkpoint, and its trace comes out as the unbroken run's
     trace_file = runs / "traces" / "step_size" / "Pusher-v5" / "seed1" / "solo0.csv.gz"
     unbroken = bench.read_trace(str(trace_file))
     trace_file.unlink()
@@ -76,33 +86,28 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     killed.wait()
     (stopped,) = list(parent.glob("*/checkpoint.ckpt"))
     assert not (stopped.parent / "summary.json").exists()
-    resumed = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
-    assert "1 run(s), 2 at a time" in resumed.stdout and "seed 1 solo lr=0.01 (resumed): ok" in resumed.stdout
-    assert "resumed from" in (parent / "log.txt").read_text() + (stopped.parent / "checkpoints.log").read_text()
+    out = call(flags)
+    assert "1 run(s), 2 at a time" in out and "seed 1 solo lr=0.01 (resumed): ok" in out
+    assert "resumed from" in (stopped.parent / "checkpoints.log").read_text()
     assert bench.read_trace(str(trace_file)) == unbroken
 
     # the traces alone (what the repository keeps) score the same as the run folders
     trace = bench.read_trace(str(runs / "traces" / "step_size" / "Pusher-v5" / "seed2" / "solo1.csv.gz"))
     (rounds_path,) = list((runs / "Pusher-v5" / "seed2" / "solo1").glob("*/rounds.csv"))
     assert trace == [{**r, "agent": -1} for r in bench.read_rounds(str(rounds_path.parent))]
-    for solo in (runs / "Pusher-v5").glob("seed*/solo*"):
-        shutil.rmtree(solo)
-    only_traces = [*cmd[:cmd.index("--verify")], "--skip-runs", "--out-dir", str(tmp_path / "report2"),
+    for solo_dir in (runs / "Pusher-v5").glob("seed*/solo*"):
+        shutil.rmtree(solo_dir)
+    only_traces = [*flags[:flags.index("--verify")], "--skip-runs", "--out-dir", str(tmp_path / "report2"),
                    "--traces-dir", str(runs / "traces"), "--bootstrap", "200"]
-    proc = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    call(only_traces)
     rescored = json.loads((tmp_path / "report2" / "results.json").read_text())
     assert rescored["cells"] == result["cells"]
 
     # a cell whose traces are gone can come from an earlier results.json (--with-cells)
     for path in (runs / "traces" / "step_size" / "Pusher-v5" / "seed2").glob("*.csv.gz"):
         path.unlink()
-    merged_cmd = [*cmd[:cmd.index("--out-dir")], "--skip-runs", "--traces-dir", str(runs / "traces"),
-                  "--out-dir", str(tmp_path / "report3"), "--bootstrap", "200", "--with-cells",
-                  str(report / "results.json")]
-    proc = subprocess.run(merged_cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    call([*flags[:flags.index("--out-dir")], "--skip-runs", "--traces-dir", str(runs / "traces"),
+          "--out-dir", str(tmp_path / "report3"), "--bootstrap", "200", "--with-cells", str(report / "results.json")])
     merged = json.loads((tmp_path / "report3" / "results.json").read_text())["cells"]
     assert [c.get("from") for c in merged] == [None, "results.json"]
     assert [{k: v for k, v in c.items() if k != "from"} for c in merged] == result["cells"]
@@ -113,8 +118,9 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path):
     settings = json.loads(header[2:])
     assert settings["total_timesteps"] == 3000 and len(settings["agents"]) == 3
     trace_path.write_bytes(gzip.compress(("# " + json.dumps({**settings, "total_timesteps": 7000}) + "\n" + rest).encode()))
-    other = subprocess.run(only_traces, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert other.returncode != 0 and "not this benchmark's" in other.stderr
+    with pytest.raises(SystemExit) as refused:
+        call(only_traces)
+    assert "not this benchmark's" in str(refused.value.code)
 
 
 def test_sharing_benchmark_refuses_bad_input_in_one_line(tmp_path):
