@@ -145,7 +145,9 @@ class Args(SelectionArgs):
     share_epochs: Optional[int] = None
     """with --share-rollouts, the epochs of each update on another agent's rollout (None: the agent's update_epochs)"""
     share_correction: str = "behaviour"
-    """with --share-rollouts, the policy loss on another agent's rollout: behaviour (PPO's clipped ratio to the collecting policy) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
+    """with --share-rollouts, the policy loss on another agent's rollout: behaviour (PPO's clipped ratio to the collecting policy), dual_clip (the same, and a sample with a negative advantage pushes at most as one with ratio --share-dual-clip) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
+    share_dual_clip: float = 3.0
+    """with --share-correction dual_clip, the ratio c above which a negative-advantage sample stops pushing (Ye et al. 2020 use 3; must exceed 1 + clip_coef)"""
 
     # to be filled in runtime
     batch_size: int = 0
@@ -402,10 +404,13 @@ class NumpyPPOLearner:
         z = (a - mu) * np.exp(-p["logstd"])
         return (-0.5 * np.square(z) - p["logstd"] - np.float32(0.5 * LOG_2PI)).sum(1)
 
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None):
-        """One update's batch; `norm_adv` (default: the flag) normalises each minibatch's advantages."""
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
+                     dual_clip: float | None = None):
+        """One update's batch; `norm_adv` (default: the flag) normalises each minibatch's advantages;
+        `dual_clip` c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020)."""
         self.b = (obs, actions, logprobs, advantages, returns, values)
         self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
+        self.dual_clip = dual_clip
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         args, p, g = self.args, self.p, self.g
@@ -445,12 +450,18 @@ class NumpyPPOLearner:
         lo, hi = np.float32(1 - eps_c), np.float32(1 + eps_c)
         clipped = np.clip(ratio, lo, hi)
         pg1, pg2 = -mb_adv * ratio, -mb_adv * clipped
-        pg_loss = float(np.add.reduce(np.maximum(pg1, pg2)) * inv_b)
+        pg = np.maximum(pg1, pg2)
         # d/d ratio of mean(max(pg1, pg2)); torch's maximum splits ties evenly and
         # clamp passes the gradient where lo <= ratio <= hi
         w1 = (pg1 > pg2) + np.float32(0.5) * (pg1 == pg2)
         inside = (ratio >= lo) & (ratio <= hi)
         d_ratio = (-mb_adv) * (w1 + (1 - w1) * inside) * inv_b
+        if self.dual_clip is not None:
+            bound = np.float32(-self.dual_clip) * mb_adv
+            capped = (mb_adv < 0) & (pg > bound)
+            pg = np.where(capped, bound, pg)
+            d_ratio[capped] = 0.0
+        pg_loss = float(np.add.reduce(pg) * inv_b)
         d_logp = d_ratio * ratio
         # ---- value loss
         mb_ret = b_ret[idx]
@@ -569,10 +580,12 @@ class TorchPPOLearner:
         t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
         return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
 
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None):
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
+                     dual_clip: float | None = None):
         t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
         self.b = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
         self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
+        self.dual_clip = dual_clip
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         args = self.args
@@ -590,7 +603,11 @@ class TorchPPOLearner:
             mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
         pg_loss1 = -mb_advantages * ratio
         pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
-        pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+        pg_per_sample = torch.max(pg_loss1, pg_loss2)
+        if self.dual_clip is not None:
+            bound = -self.dual_clip * mb_advantages
+            pg_per_sample = torch.where((mb_advantages < 0) & (pg_per_sample > bound), bound, pg_per_sample)
+        pg_loss = pg_per_sample.mean()
         newvalue = newvalue.view(-1)
         if args.clip_vloss:
             v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
@@ -813,12 +830,12 @@ class PPOBaseAgent:
             self.share.after_update(self, rollout, logprobs, global_step, writer)
 
     def _optimise(self, obs, actions, logprobs, adv, ret, values, rng, norm_adv: bool | None = None,
-                  epochs: int | None = None) -> tuple[dict, list]:
+                  epochs: int | None = None, dual_clip: float | None = None) -> tuple[dict, list]:
         """CleanRL's epochs of shuffled minibatches on one batch (stopping early past target_kl);
         returns the last minibatch's statistics and every minibatch's clip fraction."""
         args, learner, n = self.args, self.learner, len(obs)
         learner.begin_update(obs, actions, logprobs.astype(np.float32), adv.astype(np.float32),
-                             ret.astype(np.float32), values.astype(np.float32), norm_adv)
+                             ret.astype(np.float32), values.astype(np.float32), norm_adv, dual_clip)
         clipfracs, stats = [], {}
         for epoch in range(args.update_epochs if epochs is None else epochs):
             perm = rng.permutation(n)
@@ -848,7 +865,10 @@ class PPOBaseAgent:
         - The raw observations and rewards are normalised with THIS agent's statistics, frozen:
           they describe the states its own policy visits and its network was trained on.
         - `--share-correction behaviour`: the surrogate's ratio is pi_self / pi_behaviour (the
-          collecting agent's policy, before its own update), clipped as PPO clips.
+          collecting agent's policy, before its own update), clipped as PPO clips. `dual_clip`:
+          the same, with Ye et al. 2020's second clip ("Mastering complex control in MOBA games
+          with deep reinforcement learning"): a sample with A < 0 has loss min(PPO's, -c A), so
+          one whose ratio is past c stops pushing instead of pushing with weight ratio.
           `decoupled` (Hilton et al. 2021, "Batch size-invariance for policy optimization"):
           the ratio is pi_self / pi_proximal, pi_proximal being this agent's policy before this
           update, clipped as PPO clips, so the trust region sits around this agent's policy;
@@ -891,8 +911,9 @@ class PPOBaseAgent:
                     stats, clipfracs = self._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
                                                       self.share_rng, norm_adv=False, epochs=args.share_epochs)
                 else:
+                    dual_clip = args.share_dual_clip if args.share_correction == "dual_clip" else None
                     stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v,
-                                                      self.share_rng, epochs=args.share_epochs)
+                                                      self.share_rng, epochs=args.share_epochs, dual_clip=dual_clip)
         except ArithmeticError as e:
             raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
         self._check_update(stats, what)
@@ -1023,7 +1044,7 @@ AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", 
               "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "hidden_size")
 
 
-SHARE_CORRECTIONS = ("behaviour", "decoupled")
+SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
 
 
 def check_agent_args(args: Args, label: str) -> None:
@@ -1053,6 +1074,9 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     check_agent_args(args, None)
     for i, (label, _, agent_args) in enumerate(agents):
         check_agent_args(agent_args, f"{i} ({label})")
+        if args.share_correction == "dual_clip" and not args.share_dual_clip > 1 + agent_args.clip_coef:
+            fail(f"--share-dual-clip must exceed 1 + agent {i}'s clip_coef ({1 + agent_args.clip_coef:g}), "
+                 f"got {args.share_dual_clip:g}")
     return args, agents
 
 

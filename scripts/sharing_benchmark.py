@@ -73,6 +73,7 @@ class Args:
 
 
 PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts", "--share-correction", "behaviour"],
+              "default + --share-rollouts, dual clip": ["--share-rollouts", "--share-correction", "dual_clip"],
               "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"],
               "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
                                                                  "--share-epochs", "1"]}

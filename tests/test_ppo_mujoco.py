@@ -272,7 +272,8 @@ def _toy_args(**kw) -> "ppo.Args":
 @pytest.mark.parametrize("clip_vloss", [True, False])
 @pytest.mark.parametrize("norm_adv", [True, False])
 @pytest.mark.parametrize("max_grad_norm", [0.5, 1e9], ids=["grad-clip", "no-grad-clip"])
-def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm):
+@pytest.mark.parametrize("dual_clip", [None, 1.15], ids=["one-clip", "dual-clip"])
+def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm, dual_clip):
     """Every combination of the loss flags, so that neither learner can drift from the other."""
     args = _toy_args(num_steps=256, num_minibatches=4, ent_coef=ent_coef, clip_vloss=clip_vloss, norm_adv=norm_adv,
                      max_grad_norm=max_grad_norm)
@@ -293,8 +294,11 @@ def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, ma
     old_v = tl.value(obs) + 0.3 * f32(n)
     adv, ret = f32(n), f32(n)
     for learner in (nl, tl):
-        learner.begin_update(obs, act, old_lp, adv, ret, old_v)
+        learner.begin_update(obs, act, old_lp, adv, ret, old_v, dual_clip=dual_clip)
     idx = rng.permutation(n)[:64]
+    if dual_clip is not None:  # some samples of the minibatch are past the second clip
+        ratio = np.exp(tl.logprob(obs, act) - old_lp)[idx]
+        assert np.count_nonzero(ratio > dual_clip) >= 8
     sn, st = nl.train_minibatch(idx), tl.train_minibatch(idx)
     assert 0 < sn["clipfrac"] < 1
     for key in sn:

@@ -126,6 +126,7 @@ PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4
 
 
 @pytest.mark.parametrize("flags", [["--share-correction", "behaviour"],
+                                   ["--share-correction", "dual_clip", "--share-dual-clip", "1.5"],
                                    ["--share-correction", "decoupled", "--share-epochs", "1"]])
 def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, flags):
     runs = [run("ppo_mujoco_modsel.py", [*PPO_SHARED, *flags, "--run-name", name], tmp_path) for name in ("a", "b")]
@@ -223,8 +224,11 @@ def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, capsys, flags, me
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--share-correction", "importance"], "error: unknown --share-correction 'importance'; valid: behaviour, decoupled"),
+    (["--share-correction", "importance"],
+     "error: unknown --share-correction 'importance'; valid: behaviour, dual_clip, decoupled"),
     (["--share-epochs", "0"], "error: --share-epochs must be positive, got 0"),
+    (["--share-correction", "dual_clip", "--share-dual-clip", "1.1"],
+     "error: --share-dual-clip must exceed 1 + agent 0's clip_coef (1.2), got 1.1"),
 ])
 def test_bad_sharing_flags_give_one_line(tmp_path, capsys, flags, message):
     import ppo_mujoco_modsel as ppo
