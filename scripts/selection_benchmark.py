@@ -20,6 +20,7 @@ env and seed and checks that their rounds.csv equals the replay, round for round
     python scripts/selection_benchmark.py -j 2                 # the full benchmark (hours of CPU)
     python scripts/selection_benchmark.py --quick              # about a minute; the tests run it
     python scripts/selection_benchmark.py --skip-runs          # re-score the runs already on disk
+    python scripts/selection_benchmark.py --status             # where the solo grid stands
 
 Every finished solo run's episodes (return and length, exactly as its rounds.csv has them) are
 copied into --traces-dir, by default benchmark_traces/ in the repository, which is committed: the
@@ -85,6 +86,9 @@ class Args:
     """only score what is already in --runs-dir"""
     runs_only: bool = False
     """only make the solo runs; do not score"""
+    status: bool = False
+    """only list where the solo grid stands: each run traced, finished, stopped part-way (at which
+    step) or not started; runs and scores nothing"""
     verify: list[str] = field(default_factory=list)
     """selector set-ups (names from the table) to also run for real on the first env and seed,
     checking that each real run's rounds equal its replay"""
@@ -241,6 +245,35 @@ def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[s
     if args.quick:
         cmd += ["--num-steps", "256"]
     return cmd + extra
+
+
+def print_status(args: Args) -> None:
+    """The solo grid's state, one line per env and seed, then the totals."""
+    from checkpoints import read_meta
+
+    labels = agent_labels(args)
+    counts = {"traced": 0, "finished": 0, "stopped": 0, "not started": 0}
+    print(f"solo grid of --task {args.task} ({len(labels)} agents: {', '.join(labels)}), traces in {args.traces_dir}")
+    for seed in args.seeds:
+        for env_id in args.envs:
+            states = []
+            for i in range(len(labels)):
+                parent = solo_run_dir(args, env_id, seed, i)
+                if has_trace(args, env_id, seed, i):
+                    state, shown = "traced", "traced"
+                elif finished_run(parent):
+                    state, shown = "finished", "finished"
+                elif stopped_run(parent):
+                    step = read_meta(os.path.join(stopped_run(parent), "checkpoint.ckpt"))["global_step"]
+                    state, shown = "stopped", f"stopped at {step:,}"
+                else:
+                    state, shown = "not started", "-"
+                counts[state] += 1
+                states.append(shown)
+            print(f"  {env_id} seed {seed}: " + " | ".join(states))
+    total = sum(counts.values())
+    print(f"{counts['traced'] + counts['finished']} of {total} solo runs done, {counts['stopped']} stopped part-way "
+          f"(a run without --status resumes them), {counts['not started']} not started")
 
 
 def solo_command(args: Args, env_id: str, seed: int, agent: int) -> list[str]:
@@ -549,6 +582,9 @@ def main(args: Args) -> None:
         args.traces_dir = os.path.join(args.runs_dir, "traces") if args.quick else os.path.join(REPO, "benchmark_traces")
     args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
     args.traces_dir = os.path.abspath(args.traces_dir)
+    if args.status:
+        print_status(args)
+        return
     os.makedirs(args.runs_dir, exist_ok=True)
     if not args.skip_runs:
         make_solo_runs(args)

@@ -54,6 +54,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
 
     # The calls below run in this process (each subprocess would pay torch's import again).
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import checkpoints
     import selection_benchmark as bench
 
     def call(argv: list[str]) -> str:
@@ -85,6 +86,11 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     killed.kill()
     killed.wait()
     (stopped,) = list(parent.glob("*/checkpoint.ckpt"))
+    assert not (stopped.parent / "summary.json").exists()
+    status = call([*flags, "--status"]).splitlines()  # runs nothing, says where the grid stands
+    step = checkpoints.read_meta(str(stopped))["global_step"]
+    assert f"  Pusher-v5 seed 1: stopped at {step:,} | traced | traced" in status
+    assert status[-1].startswith("5 of 6 solo runs done, 1 stopped part-way") and status[-1].endswith(", 0 not started")
     assert not (stopped.parent / "summary.json").exists()
     out = call(flags)
     assert "1 run(s), 2 at a time" in out and "seed 1 solo lr=0.01 (resumed): ok" in out
