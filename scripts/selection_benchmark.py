@@ -252,7 +252,7 @@ def print_status(args: Args) -> None:
     from checkpoints import read_meta
 
     labels = agent_labels(args)
-    counts = {"traced": 0, "finished": 0, "stopped": 0, "not started": 0}
+    counts = {"traced": 0, "finished": 0, "running": 0, "stopped": 0, "not started": 0}
     print(f"solo grid of --task {args.task} ({len(labels)} agents: {', '.join(labels)}), traces in {args.traces_dir}")
     for seed in args.seeds:
         for env_id in args.envs:
@@ -265,15 +265,18 @@ def print_status(args: Args) -> None:
                     state, shown = "finished", "finished"
                 elif stopped_run(parent):
                     step = read_meta(os.path.join(stopped_run(parent), "checkpoint.ckpt"))["global_step"]
-                    state, shown = "stopped", f"stopped at {step:,}"
+                    # a run still going writes an episode to rounds.csv every few seconds
+                    busy = time.time() - os.path.getmtime(os.path.join(stopped_run(parent), "rounds.csv")) < 300
+                    state, shown = ("running", f"running, checkpoint at {step:,}") if busy else \
+                        ("stopped", f"stopped at {step:,}")
                 else:
                     state, shown = "not started", "-"
                 counts[state] += 1
                 states.append(shown)
             print(f"  {env_id} seed {seed}: " + " | ".join(states))
     total = sum(counts.values())
-    print(f"{counts['traced'] + counts['finished']} of {total} solo runs done, {counts['stopped']} stopped part-way "
-          f"(a run without --status resumes them), {counts['not started']} not started")
+    print(f"{counts['traced'] + counts['finished']} of {total} solo runs done, {counts['running']} running, "
+          f"{counts['stopped']} stopped part-way (a run without --status resumes them), {counts['not started']} not started")
 
 
 def solo_command(args: Args, env_id: str, seed: int, agent: int) -> list[str]:

@@ -87,10 +87,14 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     killed.wait()
     (stopped,) = list(parent.glob("*/checkpoint.ckpt"))
     assert not (stopped.parent / "summary.json").exists()
-    status = call([*flags, "--status"]).splitlines()  # runs nothing, says where the grid stands
+    # --status runs nothing and says where the grid stands (a run whose rounds.csv has not moved
+    # for 5 minutes counts as stopped, not running)
+    old = time.time() - 600
+    os.utime(stopped.parent / "rounds.csv", (old, old))
+    status = call([*flags, "--status"]).splitlines()
     step = checkpoints.read_meta(str(stopped))["global_step"]
     assert f"  Pusher-v5 seed 1: stopped at {step:,} | traced | traced" in status
-    assert status[-1].startswith("5 of 6 solo runs done, 1 stopped part-way") and status[-1].endswith(", 0 not started")
+    assert status[-1] == "5 of 6 solo runs done, 0 running, 1 stopped part-way (a run without --status resumes them), 0 not started"
     assert not (stopped.parent / "summary.json").exists()
     out = call(flags)
     assert "1 run(s), 2 at a time" in out and "seed 1 solo lr=0.01 (resumed): ok" in out
