@@ -247,6 +247,12 @@ def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[s
     return cmd + extra
 
 
+def busy_run(parent: str) -> bool:
+    """Whether a run under `parent` looks alive: a run still going writes an episode to its
+    rounds.csv every few seconds."""
+    return any(time.time() - os.path.getmtime(path) < 300 for path in glob.glob(os.path.join(parent, "*", "rounds.csv")))
+
+
 def print_status(args: Args) -> None:
     """The solo grid's state, one line per env and seed, then the totals."""
     from checkpoints import read_meta
@@ -265,10 +271,10 @@ def print_status(args: Args) -> None:
                     state, shown = "finished", "finished"
                 elif stopped_run(parent):
                     step = read_meta(os.path.join(stopped_run(parent), "checkpoint.ckpt"))["global_step"]
-                    # a run still going writes an episode to rounds.csv every few seconds
-                    busy = time.time() - os.path.getmtime(os.path.join(stopped_run(parent), "rounds.csv")) < 300
-                    state, shown = ("running", f"running, checkpoint at {step:,}") if busy else \
+                    state, shown = ("running", f"running, checkpoint at {step:,}") if busy_run(parent) else \
                         ("stopped", f"stopped at {step:,}")
+                elif busy_run(parent):
+                    state, shown = "running", "running, no checkpoint yet"
                 else:
                     state, shown = "not started", "-"
                 counts[state] += 1
