@@ -59,7 +59,7 @@ class Args:
     """selection_benchmark.py results.json files that give a cell's solo finals and its default run's
     score where the traces are not here (PPO)"""
     out_dir: str = "runs/sharing_benchmark/report"
-    """where results.md and results.json go"""
+    """where results.md, results.json and (PPO) own_curves.png go"""
     jobs: int = 1
     """runs in parallel"""
     torch_threads: int = 1
@@ -154,6 +154,52 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
             "updates": summary["agent_updates"]}
 
 
+def own_curve(episodes: list[tuple[int, float]], window: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """(own steps at each episode's end, mean return of the last `window` episodes) of one agent."""
+    lengths, returns = np.array([n for n, _ in episodes]), np.array([r for _, r in episodes])
+    kernel = np.ones(window) / window
+    smooth = np.convolve(returns, kernel)[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), window) * window
+    return np.cumsum(lengths), smooth
+
+
+def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str) -> None:
+    """One panel per env and seed: each agent that played 100k or more of its own steps in a shared
+    run, its return against its own steps in each shared run (solid) beside its solo run (dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = list(dict.fromkeys((env_id, seed) for env_id, seed, _, _ in runs))
+    if not cells:
+        return
+    grid_args = grid.Args(total_timesteps=args.total_timesteps, traces_dir=args.traces_dir)
+    labels = grid.agent_labels(grid_args)
+    fig, axes = plt.subplots(1, len(cells), figsize=(4.2 * len(cells), 3.4), squeeze=False)
+    for ax, (env_id, seed) in zip(axes[0], cells):
+        solo_drawn = set()
+        for k, (name, run) in enumerate((name, run) for e, s, name, run in runs if (e, s) == (env_id, seed)):
+            with open(os.path.join(run, "rounds.csv")) as f:
+                rows = list(csv.DictReader(f))
+            for i, label in enumerate(labels):
+                mine = [(int(r["episodic_length"]), float(r["episodic_return"])) for r in rows if int(r["agent"]) == i]
+                if sum(n for n, _ in mine) < 100_000:
+                    continue
+                ax.plot(*own_curve(mine), color=f"C{i}", lw=1.2, ls=["-", "-.", ":"][k % 3], label=f"{label}, {name}")
+                if i not in solo_drawn and grid.has_trace(grid_args, env_id, seed, i):
+                    solo_drawn.add(i)
+                    solo = grid.solo_trace(grid_args, env_id, seed, i)
+                    ax.plot(*own_curve([(t["episodic_length"], t["episodic_return"]) for t in solo]), color=f"C{i}",
+                            lw=1.0, ls="--", alpha=0.7, label=f"{label}, solo")
+        ax.set_title(f"{env_id} seed {seed}", fontsize=10)
+        ax.set_xlabel("the agent's own steps")
+        ax.legend(fontsize=6)
+    axes[0][0].set_ylabel("episodic return (mean of 10)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def markdown(cells: list[dict], args: Args) -> str:
     if args.algo == "ppo":
         lines = ["| env | seed | set-up | score, default | score, with sharing | recommended | SPS (shared run) | "
@@ -196,10 +242,11 @@ def main(args: Args) -> None:
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:
-        cells = []
+        cells, finished = [], []
         for env_id, seed, name, _ in todo:
             path = grid.finished_run(run_dir(args, env_id, seed, name))
             if path is not None:
+                finished.append((env_id, seed, name, path))
                 cell = ppo_cell(args, env_id, seed, name, path) if args.algo == "ppo" else dqn_cell(args, env_id, seed, name, path)
                 if cell is not None:
                     cells.append(cell)
@@ -208,6 +255,8 @@ def main(args: Args) -> None:
             json.dump({"cells": cells, "args": vars(args)}, f, indent=1)
         with open(os.path.join(args.out_dir, "results.md"), "w") as f:
             f.write(markdown(cells, args))
+        if args.algo == "ppo":
+            plot_own_curves(args, finished, os.path.join(args.out_dir, "own_curves.png"))
 
     jobs = []
     for env_id, seed, name, flags in todo:

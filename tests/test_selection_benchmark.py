@@ -144,3 +144,12 @@ def test_sharing_benchmark_refuses_bad_input_in_one_line(tmp_path):
         assert proc.returncode != 0 and expected in proc.stderr, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "runs").exists()  # refused before anything is made
+
+
+def test_own_curve_is_the_running_mean_against_own_steps():
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    steps, smooth = sharing_benchmark.own_curve([(10, 1.0), (20, 3.0), (5, 5.0), (5, 11.0)], window=2)
+    assert steps.tolist() == [10, 30, 35, 40]
+    assert smooth.tolist() == pytest.approx([1.0, 2.0, 4.0, 8.0])
