@@ -87,8 +87,8 @@ class Args:
     runs_only: bool = False
     """only make the solo runs; do not score"""
     status: bool = False
-    """only list where the solo grid stands: each run traced, finished, stopped part-way (at which
-    step) or not started; runs and scores nothing"""
+    """only list where the solo grid stands: each run traced, finished, running, stopped part-way
+    (at which step) or not started; runs and scores nothing"""
     verify: list[str] = field(default_factory=list)
     """selector set-ups (names from the table) to also run for real on the first env and seed,
     checking that each real run's rounds equal its replay"""
@@ -161,7 +161,9 @@ def finished_run(parent: str) -> str | None:
 def stopped_run(parent: str) -> str | None:
     """The newest run folder under `parent` that has a checkpoint but no summary.json: a run that
     was stopped part-way and can go on with --resume."""
-    stopped = [os.path.dirname(ckpt) for ckpt in glob.glob(os.path.join(parent, "*", "checkpoint.ckpt"))
+    from checkpoints import CHECKPOINT_NAME
+
+    stopped = [os.path.dirname(ckpt) for ckpt in glob.glob(os.path.join(parent, "*", CHECKPOINT_NAME))
                if not os.path.exists(os.path.join(os.path.dirname(ckpt), "summary.json"))]
     return max(stopped, key=os.path.getmtime) if stopped else None
 
@@ -255,7 +257,7 @@ def busy_run(parent: str) -> bool:
 
 def print_status(args: Args) -> None:
     """The solo grid's state, one line per env and seed, then the totals."""
-    from checkpoints import read_meta
+    from checkpoints import CHECKPOINT_NAME, read_meta
 
     labels = agent_labels(args)
     counts = {"traced": 0, "finished": 0, "running": 0, "stopped": 0, "not started": 0}
@@ -269,8 +271,8 @@ def print_status(args: Args) -> None:
                     state, shown = "traced", "traced"
                 elif finished_run(parent):
                     state, shown = "finished", "finished"
-                elif stopped_run(parent):
-                    step = read_meta(os.path.join(stopped_run(parent), "checkpoint.ckpt"))["global_step"]
+                elif (stopped := stopped_run(parent)) is not None:
+                    step = read_meta(os.path.join(stopped, CHECKPOINT_NAME))["global_step"]
                     state, shown = ("running", f"running, checkpoint at {step:,}") if busy_run(parent) else \
                         ("stopped", f"stopped at {step:,}")
                 elif busy_run(parent):
