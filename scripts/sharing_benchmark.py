@@ -157,8 +157,7 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
 def own_curve(episodes: list[tuple[int, float]], window: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """(own steps at each episode's end, mean return of the last `window` episodes) of one agent."""
     lengths, returns = np.array([n for n, _ in episodes]), np.array([r for _, r in episodes])
-    kernel = np.ones(window) / window
-    smooth = np.convolve(returns, kernel)[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), window) * window
+    smooth = np.convolve(returns, np.ones(window))[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), window)
     return np.cumsum(lengths), smooth
 
 
