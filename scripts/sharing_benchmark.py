@@ -72,8 +72,9 @@ class Args:
     """the set-ups to run, by name (None: all of --algo's; the names are listed by an unknown one)"""
 
 
-PPO_SETUPS = {"default + --share-rollouts": ["--share-rollouts", "--share-correction", "behaviour"],
-              "default + --share-rollouts, dual clip": ["--share-rollouts", "--share-correction", "dual_clip"],
+# Each names its correction, the default (dual clip) included, so that a table says what it measured.
+PPO_SETUPS = {"default + --share-rollouts, dual clip": ["--share-rollouts", "--share-correction", "dual_clip"],
+              "default + --share-rollouts, behaviour": ["--share-rollouts", "--share-correction", "behaviour"],
               "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"],
               "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
                                                                  "--share-epochs", "1"]}
@@ -174,8 +175,12 @@ def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str
         return
     grid_args = grid.Args(total_timesteps=args.total_timesteps, traces_dir=args.traces_dir)
     labels = grid.agent_labels(grid_args)
-    fig, axes = plt.subplots(1, len(cells), figsize=(4.2 * len(cells), 3.4), squeeze=False)
-    for ax, (env_id, seed) in zip(axes[0], cells):
+    columns = min(3, len(cells))
+    rows = -(-len(cells) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.6 * columns, 3.6 * rows), squeeze=False)
+    for ax in axes.ravel()[len(cells):]:
+        ax.set_visible(False)
+    for ax, (env_id, seed) in zip(axes.ravel(), cells):
         solo_drawn = set()
         for k, (name, run) in enumerate((name, run) for e, s, name, run in runs if (e, s) == (env_id, seed)):
             with open(os.path.join(run, "rounds.csv")) as f:
@@ -193,10 +198,35 @@ def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str
         ax.set_title(f"{env_id} seed {seed}", fontsize=10)
         ax.set_xlabel("the agent's own steps")
         ax.legend(fontsize=6)
-    axes[0][0].set_ylabel("episodic return (mean of 10)")
+    for row in axes:
+        row[0].set_ylabel("episodic return (mean of 10)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def summarise(cells: list[dict], reps: int = 2000) -> dict[str, dict]:
+    """Per PPO set-up: the IQM of its scores and of the default's on the same cells, and the mean
+    per-cell difference (the runs are paired: same env, seed and solo grid), each with a 95%
+    stratified bootstrap interval."""
+    out = {}
+    for name in dict.fromkeys(c["setup"] for c in cells):
+        mine = [c for c in cells if c["setup"] == name]
+        per_env = lambda key: {e: [c[key] for c in mine if c["env"] == e]  # noqa: E731
+                               for e in dict.fromkeys(c["env"] for c in mine)}
+        differences = {e: [c["score"] - c["unshared_score"] for c in mine if c["env"] == e]
+                       for e in dict.fromkeys(c["env"] for c in mine)}
+        out[name] = {
+            "cells": len(mine),
+            "iqm": grid.iqm([c["score"] for c in mine]),
+            "iqm_ci": grid.bootstrap_interval(per_env("score"), grid.iqm, reps),
+            "iqm_default": grid.iqm([c["unshared_score"] for c in mine]),
+            "iqm_default_ci": grid.bootstrap_interval(per_env("unshared_score"), grid.iqm, reps),
+            "mean_difference": float(np.mean([d for v in differences.values() for d in v])),
+            "mean_difference_ci": grid.bootstrap_interval(differences, np.mean, reps),
+            "cells_higher": sum(c["score"] > c["unshared_score"] for c in mine),
+        }
+    return out
 
 
 def markdown(cells: list[dict], args: Args) -> str:
@@ -209,10 +239,13 @@ def markdown(cells: list[dict], args: Args) -> str:
                             else f"{label}: – / {s:.0f}" for label, o, s in zip(c["labels"], c["own"], c["solo_final"]))
             lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['unshared_score']:.2f} | {c['score']:.2f} | "
                          f"{c['labels'][c['recommended']] if c['recommended'] is not None else '–'} | {c['sps']:.0f} | {own} |")
-        for name in dict.fromkeys(c["setup"] for c in cells):
-            mine = [c for c in cells if c["setup"] == name]
-            lines += ["", f"{name}: IQM over {len(mine)} cell(s) {grid.iqm([c['score'] for c in mine]):.2f}, against "
-                      f"{grid.iqm([c['unshared_score'] for c in mine]):.2f} for the default on the same cells"]
+        for name, summary in summarise(cells).items():
+            lines += ["", f"{name}: IQM over {summary['cells']} cell(s) {summary['iqm']:.2f} "
+                      f"[{summary['iqm_ci'][0]:.2f}, {summary['iqm_ci'][1]:.2f}], against {summary['iqm_default']:.2f} "
+                      f"[{summary['iqm_default_ci'][0]:.2f}, {summary['iqm_default_ci'][1]:.2f}] for the default on the "
+                      f"same cells; mean difference {summary['mean_difference']:+.2f} [{summary['mean_difference_ci'][0]:+.2f}, "
+                      f"{summary['mean_difference_ci'][1]:+.2f}], higher on {summary['cells_higher']} of {summary['cells']} "
+                      "(95% bootstrap intervals, seeds resampled within each env)"]
         return "\n".join(lines) + "\n"
     lines = ["| game | seed | set-up | last 10 / 50 games | games | recommended | eval (10 games) | replay memory | "
              "SPS | gradient steps |", "|---|---:|---|---:|---:|---|---:|---:|---:|---|"]
@@ -251,7 +284,8 @@ def main(args: Args) -> None:
                     cells.append(cell)
         os.makedirs(args.out_dir, exist_ok=True)
         with open(os.path.join(args.out_dir, "results.json"), "w") as f:
-            json.dump({"cells": cells, "args": vars(args)}, f, indent=1)
+            summary = summarise(cells) if args.algo == "ppo" else {}
+            json.dump({"cells": cells, "summary": summary, "args": vars(args)}, f, indent=1)
         with open(os.path.join(args.out_dir, "results.md"), "w") as f:
             f.write(markdown(cells, args))
         if args.algo == "ppo":

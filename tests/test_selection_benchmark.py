@@ -136,7 +136,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
 def test_sharing_benchmark_refuses_bad_input_in_one_line(tmp_path):
     script = os.path.join(ROOT, "scripts", "sharing_benchmark.py")
     for flags, expected in [(["--setups", "sharing"], "unknown --setups 'sharing' for --algo ppo; valid: "
-                                                      "'default + --share-rollouts'"),
+                                                      "'default + --share-rollouts, dual clip'"),
                             (["--algo", "a2c"], "unknown --algo 'a2c'; valid: ppo, dqn"),
                             (["--envs", "Walker2d-v4"], "Walker2d-v4 is held out")]:
         proc = subprocess.run([sys.executable, script, "--runs-dir", str(tmp_path / "runs"), *flags],
@@ -153,3 +153,24 @@ def test_own_curve_is_the_running_mean_against_own_steps():
     steps, smooth = sharing_benchmark.own_curve([(10, 1.0), (20, 3.0), (5, 5.0), (5, 11.0)], window=2)
     assert steps.tolist() == [10, 30, 35, 40]
     assert smooth.tolist() == pytest.approx([1.0, 2.0, 4.0, 8.0])
+
+
+def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    def cell(env, seed, setup, score, unshared):
+        return {"env": env, "seed": seed, "setup": setup, "score": score, "unshared_score": unshared}
+
+    cells = [cell("A", 1, "x", 0.9, 0.5), cell("A", 2, "x", 0.7, 0.6), cell("B", 1, "x", 0.2, 0.8),
+             cell("B", 2, "x", 0.4, 0.4), cell("A", 1, "y", 0.1, 0.5)]
+    summary = sharing_benchmark.summarise(cells, reps=500)
+    assert list(summary) == ["x", "y"]
+    x = summary["x"]
+    assert x["cells"] == 4 and x["cells_higher"] == 2  # a tie is not higher
+    assert x["iqm"] == pytest.approx(0.55) and x["iqm_default"] == pytest.approx(0.55)  # middle two of four
+    assert x["mean_difference"] == pytest.approx((0.4 + 0.1 - 0.6 + 0.0) / 4)
+    low, high = x["mean_difference_ci"]
+    # resampling within each env: the lowest mean takes B's -0.6 twice and A's 0.1 twice
+    assert low >= (0.1 - 0.6) / 2 - 1e-9 and high <= (0.4 + 0.0) / 2 + 1e-9 and low < x["mean_difference"] < high
+    assert summary["y"]["cells"] == 1 and summary["y"]["mean_difference_ci"] == pytest.approx((-0.4, -0.4))
