@@ -326,8 +326,9 @@ def make_solo_runs(args: Args) -> None:
                 parent = solo_run_dir(args, env_id, seed, i)
                 if has_trace(args, env_id, seed, i):
                     continue
-                if finished_run(parent):
-                    save_trace(args, env_id, seed, i, finished_run(parent))
+                finished = finished_run(parent)
+                if finished:
+                    save_trace(args, env_id, seed, i, finished)
                     continue
                 cmd = start_or_resume(solo_command(args, env_id, seed, i), parent, args.torch_threads)
                 done = (lambda e=env_id, s=seed, a=i, p=parent: save_trace(args, e, s, a, finished_run(p)))
