@@ -69,7 +69,10 @@ class Args:
     skip_runs: bool = False
     """only score what is already in --runs-dir"""
     setups: Optional[list[str]] = None
-    """the set-ups to run, by name (None: all of --algo's; the names are listed by an unknown one)"""
+    """the set-ups to run, by name (default: all of --algo's). PPO: 'default + --share-rollouts, dual clip',
+    'default + --share-rollouts, behaviour', 'default + --share-rollouts, decoupled', 'default +
+    --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (default)', '--share-replay, acting',
+    '--share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
 
 
 # Each names its correction, the default (dual clip) included, so that a table says what it measured.

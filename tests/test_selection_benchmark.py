@@ -174,3 +174,14 @@ def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
     # resampling within each env: the lowest mean takes B's -0.6 twice and A's 0.1 twice
     assert low >= (0.1 - 0.6) / 2 - 1e-9 and high <= (0.4 + 0.0) / 2 + 1e-9 and low < x["mean_difference"] < high
     assert summary["y"]["cells"] == 1 and summary["y"]["mean_difference_ci"] == pytest.approx((-0.4, -0.4))
+
+
+def test_sharing_benchmark_help_names_every_setup(capsys):
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    with pytest.raises(SystemExit):
+        tyro.cli(sharing_benchmark.Args, args=["--help"])
+    text = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    for name in [*sharing_benchmark.PPO_SETUPS, *sharing_benchmark.DQN_SETUPS]:
+        assert f"'{name}'" in text, name
