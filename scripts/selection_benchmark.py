@@ -481,7 +481,27 @@ def summarise(result: dict, args: Args) -> list[dict]:
         row["separated_share"] = len(separated) / len(every)
         row["separated_right"] = float(np.mean(separated)) if separated else None
         rows.append(row)
+    # Set-ups are compared cell by cell: every set-up replays the same solo runs, so the default's
+    # score minus another's on the same cell is a paired difference, with less noise than two IQMs.
+    if "default" in result["setups"]:
+        for row in rows:
+            differences = {}
+            for cell in result["cells"]:
+                differences.setdefault(cell["env"], []).append(cell["runs"]["default"]["score"]
+                                                                - cell["runs"][row["setup"]]["score"])
+            flat = np.concatenate(list(differences.values()))
+            row["default_minus"] = {"mean": float(flat.mean()),
+                                    "ci": bootstrap_interval(differences, np.mean, args.bootstrap),
+                                    "default_higher": int((flat > 0).sum()), "cells": int(flat.size)}
     return rows
+
+
+def paired(row: dict) -> str:
+    """The default's score minus this set-up's, mean over cells [95% CI], and on how many cells the default is higher."""
+    if "default_minus" not in row or row["setup"] == "default":
+        return "–"
+    d = row["default_minus"]
+    return f"{d['mean']:+.2f} [{d['ci'][0]:+.2f}, {d['ci'][1]:+.2f}], {d['default_higher']} of {d['cells']}"
 
 
 def markdown(rows: list[dict], result: dict, args: Args) -> str:
@@ -489,16 +509,19 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
     seeds = sorted({c["seed"] for c in result["cells"]})
     lines = [f"Score = (R − worst solo) / (best solo − worst solo), R = mean return of the episodes ending in the "
              f"last {LAST_FRACTION:.0%} of {args.total_timesteps:,} steps; seeds {', '.join(map(str, seeds))}; "
-             f"mean [95% bootstrap interval].", "",
-             "| set-up | " + " | ".join(envs) + " | IQM, all cells | worst env | cells < 0.5 | rounds to best solo "
-             "| recommends best solo | recommended agent's score | says separated | best when separated |",
-             "|---|" + "---:|" * (len(envs) + 8)]
+             f"mean [95% bootstrap interval]; \"default minus this\": the default's score minus the set-up's on "
+             f"the same cell, mean [95% interval], and the cells where the default is higher.", "",
+             "| set-up | " + " | ".join(envs) + " | IQM, all cells | worst env | cells < 0.5 | default minus this, "
+             "paired | rounds to best solo | recommends best solo | recommended agent's score | says separated "
+             "| best when separated |",
+             "|---|" + "---:|" * (len(envs) + 9)]
     for row in rows:
         env_cells = [f"{row['envs'][e]['mean']:.2f} [{row['envs'][e]['ci'][0]:.2f}, {row['envs'][e]['ci'][1]:.2f}]"
                      if e in row["envs"] else "–" for e in envs]
         lines.append(f"| {row['setup']} | " + " | ".join(env_cells) +
                      f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] "
-                     f"| {row['worst_env_mean']:.2f} ({row['worst_env']}) | {row['below_half']:.2f} | {row['best_share']:.2f} "
+                     f"| {row['worst_env_mean']:.2f} ({row['worst_env']}) | {row['below_half']:.2f} | {paired(row)} "
+                     f"| {row['best_share']:.2f} "
                      f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} | {row['separated_share']:.2f} "
                      f"| {'–' if row['separated_right'] is None else format(row['separated_right'], '.2f')} |")
     cells = result["cells"]

@@ -33,6 +33,12 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     for row in result["summary"]:  # the bad case and how sure the runs say they are
         assert row["worst_env"] == "Pusher-v5" and 0.0 <= row["below_half"] <= 1.0
         assert 0.0 <= row["separated_share"] <= 1.0
+        # each set-up against the default, cell by cell on the same solo runs
+        gaps = [c["runs"]["default"]["score"] - c["runs"][row["setup"]]["score"] for c in result["cells"]]
+        paired = row["default_minus"]
+        assert paired["mean"] == pytest.approx(np.mean(gaps)) and paired["cells"] == 2
+        assert paired["default_higher"] == sum(g > 0 for g in gaps)
+        assert min(gaps) - 1e-9 <= paired["ci"][0] <= paired["ci"][1] <= max(gaps) + 1e-9
     for cell in result["cells"]:
         solo = cell["solo_final"]
         assert len(solo) == 3 and cell["best_solo"] == int(np.argmax(solo))
@@ -49,7 +55,7 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     assert summary["recommended_agent"] == result["cells"][0]["runs"]["default"]["recommended"]
     assert "surviving agent" in summary["recommended_by"] and "last 10 episodes" in summary["recommended_by"]
     table = (report / "results.md").read_text()
-    assert "| default |" in table and "IQM" in table
+    assert "| default |" in table and "IQM" in table and "default minus this, paired" in table
     assert (report / "selection_benchmark.png").stat().st_size > 10_000
 
     # The calls below run in this process (each subprocess would pay torch's import again).
