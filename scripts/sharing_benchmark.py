@@ -71,8 +71,8 @@ class Args:
     setups: Optional[list[str]] = None
     """the set-ups to run, by name (default: all of --algo's). PPO: 'default + --share-rollouts, dual clip',
     'default + --share-rollouts, behaviour', 'default + --share-rollouts, decoupled', 'default +
-    --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (default)', '--share-replay, acting',
-    '--share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
+    --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (default)', 'default + --share-replay,
+    acting', 'default + --share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
 
 
 # Each names its correction, the default (dual clip) included, so that a table says what it measured.
@@ -83,8 +83,8 @@ PPO_SETUPS = {"default + --share-rollouts, dual clip": ["--share-rollouts", "--s
                                                                  "--share-epochs", "1"]}
 DQN_SETUPS = {
     "independent (default)": [],
-    "--share-replay, acting": ["--share-replay", "--train-agents", "acting"],
-    "--share-replay, all": ["--share-replay", "--train-agents", "all"],
+    "default + --share-replay, acting": ["--share-replay", "--train-agents", "acting"],
+    "default + --share-replay, all": ["--share-replay", "--train-agents", "all"],
     "nature alone": ["--selector", "fixed", "--architectures", "nature"],
     "shallow alone": ["--selector", "fixed", "--architectures", "shallow"],
     "tiny alone": ["--selector", "fixed", "--architectures", "tiny"],

@@ -191,3 +191,5 @@ def test_sharing_benchmark_help_names_every_setup(capsys):
     text = " ".join(capsys.readouterr().out.replace("│", " ").split())
     for name in [*sharing_benchmark.PPO_SETUPS, *sharing_benchmark.DQN_SETUPS]:
         assert f"'{name}'" in text, name
+        # and each can be given to --setups (a name that starts with "--" would be read as a flag)
+        assert tyro.cli(sharing_benchmark.Args, args=["--setups", name]).setups == [name]
