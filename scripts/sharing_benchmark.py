@@ -47,8 +47,9 @@ class Args:
     """environment ids (Walker2d and Ant are held out and refused)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """seeds"""
-    total_timesteps: int = 1_000_000
-    """the budget of every run (PPO: the solo grid's, 1M)"""
+    total_timesteps: Optional[int] = None
+    """the budget of every run (default: PPO 1,000,000, the solo grid's; DQN 200,000, the Breakout
+    set-up of docs/results.md)"""
     dqn_flags: list[str] = field(default_factory=lambda: ["--learning-starts", "10000", "--buffer-size", "100000"])
     """flags every DQN run gets (the 200k-step Breakout set-up of docs/results.md); quoted groups are split at spaces"""
     runs_dir: str = "runs/sharing_benchmark"
@@ -81,6 +82,7 @@ PPO_SETUPS = {"default + --share-rollouts, dual clip": ["--share-rollouts", "--s
               "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"],
               "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
                                                                  "--share-epochs", "1"]}
+DEFAULT_BUDGET = {"ppo": 1_000_000, "dqn": 200_000}
 DQN_SETUPS = {
     "independent (default)": [],
     "default + --share-replay, acting": ["--share-replay", "--train-agents", "acting"],
@@ -266,6 +268,8 @@ def main(args: Args) -> None:
     held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
     if held_out:
         sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
+    if args.total_timesteps is None:
+        args.total_timesteps = DEFAULT_BUDGET[args.algo]
     args.runs_dir, args.out_dir = os.path.abspath(args.runs_dir), os.path.abspath(args.out_dir)
     args.traces_dir = os.path.abspath(args.traces_dir)
     setups = PPO_SETUPS if args.algo == "ppo" else DQN_SETUPS

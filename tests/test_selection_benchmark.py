@@ -193,3 +193,16 @@ def test_sharing_benchmark_help_names_every_setup(capsys):
         assert f"'{name}'" in text, name
         # and each can be given to --setups (a name that starts with "--" would be read as a flag)
         assert tyro.cli(sharing_benchmark.Args, args=["--setups", name]).setups == [name]
+
+
+@pytest.mark.parametrize("algo, budget", [("ppo", 1_000_000), ("dqn", 200_000)])
+def test_sharing_benchmark_budget_defaults_to_each_algos_setup(tmp_path, algo, budget, capsys):
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    envs = ["BreakoutNoFrameskip-v4"] if algo == "dqn" else ["Hopper-v4"]
+    args = tyro.cli(sharing_benchmark.Args, args=["--algo", algo, "--envs", *envs, "--skip-runs", "--runs-dir",
+                                                 str(tmp_path / "runs"), "--out-dir", str(tmp_path / "report")])
+    sharing_benchmark.main(args)
+    written = json.loads((tmp_path / "report" / "results.json").read_text())
+    assert written["args"]["total_timesteps"] == budget and written["cells"] == []
