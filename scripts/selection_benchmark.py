@@ -417,6 +417,21 @@ def bootstrap_interval(per_env: dict[str, list[float]], statistic, reps: int, se
     return float(low), float(high)
 
 
+def by_env(cells: list[dict], value) -> dict[str, list[float]]:
+    """value(cell) for each cell, grouped by env in first-seen order: the strata of bootstrap_interval."""
+    groups: dict[str, list[float]] = {}
+    for cell in cells:
+        groups.setdefault(cell["env"], []).append(value(cell))
+    return groups
+
+
+def paired_difference(per_env: dict[str, list[float]], reps: int) -> tuple[float, tuple[float, float], int, int]:
+    """Per-cell differences between two set-ups run on the same cells, grouped by env: their mean,
+    its 95% stratified bootstrap interval, how many are above zero, and how many there are."""
+    flat = np.concatenate([np.asarray(v, dtype=np.float64) for v in per_env.values()])
+    return float(flat.mean()), bootstrap_interval(per_env, np.mean, reps), int((flat > 0).sum()), int(flat.size)
+
+
 def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
     """Every set-up on every env and seed: final return, normalised score, shares, recommendation."""
     cells = []
@@ -485,14 +500,10 @@ def summarise(result: dict, args: Args) -> list[dict]:
     # score minus another's on the same cell is a paired difference, with less noise than two IQMs.
     if "default" in result["setups"]:
         for row in rows:
-            differences = {}
-            for cell in result["cells"]:
-                differences.setdefault(cell["env"], []).append(cell["runs"]["default"]["score"]
-                                                                - cell["runs"][row["setup"]]["score"])
-            flat = np.concatenate(list(differences.values()))
-            row["default_minus"] = {"mean": float(flat.mean()),
-                                    "ci": bootstrap_interval(differences, np.mean, args.bootstrap),
-                                    "default_higher": int((flat > 0).sum()), "cells": int(flat.size)}
+            gaps = by_env(result["cells"], lambda c, name=row["setup"]: c["runs"]["default"]["score"]
+                          - c["runs"][name]["score"])
+            mean, ci, higher, count = paired_difference(gaps, args.bootstrap)
+            row["default_minus"] = {"mean": mean, "ci": ci, "default_higher": higher, "cells": count}
     return rows
 
 

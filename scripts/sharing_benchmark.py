@@ -76,13 +76,14 @@ class Args:
     acting', 'default + --share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
 
 
+# --total-timesteps when not given: the solo grid's budget (PPO) and the Breakout set-up of docs/results.md (DQN).
+DEFAULT_BUDGET = {"ppo": 1_000_000, "dqn": 200_000}
 # Each names its correction, the default (dual clip) included, so that a table says what it measured.
 PPO_SETUPS = {"default + --share-rollouts, dual clip": ["--share-rollouts", "--share-correction", "dual_clip"],
               "default + --share-rollouts, behaviour": ["--share-rollouts", "--share-correction", "behaviour"],
               "default + --share-rollouts, decoupled": ["--share-rollouts", "--share-correction", "decoupled"],
               "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
                                                                  "--share-epochs", "1"]}
-DEFAULT_BUDGET = {"ppo": 1_000_000, "dqn": 200_000}
 DQN_SETUPS = {
     "independent (default)": [],
     "default + --share-replay, acting": ["--share-replay", "--train-agents", "acting"],
@@ -217,24 +218,23 @@ def summarise(cells: list[dict], reps: int = 2000) -> dict[str, dict]:
     out = {}
     for name in dict.fromkeys(c["setup"] for c in cells):
         mine = [c for c in cells if c["setup"] == name]
-        per_env = lambda key: {e: [c[key] for c in mine if c["env"] == e]  # noqa: E731
-                               for e in dict.fromkeys(c["env"] for c in mine)}
-        differences = {e: [c["score"] - c["unshared_score"] for c in mine if c["env"] == e]
-                       for e in dict.fromkeys(c["env"] for c in mine)}
+        mean, ci, higher, count = grid.paired_difference(
+            grid.by_env(mine, lambda c: c["score"] - c["unshared_score"]), reps)
         out[name] = {
-            "cells": len(mine),
+            "cells": count,
             "iqm": grid.iqm([c["score"] for c in mine]),
-            "iqm_ci": grid.bootstrap_interval(per_env("score"), grid.iqm, reps),
+            "iqm_ci": grid.bootstrap_interval(grid.by_env(mine, lambda c: c["score"]), grid.iqm, reps),
             "iqm_default": grid.iqm([c["unshared_score"] for c in mine]),
-            "iqm_default_ci": grid.bootstrap_interval(per_env("unshared_score"), grid.iqm, reps),
-            "mean_difference": float(np.mean([d for v in differences.values() for d in v])),
-            "mean_difference_ci": grid.bootstrap_interval(differences, np.mean, reps),
-            "cells_higher": sum(c["score"] > c["unshared_score"] for c in mine),
+            "iqm_default_ci": grid.bootstrap_interval(grid.by_env(mine, lambda c: c["unshared_score"]), grid.iqm, reps),
+            "mean_difference": mean,
+            "mean_difference_ci": ci,
+            "cells_higher": higher,
         }
     return out
 
 
-def markdown(cells: list[dict], args: Args) -> str:
+def markdown(cells: list[dict], summary: dict[str, dict], args: Args) -> str:
+    """The results table; for PPO, each set-up's `summarise` line after it."""
     if args.algo == "ppo":
         lines = ["| env | seed | set-up | score, default | score, with sharing | recommended | SPS (shared run) | "
                  "each agent in the shared run: last 10 episodes (own steps) / solo final |",
@@ -244,13 +244,13 @@ def markdown(cells: list[dict], args: Args) -> str:
                             else f"{label}: – / {s:.0f}" for label, o, s in zip(c["labels"], c["own"], c["solo_final"]))
             lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['unshared_score']:.2f} | {c['score']:.2f} | "
                          f"{c['labels'][c['recommended']] if c['recommended'] is not None else '–'} | {c['sps']:.0f} | {own} |")
-        for name, summary in summarise(cells).items():
-            lines += ["", f"{name}: IQM over {summary['cells']} cell(s) {summary['iqm']:.2f} "
-                      f"[{summary['iqm_ci'][0]:.2f}, {summary['iqm_ci'][1]:.2f}], against {summary['iqm_default']:.2f} "
-                      f"[{summary['iqm_default_ci'][0]:.2f}, {summary['iqm_default_ci'][1]:.2f}] for the default on the "
-                      f"same cells; mean difference {summary['mean_difference']:+.2f} [{summary['mean_difference_ci'][0]:+.2f}, "
-                      f"{summary['mean_difference_ci'][1]:+.2f}], higher on {summary['cells_higher']} of {summary['cells']} "
-                      "(95% bootstrap intervals, seeds resampled within each env)"]
+        for name, s in summary.items():
+            lines += ["", f"{name}: IQM over {s['cells']} cell(s) {s['iqm']:.2f} [{s['iqm_ci'][0]:.2f}, "
+                      f"{s['iqm_ci'][1]:.2f}], against {s['iqm_default']:.2f} [{s['iqm_default_ci'][0]:.2f}, "
+                      f"{s['iqm_default_ci'][1]:.2f}] for the default on the same cells; mean difference "
+                      f"{s['mean_difference']:+.2f} [{s['mean_difference_ci'][0]:+.2f}, {s['mean_difference_ci'][1]:+.2f}], "
+                      f"higher on {s['cells_higher']} of {s['cells']} (95% bootstrap intervals, seeds resampled within "
+                      "each env)"]
         return "\n".join(lines) + "\n"
     lines = ["| game | seed | set-up | last 10 / 50 games | games | recommended | eval (10 games) | replay memory | "
              "SPS | gradient steps |", "|---|---:|---|---:|---:|---|---:|---:|---:|---|"]
@@ -290,11 +290,11 @@ def main(args: Args) -> None:
                 if cell is not None:
                     cells.append(cell)
         os.makedirs(args.out_dir, exist_ok=True)
+        summary = summarise(cells) if args.algo == "ppo" else {}
         with open(os.path.join(args.out_dir, "results.json"), "w") as f:
-            summary = summarise(cells) if args.algo == "ppo" else {}
             json.dump({"cells": cells, "summary": summary, "args": vars(args)}, f, indent=1)
         with open(os.path.join(args.out_dir, "results.md"), "w") as f:
-            f.write(markdown(cells, args))
+            f.write(markdown(cells, summary, args))
         if args.algo == "ppo":
             plot_own_curves(args, finished, os.path.join(args.out_dir, "own_curves.png"))
 
