@@ -145,7 +145,7 @@ class Args(SelectionArgs):
     share_epochs: Optional[int] = None
     """with --share-rollouts, the epochs of each update on another agent's rollout (None: the agent's update_epochs)"""
     share_correction: str = "dual_clip"
-    """with --share-rollouts, the policy loss on another agent's rollout: dual_clip (PPO's clipped ratio to the collecting policy, and a sample with a negative advantage pushes at most as one with ratio --share-dual-clip; no worse than behaviour on any of the four cells measured, docs/results.md), behaviour (PPO's clipped ratio alone) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
+    """with --share-rollouts, the policy loss on another agent's rollout: dual_clip (PPO's clipped ratio to the collecting policy, and a sample with a negative advantage pushes at most as one with ratio --share-dual-clip; at least as good as behaviour on 5 of the 6 cells measured, docs/results.md), behaviour (PPO's clipped ratio alone) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
     share_dual_clip: float = 3.0
     """with --share-correction dual_clip, the ratio c above which a negative-advantage sample stops pushing (Ye et al. 2020 use 3; must exceed 1 + clip_coef)"""
 
