@@ -14,8 +14,9 @@ agent's own return inside the shared run (its last 10 episodes) beside its solo 
     python scripts/sharing_benchmark.py --algo ppo --envs HalfCheetah-v4 Hopper-v4 --seeds 1 2 3
 
 DQN (--algo dqn): the independent default, --share-replay with --train-agents acting and all,
-and each architecture alone, all real runs: the last 10 / 50 games, the recommended agent's
-evaluation (10 games, ε = 0.05), the replay memory's size and the SPS.
+and each architecture alone, all real runs: the last 10 / 50 games, the last 10 over the best
+architecture's solo last 10 on the same game and seed (the target is 1.0 or more), the recommended
+agent's evaluation (10 games, ε = 0.05), the replay memory's size and the SPS.
 
     python scripts/sharing_benchmark.py --algo dqn --envs BreakoutNoFrameskip-v4 --seeds 1 2
 """
@@ -161,6 +162,17 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
             "updates": summary["agent_updates"]}
 
 
+def against_best_solo(cells: list[dict]) -> None:
+    """DQN: each cell's last-10 score over the best architecture's solo last-10 on the same game and
+    seed (`vs_best_solo`; the issue's target is >= 1.0), None until a solo run there is finished."""
+    for cell in cells:
+        solo = [c["last10"] for c in cells if (c["env"], c["seed"]) == (cell["env"], cell["seed"])
+                and c["setup"].endswith(" alone")]
+        best = max(solo, default=None)
+        cell["best_solo_last10"] = best
+        cell["vs_best_solo"] = cell["last10"] / best if best else None
+
+
 def own_curve(episodes: list[tuple[int, float]], window: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """(own steps at each episode's end, mean return of the last `window` episodes) of one agent."""
     lengths, returns = np.array([n for n, _ in episodes]), np.array([r for _, r in episodes])
@@ -252,11 +264,12 @@ def markdown(cells: list[dict], summary: dict[str, dict], args: Args) -> str:
                       f"higher on {s['cells_higher']} of {s['cells']} (95% bootstrap intervals, seeds resampled within "
                       "each env)"]
         return "\n".join(lines) + "\n"
-    lines = ["| game | seed | set-up | last 10 / 50 games | games | recommended | eval (10 games) | replay memory | "
-             "SPS | gradient steps |", "|---|---:|---|---:|---:|---|---:|---:|---:|---|"]
+    lines = ["| game | seed | set-up | last 10 / 50 games | last 10 over the best solo's | games | recommended | "
+             "eval (10 games) | replay memory | SPS | gradient steps |", "|---|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
     for c in cells:
         ev = f"{c['eval_mean']:.1f} ± {c['eval_std']:.1f}" if c["eval_mean"] is not None else "–"
-        lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {c['games']} | "
+        ratio = f"{c['vs_best_solo']:.2f}" if c.get("vs_best_solo") is not None else "– (no solo run yet)"
+        lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {ratio} | {c['games']} | "
                      f"{c['recommended']} | {ev} | {c['replay_bytes'] / 2**20:.0f} MiB ({c['replay_memories']}) | "
                      f"{c['sps']:.0f} | {', '.join(f'{u:,}' for u in c['updates'])} |")
     return "\n".join(lines) + "\n"
@@ -290,6 +303,8 @@ def main(args: Args) -> None:
                 if cell is not None:
                     cells.append(cell)
         os.makedirs(args.out_dir, exist_ok=True)
+        if args.algo == "dqn":
+            against_best_solo(cells)
         summary = summarise(cells) if args.algo == "ppo" else {}
         with open(os.path.join(args.out_dir, "results.json"), "w") as f:
             json.dump({"cells": cells, "summary": summary, "args": vars(args)}, f, indent=1)

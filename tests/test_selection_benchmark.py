@@ -161,6 +161,29 @@ def test_own_curve_is_the_running_mean_against_own_steps():
     assert smooth.tolist() == pytest.approx([1.0, 2.0, 4.0, 8.0])
 
 
+def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_and_seed():
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    def cell(env, seed, setup, last10):
+        return {"env": env, "seed": seed, "setup": setup, "last10": last10}
+
+    cells = [cell("Breakout", 1, "default + --share-replay, all", 30.0), cell("Breakout", 1, "nature alone", 40.0),
+             cell("Breakout", 1, "tiny alone", 2.0), cell("Breakout", 2, "default + --share-replay, all", 12.0),
+             cell("Pong", 1, "independent (default)", 5.0), cell("Pong", 1, "tiny alone", 0.0)]
+    sharing_benchmark.against_best_solo(cells)
+    assert [c["best_solo_last10"] for c in cells] == [40.0, 40.0, 40.0, None, 0.0, 0.0]
+    assert cells[0]["vs_best_solo"] == pytest.approx(0.75) and cells[1]["vs_best_solo"] == 1.0
+    assert cells[2]["vs_best_solo"] == pytest.approx(0.05)
+    # seed 2 has no solo run yet, and a best solo of 0 gives no ratio: neither is scored
+    assert cells[3]["vs_best_solo"] is None and cells[4]["vs_best_solo"] is None
+    table = sharing_benchmark.markdown([{**c, "last50": c["last10"], "games": 1, "eval_mean": None, "eval_std": None,
+                                         "recommended": "nature", "replay_bytes": 2**20, "replay_memories": 1,
+                                         "sps": 10.0, "updates": [1]} for c in cells], {},
+                                       sharing_benchmark.Args(algo="dqn"))
+    assert "| 0.75 |" in table and "– (no solo run yet)" in table
+
+
 def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
