@@ -343,21 +343,29 @@ CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-
 def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(tmp_path):
     """SIGUSR1 with --preempt-grace 0: the episode in progress stops at its next check, no
     checkpoint is written for it, and resuming from the last one gives the uninterrupted run.
-    (A signal in an episode's last 104 steps lets it end first, so up to three runs are tried.)"""
+
+    A checkpoint is renamed into place at the end of a round, so the signal is sent 30 ms after a
+    checkpoint appears: past the rest of that round, early in the next 1000-step episode and well
+    before its last check at step 896. Signalled at a random time instead, it could land in a
+    checkpoint write or after that last check, and on a fast machine it did so three times running."""
     reference = start(CHEETAH, tmp_path, "reference")
     for attempt in range(3):
         name = f"dropped{attempt}"
         proc = start(CHEETAH, tmp_path, name, "--preempt-grace", "0")
-        wait_for_checkpoint(tmp_path / name, proc)
-        time.sleep(random.uniform(0.0, 0.5))
-        before = checkpoints.read_meta(str(tmp_path / name / checkpoints.CHECKPOINT_NAME))
+        path = tmp_path / name / checkpoints.CHECKPOINT_NAME
+        deadline = time.monotonic() + 300
+        while not path.exists():
+            assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint before the run ended"
+            time.sleep(0.002)
+        time.sleep(0.03)  # past the end of the round that wrote it
         proc.send_signal(signal.SIGUSR1)
+        before = checkpoints.read_meta(str(path))
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == checkpoints.RESUMABLE_EXIT, err[-2000:]
         if "was dropped" in err:
             break
     else:
-        pytest.fail("three signals in a row came in an episode's last steps")
+        pytest.fail("three signals sent at an episode's start were not in time to drop it")
     after = checkpoints.read_meta(str(tmp_path / name / checkpoints.CHECKPOINT_NAME))
     assert after["round"] - before["round"] in (0, 1)  # a round may have ended while the signal was sent
     assert "stopped by SIGUSR1" in err and f"the last checkpoint (round {after['round']}," in err
