@@ -197,23 +197,25 @@ def test_eval_episodes_at_the_end_of_a_run(trained_ppo_run):
     assert [e.value for e in acc.Scalars("selector/separated")] == [float(certainty["separated"])]
 
 
-def test_evaluate_script_is_reproducible_and_logs(trained_ppo_run):
+def test_evaluate_script_is_reproducible_and_logs(trained_ppo_run, capsys):
     first = run([EVALUATE, str(trained_ppo_run), "--eval-episodes", "4", "--seed", "7"], trained_ppo_run)
     assert first.returncode == 0, first.stderr[-2000:]
     assert "eval:" in first.stdout and "±" in first.stdout
     a = json.loads((trained_ppo_run / "eval.json").read_text())
-    second = run([EVALUATE, str(trained_ppo_run), "--eval-episodes", "4", "--seed", "7"], trained_ppo_run)
-    assert second.returncode == 0
+    # the command line once; the rest in this process (each subprocess would pay torch's import again)
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import evaluate
+
+    evaluate.main([str(trained_ppo_run), "--eval-episodes", "4", "--seed", "7"])
     b = json.loads((trained_ppo_run / "eval.json").read_text())
     assert a["returns"] == b["returns"] and len(a["returns"]) == 4  # the same seed, the same episodes
-    other = run([EVALUATE, str(trained_ppo_run), "--eval-episodes", "4", "--seed", "8"], trained_ppo_run)
+    evaluate.main([str(trained_ppo_run), "--eval-episodes", "4", "--seed", "8"])
     assert json.loads((trained_ppo_run / "eval.json").read_text())["returns"] != a["returns"]
-    assert other.returncode == 0
     # the same agent, played by the run itself with the run's own evaluation seed, matches too
     in_run = json.loads((trained_ppo_run / "summary.json").read_text())["eval"]
-    again = run([EVALUATE, str(trained_ppo_run), "--eval-episodes", "3"], trained_ppo_run)
-    assert again.returncode == 0
+    evaluate.main([str(trained_ppo_run), "--eval-episodes", "3"])
     assert json.loads((trained_ppo_run / "eval.json").read_text())["mean"] == pytest.approx(in_run["mean"], abs=1e-9)
+    assert capsys.readouterr().out.count("eval:") == 3
     acc = ea.EventAccumulator(str(trained_ppo_run), size_guidance={ea.SCALARS: 0})
     acc.Reload()
     assert "eval/episodic_return" in acc.Tags()["scalars"]
