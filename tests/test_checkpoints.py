@@ -139,8 +139,10 @@ def resume(command: list[str], run_dir, *extra: str) -> subprocess.CompletedProc
                           capture_output=True, text=True, timeout=600, cwd=os.path.dirname(str(run_dir)))
 
 
-def wait_for_checkpoint(run_dir, proc: subprocess.Popen, min_step: int = 0, timeout: float = 300) -> dict:
-    """The meta of the first checkpoint at or past `min_step` (the run must still be going)."""
+def wait_for_checkpoint(run_dir, proc: subprocess.Popen, min_step: int = 0, timeout: float = 300,
+                        poll: float = 0.02) -> dict:
+    """The meta of the first checkpoint at or past `min_step` (the run must still be going),
+    looked for every `poll` seconds."""
     path = os.path.join(str(run_dir), checkpoints.CHECKPOINT_NAME)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -149,7 +151,7 @@ def wait_for_checkpoint(run_dir, proc: subprocess.Popen, min_step: int = 0, time
             meta = checkpoints.read_meta(path)
             if meta["global_step"] >= min_step:
                 return meta
-        time.sleep(0.02)
+        time.sleep(poll)
     raise AssertionError("no checkpoint in time")
 
 
@@ -352,14 +354,9 @@ def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(
     for attempt in range(3):
         name = f"dropped{attempt}"
         proc = start(CHEETAH, tmp_path, name, "--preempt-grace", "0")
-        path = tmp_path / name / checkpoints.CHECKPOINT_NAME
-        deadline = time.monotonic() + 300
-        while not path.exists():
-            assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint before the run ended"
-            time.sleep(0.002)
+        before = wait_for_checkpoint(tmp_path / name, proc, poll=0.002)
         time.sleep(0.03)  # past the end of the round that wrote it
         proc.send_signal(signal.SIGUSR1)
-        before = checkpoints.read_meta(str(path))
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == checkpoints.RESUMABLE_EXIT, err[-2000:]
         if "was dropped" in err:
