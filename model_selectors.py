@@ -1006,36 +1006,57 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
     For every played agent that is not retired: m_i, the mean of its last `window` rewards,
     w_i = z·sd_i/√n_i their interval, and s_i ± se_i the least-squares slope of its last
     4·`window` rewards against its play count. An agent is still improving when s_i − z·se_i > 0.
-    Another agent is a contender, not ruled out, when its optimistic estimate,
-    m_i + w_i + max(0, s_i + z·se_i)·window (its interval, and the curve fit's optimistic slope
-    over one more window), reaches the recommended agent's pessimistic one, m_r − w_r. The
-    recommendation is separated when there is no contender. An extension beyond arXiv 2512.02214.
+    Another agent i is ruled out only when all of these hold:
+      - it is not still improving (an agent dropped while climbing has not shown where it stops);
+      - its optimistic estimate, m_i + w_i + max(0, s_i + z·se_i)·window (its interval, and the
+        curve fit's optimistic slope over one more window), is below the recommended agent's
+        pessimistic one, m_r − w_r;
+      - and below the recommended agent's pessimistic estimate after the same number of plays as
+        i had (its `window` rewards up to play n_i): the recommendation was ahead at equal
+        experience, not only after more of it.
+    Every other agent is a contender; the recommendation is separated when there is none. An
+    extension beyond arXiv 2512.02214 (docs/results.md §1 measures how often "separated" is right).
     """
     recommended = selector.recommend()
     stats = {}
     for i, history in enumerate(selector.history):
         if not history or selector.retired[i]:
             continue
-        recent = np.asarray(history[-window:], dtype=np.float64)
-        n = len(recent)
-        width = z * float(recent.std(ddof=1)) / math.sqrt(n) if n >= 2 else math.inf
+        mean, width = _mean_and_width(history[-window:], z)
         slope, se = _slope_and_error(history[-4 * window:])
-        stats[i] = {"mean": float(recent.mean()), "width": width, "slope": slope, "slope_se": se,
+        stats[i] = {"mean": mean, "width": width, "slope": slope, "slope_se": se, "plays": len(history),
                     "improving": bool(slope - z * se > 0),
-                    "optimistic": float(recent.mean()) + width + max(0.0, slope + z * se) * window,
-                    "pessimistic": float(recent.mean()) - width}
+                    "optimistic": mean + width + max(0.0, slope + z * se) * window,
+                    "pessimistic": mean - width}
     if recommended < 0 or recommended not in stats:
         return {"recommended": None, "separated": False, "contenders": [],
                 "agents": {str(i): st for i, st in stats.items()}, "rule": "nothing to recommend"}
     floor = stats[recommended]["pessimistic"]
-    contenders = [i for i, st in stats.items() if i != recommended and st["optimistic"] >= floor]
+    best_history = selector.history[recommended]
+    contenders = []
+    for i, st in stats.items():
+        if i == recommended:
+            continue
+        equal = min(st["plays"], len(best_history))  # an agent played more than the recommendation: its whole run
+        then, then_width = _mean_and_width(best_history[max(0, equal - window):equal], z)
+        st["recommended_pessimistic_at_equal_plays"] = then - then_width
+        if st["improving"] or st["optimistic"] >= min(floor, then - then_width):
+            contenders.append(i)
     return {"recommended": recommended, "separated": not contenders, "contenders": contenders,
             "recommended_improving": stats[recommended]["improving"],
             "contenders_improving": [i for i in contenders if stats[i]["improving"]],
             "agents": {str(i): st for i, st in stats.items()},
-            "rule": (f"a contender's mean of its last {window} normalised returns plus {z:g} standard errors, plus its "
-                     f"optimistic slope (+{z:g} s.e.) over {window} more plays, reaches the recommended agent's mean "
-                     f"minus {z:g} standard errors")}
+            "rule": (f"an agent is ruled out when it was no longer improving and its mean of its last {window} "
+                     f"normalised returns plus {z:g} standard errors, plus its optimistic slope (+{z:g} s.e.) over "
+                     f"{window} more plays, stays below the recommended agent's mean minus {z:g} standard errors, "
+                     f"both now and after as many plays as it had")}
+
+
+def _mean_and_width(values, z: float) -> tuple[float, float]:
+    """Mean of `values` and z standard errors of it (infinite for fewer than two values)."""
+    v = np.asarray(values, dtype=np.float64)
+    width = z * float(v.std(ddof=1)) / math.sqrt(len(v)) if len(v) >= 2 else math.inf
+    return float(v.mean()), width
 
 
 NORMALIZATIONS = ("minmax", "quantile", "arrival")

@@ -491,10 +491,17 @@ def summarise(result: dict, args: Args) -> list[dict]:
         row["worst_env"] = min(row["envs"], key=lambda e: row["envs"][e]["mean"])
         row["worst_env_mean"] = row["envs"][row["worst_env"]]["mean"]
         row["below_half"] = float(np.mean([r["score"] < 0.5 for r in every]))
-        # how often a run that says "separated" recommends the best solo agent
-        separated = [r["recommended"] == c["best_solo"] for r, c in zip(every, result["cells"]) if r["separated"]]
-        row["separated_share"] = len(separated) / len(every)
+        # How sure the runs say they are (model_selectors.recommendation_certainty), on the cells
+        # scored here: a cell taken from an earlier results.json (--with-cells) keeps the verdict of
+        # the rule it was scored with.
+        judged = [(r, c) for r, c in zip(every, result["cells"]) if "from" not in c]
+        separated = [r["recommended"] == c["best_solo"] for r, c in judged if r["separated"]]
+        row["judged_cells"] = len(judged)
+        row["separated_share"] = len(separated) / len(judged) if judged else None
         row["separated_right"] = float(np.mean(separated)) if separated else None
+        # the best solo agent is the recommendation or one the run could not rule out
+        row["best_not_ruled_out"] = (float(np.mean([c["best_solo"] in (r["recommended"], *r["contenders"])
+                                                    for r, c in judged])) if judged else None)
         rows.append(row)
     # Set-ups are compared cell by cell: every set-up replays the same solo runs, so the default's
     # score minus another's on the same cell is a paired difference, with less noise than two IQMs.
@@ -515,6 +522,10 @@ def paired(row: dict) -> str:
     return f"{d['mean']:+.2f} [{d['ci'][0]:+.2f}, {d['ci'][1]:+.2f}], {d['default_higher']} of {d['cells']}"
 
 
+def fraction(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}"
+
+
 def markdown(rows: list[dict], result: dict, args: Args) -> str:
     envs = list(dict.fromkeys(c["env"] for c in result["cells"]))
     seeds = sorted({c["seed"] for c in result["cells"]})
@@ -524,8 +535,8 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
              f"the same cell, mean [95% interval], and the cells where the default is higher.", "",
              "| set-up | " + " | ".join(envs) + " | IQM, all cells | worst env | cells < 0.5 | default minus this, "
              "paired | rounds to best solo | recommends best solo | recommended agent's score | says separated "
-             "| best when separated |",
-             "|---|" + "---:|" * (len(envs) + 9)]
+             "| best when separated | best not ruled out |",
+             "|---|" + "---:|" * (len(envs) + 10)]
     for row in rows:
         env_cells = [f"{row['envs'][e]['mean']:.2f} [{row['envs'][e]['ci'][0]:.2f}, {row['envs'][e]['ci'][1]:.2f}]"
                      if e in row["envs"] else "–" for e in envs]
@@ -533,8 +544,12 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
                      f" | {row['iqm']:.2f} [{row['iqm_ci'][0]:.2f}, {row['iqm_ci'][1]:.2f}] "
                      f"| {row['worst_env_mean']:.2f} ({row['worst_env']}) | {row['below_half']:.2f} | {paired(row)} "
                      f"| {row['best_share']:.2f} "
-                     f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} | {row['separated_share']:.2f} "
-                     f"| {'–' if row['separated_right'] is None else format(row['separated_right'], '.2f')} |")
+                     f"| {row['recommends_best']:.2f} | {row['recommended_score']:.2f} | {fraction(row['separated_share'])} "
+                     f"| {fraction(row['separated_right'])} | {fraction(row['best_not_ruled_out'])} |")
+    judged = rows[0]["judged_cells"] if rows else 0
+    if judged < len(result["cells"]):
+        lines += ["", f"The last three columns count the {judged} cells scored here; the others, from an earlier "
+                  f"results.json, keep the verdict of the rule they were scored with."]
     cells = result["cells"]
     lines += ["", "Per cell: score, and the agent the run recommends at the end (see summary.json's "
               "`recommended_by`) with that agent's own mean return over its last 10 episodes in the run:", "",

@@ -32,7 +32,11 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
                      "d3rb_budget (default until 2026-12-15)", "default"]
     for row in result["summary"]:  # the bad case and how sure the runs say they are
         assert row["worst_env"] == "Pusher-v5" and 0.0 <= row["below_half"] <= 1.0
-        assert 0.0 <= row["separated_share"] <= 1.0
+        assert 0.0 <= row["separated_share"] <= 1.0 and row["judged_cells"] == 2
+        # the best solo agent counts as not ruled out exactly when it is the recommendation or a contender
+        kept = [c["best_solo"] in (c["runs"][row["setup"]]["recommended"], *c["runs"][row["setup"]]["contenders"])
+                for c in result["cells"]]
+        assert row["best_not_ruled_out"] == pytest.approx(np.mean(kept))
         # each set-up against the default, cell by cell on the same solo runs
         gaps = [c["runs"]["default"]["score"] - c["runs"][row["setup"]]["score"] for c in result["cells"]]
         paired = row["default_minus"]
@@ -124,7 +128,11 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
         path.unlink()
     call([*flags[:flags.index("--out-dir")], "--skip-runs", "--traces-dir", str(runs / "traces"),
           "--out-dir", str(tmp_path / "report3"), "--bootstrap", "200", "--with-cells", str(report / "results.json")])
-    merged = json.loads((tmp_path / "report3" / "results.json").read_text())["cells"]
+    merged_result = json.loads((tmp_path / "report3" / "results.json").read_text())
+    merged = merged_result["cells"]
+    # a cell from an earlier results.json keeps its old verdict and is not counted in the verdict's figures
+    assert {row["judged_cells"] for row in merged_result["summary"]} == {1}
+    assert "keep the verdict of the rule they were scored with" in (tmp_path / "report3" / "results.md").read_text()
     assert [c.get("from") for c in merged] == [None, "results.json"]
     assert [{k: v for k, v in c.items() if k != "from"} for c in merged] == result["cells"]
 

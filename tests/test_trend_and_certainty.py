@@ -77,3 +77,39 @@ def test_certainty_counts_a_rising_agent_as_a_contender():
     assert report["agents"]["1"]["improving"] and not report["agents"]["0"]["improving"]
     assert 1 in report["contenders"] or report["recommended"] == 1
     assert not report["separated"]
+
+
+def climbing_and_dropped(dropped_level: float, dropped_plays: int = 40, dropped_noise: float = 0.02):
+    """Agent 0 climbs from 0.3 to 0.8 over 400 plays; agent 1 was dropped after `dropped_plays`,
+    flat at `dropped_level` (as a selector leaves a candidate it judged early)."""
+    selector = make_selector("round_robin", 2, seed=0)
+    rng = np.random.default_rng(3)
+    for k in range(400):
+        selector.update(0, float(np.clip(0.3 + 0.5 * k / 400 + 0.02 * rng.standard_normal(), 0, 1)))
+    for _ in range(dropped_plays):
+        selector.update(1, float(np.clip(dropped_level + dropped_noise * rng.standard_normal(), 0, 1)))
+    return selector
+
+
+def test_certainty_judges_a_dropped_agent_at_equal_plays_not_against_the_later_lead():
+    # level with the recommendation when both had 40 plays: the lead came from more plays alone
+    level = recommendation_certainty(climbing_and_dropped(0.35))
+    assert level["recommended"] == 0 and not level["agents"]["1"]["improving"]
+    assert level["agents"]["1"]["optimistic"] < level["agents"]["0"]["pessimistic"]  # the old rule ruled it out
+    assert level["contenders"] == [1] and not level["separated"]
+    at_equal = level["agents"]["1"]["recommended_pessimistic_at_equal_plays"]
+    assert 0.25 < at_equal < 0.35  # agent 0's first 40 plays, not its last
+    # behind the recommendation at equal plays as well, and flat: ruled out
+    behind = recommendation_certainty(climbing_and_dropped(0.1))
+    assert behind["separated"] and behind["contenders"] == []
+
+
+def test_certainty_keeps_an_agent_dropped_while_still_climbing():
+    selector = make_selector("round_robin", 2, seed=0)
+    for k in range(400):
+        selector.update(0, 0.9)
+    for k in range(60):
+        selector.update(1, 0.05 + 0.004 * k)  # far below, but climbing when it was left
+    report = recommendation_certainty(selector)
+    assert report["agents"]["1"]["improving"] and report["agents"]["1"]["optimistic"] < report["agents"]["0"]["pessimistic"]
+    assert report["contenders"] == [1] and report["contenders_improving"] == [1] and not report["separated"]
