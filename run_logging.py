@@ -110,6 +110,12 @@ def _keep_first_lines(path: str, count: int) -> None:
     os.replace(tmp, path)
 
 
+# Where a reader of summary.json finds how often the verdict was right on the selection benchmark.
+CERTAINTY_ON_THE_BENCHMARK = ("docs/results.md, section 1, 'How sure the run says it is': over the benchmark cells, how "
+                              "often 'separated' recommended the best solo agent, and how often the best solo agent "
+                              "was the recommendation or a contender")
+
+
 class RoundLogger:
     """Writes the per-round tags, throttled SPS and progress, and the final summary.json."""
 
@@ -298,6 +304,7 @@ class RoundLogger:
                        f"{' (still improving: ' + ', '.join(still) + ')' if still else ''}; a larger budget or fewer "
                        f"candidates would tell them apart")
         report["verdict"] = verdict
+        report["how_often_right"] = CERTAINTY_ON_THE_BENCHMARK
         step = int(sum(self.agent_rounds)) if self.rounds else 0
         self.writer.add_scalar("selector/separated", float(report["separated"]), step)
         self.writer.add_text("selector/certainty", verdict, step)

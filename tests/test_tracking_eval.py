@@ -192,6 +192,10 @@ def test_eval_episodes_at_the_end_of_a_run(trained_ppo_run):
     certainty = summary["certainty"]
     assert certainty["recommended"] == summary["recommended_agent"] and isinstance(certainty["separated"], bool)
     assert certainty["verdict"].startswith("the recommendation is")
+    # the pointer names a section that docs/results.md has
+    section = certainty["how_often_right"].split("'")[1]
+    results_md = os.path.join(ROOT, "docs", "results.md")
+    assert f"### {section}," in open(results_md).read()
     acc = ea.EventAccumulator(str(trained_ppo_run), size_guidance={ea.SCALARS: 0})
     acc.Reload()
     assert [e.value for e in acc.Scalars("selector/separated")] == [float(certainty["separated"])]
