@@ -44,6 +44,7 @@ __all__ = [
     "UCB",
     "SuccessiveHalving",
     "TrendHalving",
+    "CurveHalving",
     "RoundRobin",
     "Fixed",
     "SELECTORS",
@@ -685,6 +686,92 @@ class TrendHalving(SuccessiveHalving):
         return {**super()._extra_stats(), "forecast": np.asarray(forecasts, dtype=np.float64)}
 
 
+class CurveHalving(TrendHalving):
+    """Successive halving that ranks the survivors by a fitted learning curve: where each would
+    be at the end of the budget if it were kept, as learning-curve extrapolation does (Domhan et
+    al. 2015; freeze-thaw Bayesian optimisation, Swersky et al. 2014). An extension beyond
+    arXiv 2512.02214, on `TrendHalving`'s budget schedule.
+
+    At the end of a rung each survivor's rewards y_1..y_n (against its own play count) are fitted
+    with Domhan et al.'s pow3 family, a saturating power law,
+
+        y(k) ≈ a − b·k^(−α),   α on the grid ALPHAS,
+
+    by least squares in (a, b) for each α, keeping the α with the smallest squared error. The
+    forecast is the fit at N_i, its plays so far plus those it would get in the rest of the
+    budget if it survived every later rung, minus z standard errors of that prediction (the
+    linear fit's at the chosen α), clipped to [0, 1]:
+
+        F_i = clip(a − b·N_i^(−α) − z·se(N_i), 0, 1).
+
+    b may take either sign, so a falling curve forecasts below its present mean. The best
+    ⌈|S|/η⌉ by F survive. With fewer than 8 rewards an agent is ranked by its recent mean.
+    The forecasts of the last rung's end are kept for logging (`forecast` in the stats).
+    """
+
+    name = "curve_halving"
+    ALPHAS = (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0)
+    _state_fields = TrendHalving._state_fields + ("last_forecast",)
+
+    def __init__(self, num_agents: int, *, seed: int = 0, horizon: int = 1000, eta: int = 3, schedule: str = "steps",
+                 window: int = 20, z: float = 2.0):
+        super().__init__(num_agents, seed=seed, horizon=horizon, eta=eta, schedule=schedule, window=window)
+        if isinstance(z, bool) or not isinstance(z, Real) or not math.isfinite(float(z)):
+            raise ValueError(f"z must be a finite number (negative: optimistic), got {z!r}")
+        self.z = float(z)
+        self.last_forecast = np.zeros(self.num_agents, dtype=np.float64)
+
+    def plays_left_if_kept(self, agent: int) -> float:
+        """The plays `agent` would get in the rest of the budget if it survived every later rung:
+        its turn of each later rung, from the rounds played so far per share of the budget."""
+        later = range(self.rung + 1, len(self.rung_sizes))
+        if self.schedule == "rounds":
+            return float(sum(self.rung_lengths[k] for k in later))
+        rounds = sum(len(h) for h in self.history)
+        if self.progress <= 0 or rounds == 0:
+            return 0.0
+        per_share = rounds / self.progress
+        return float(sum(per_share * (self.rung_ends[k] - self.rung_ends[k - 1]) / self.rung_sizes[k] for k in later))
+
+    def curve_fit(self, agent: int) -> tuple[float, float, float, float]:
+        """(a, b, α, σ²) of the pow3 fit to `agent`'s rewards, σ² the residual variance; NaNs with
+        fewer than 8 rewards."""
+        y = np.asarray(self.history[agent], dtype=np.float64)
+        n = len(y)
+        if n < 8:
+            return math.nan, math.nan, math.nan, math.nan
+        k = np.arange(1, n + 1, dtype=np.float64)
+        best = None
+        for alpha in self.ALPHAS:
+            x = k ** (-alpha)
+            xc = x - x.mean()
+            b = -float(xc @ (y - y.mean())) / float(xc @ xc)
+            a = float(y.mean()) + b * float(x.mean())
+            sse = float(np.sum((y - a + b * x) ** 2))
+            if best is None or sse < best[3]:
+                best = (a, b, alpha, sse)
+        a, b, alpha, sse = best
+        return a, b, alpha, sse / (n - 2)
+
+    def forecast(self, agent: int) -> float:
+        a, b, alpha, variance = self.curve_fit(agent)
+        if not math.isfinite(a):
+            return super().forecast(agent)
+        n = len(self.history[agent])
+        x = np.arange(1, n + 1, dtype=np.float64) ** (-alpha)
+        x_end = (n + self.plays_left_if_kept(agent)) ** (-alpha)
+        se = math.sqrt(variance * (1.0 / n + (x_end - x.mean()) ** 2 / float(((x - x.mean()) ** 2).sum())))
+        return float(np.clip(a - b * x_end - self.z * se, 0.0, 1.0))
+
+    def _halve(self) -> None:
+        for i in np.flatnonzero(self.active):
+            self.last_forecast[i] = self.forecast(i)
+        super()._halve()
+
+    def _extra_stats(self) -> dict:
+        return {**SuccessiveHalving._extra_stats(self), "forecast": self.last_forecast.copy()}
+
+
 class ED2RB(_BalancingSelector):
     """Estimating Data-Driven Regret Balancing (Dann et al. 2024), Algorithm 3 of arXiv 2512.02214.
 
@@ -960,7 +1047,7 @@ class Fixed(Selector):
 SELECTORS: dict[str, type[Selector]] = {
     cls.name: cls
     for cls in (D3RB, RecentD3RB, BudgetedD3RB, RevisableD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving,
-                TrendHalving, RoundRobin, Fixed)
+                TrendHalving, CurveHalving, RoundRobin, Fixed)
 }
 
 
