@@ -45,6 +45,7 @@ __all__ = [
     "SuccessiveHalving",
     "TrendHalving",
     "CurveHalving",
+    "PatientHalving",
     "RoundRobin",
     "Fixed",
     "SELECTORS",
@@ -686,6 +687,36 @@ class TrendHalving(SuccessiveHalving):
         return {**super()._extra_stats(), "forecast": np.asarray(forecasts, dtype=np.float64)}
 
 
+class PatientHalving(TrendHalving):
+    """`TrendHalving` that keeps contenders apart until they separate: at a rung's end the best
+    ⌈|S|/η⌉ by forecast survive, and so does every other survivor that the leader (the best
+    forecast) has not ruled out by `recommendation_certainty`'s rule: one still improving
+    (slope − z·se > 0 over its last 4·`window` rewards), or one whose optimistic estimate reaches
+    the leader's pessimistic one now or at equal plays. An extension beyond arXiv 2512.02214,
+    the issue's "keep contenders apart until they separate with confidence".
+
+    The rung schedule is `TrendHalving`'s: the shares of the budget stay the same, so more
+    survivors split a rung. If more than one survives the last halving, they go on in turn and
+    the recommendation is the best of them over its last `recommend_window` episodes.
+    """
+
+    name = "patient_halving"
+
+    def _halve(self) -> None:
+        survivors = [int(i) for i in np.flatnonzero(self.active)]
+        key = {i: (-self.forecast(i), -self.trend(i)[0], i) for i in survivors}
+        ranked = sorted(survivors, key=lambda i: key[i])
+        keep = set(ranked[: self.rung_sizes[self.rung + 1]])
+        played = [i for i in survivors if self.history[i]]
+        if ranked[0] in played:
+            _, contenders = _contenders(self.history, ranked[0], played, self.window, self.z)
+            keep.update(contenders)
+        self.active[:] = False
+        self.active[sorted(keep)] = True
+        self.rung += 1
+        self.rung_plays[:] = 0
+
+
 class CurveHalving(TrendHalving):
     """Successive halving that ranks the survivors by a fitted learning curve: where each would
     be at the end of the budget if it were kept, as learning-curve extrapolation does (Domhan et
@@ -1047,7 +1078,7 @@ class Fixed(Selector):
 SELECTORS: dict[str, type[Selector]] = {
     cls.name: cls
     for cls in (D3RB, RecentD3RB, BudgetedD3RB, RevisableD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving,
-                TrendHalving, CurveHalving, RoundRobin, Fixed)
+                TrendHalving, CurveHalving, PatientHalving, RoundRobin, Fixed)
 }
 
 
@@ -1105,30 +1136,12 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
     extension beyond arXiv 2512.02214 (docs/results.md §1 measures how often "separated" is right).
     """
     recommended = selector.recommend()
-    stats = {}
-    for i, history in enumerate(selector.history):
-        if not history or selector.retired[i]:
-            continue
-        mean, width = _mean_and_width(history[-window:], z)
-        slope, se = _slope_and_error(history[-4 * window:])
-        stats[i] = {"mean": mean, "width": width, "slope": slope, "slope_se": se, "plays": len(history),
-                    "improving": bool(slope - z * se > 0),
-                    "optimistic": mean + width + max(0.0, slope + z * se) * window,
-                    "pessimistic": mean - width}
-    if recommended < 0 or recommended not in stats:
+    played = [i for i, history in enumerate(selector.history) if history and not selector.retired[i]]
+    if recommended < 0 or recommended not in played:
+        stats, _ = _contenders(selector.history, None, played, window, z)
         return {"recommended": None, "separated": False, "contenders": [],
                 "agents": {str(i): st for i, st in stats.items()}, "rule": "nothing to recommend"}
-    floor = stats[recommended]["pessimistic"]
-    best_history = selector.history[recommended]
-    contenders = []
-    for i, st in stats.items():
-        if i == recommended:
-            continue
-        equal = min(st["plays"], len(best_history))  # an agent played more than the recommendation: its whole run
-        then, then_width = _mean_and_width(best_history[max(0, equal - window):equal], z)
-        st["recommended_pessimistic_at_equal_plays"] = then - then_width
-        if st["improving"] or st["optimistic"] >= min(floor, then - then_width):
-            contenders.append(i)
+    stats, contenders = _contenders(selector.history, recommended, played, window, z)
     return {"recommended": recommended, "separated": not contenders, "contenders": contenders,
             "recommended_improving": stats[recommended]["improving"],
             "contenders_improving": [i for i in contenders if stats[i]["improving"]],
@@ -1137,6 +1150,33 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
                      f"normalised returns plus {z:g} standard errors, plus its optimistic slope (+{z:g} s.e.) over "
                      f"{window} more plays, stays below the recommended agent's mean minus {z:g} standard errors, "
                      f"both now and after as many plays as it had")}
+
+
+def _contenders(history: list[list[float]], best: int | None, agents: list[int], window: int,
+                z: float) -> tuple[dict[int, dict], list[int]]:
+    """The statistics of `recommendation_certainty` for `agents` (each with rewards), and those
+    of them that `best` has not ruled out (none when best is None)."""
+    stats = {}
+    for i in agents:
+        mean, width = _mean_and_width(history[i][-window:], z)
+        slope, se = _slope_and_error(history[i][-4 * window:])
+        stats[i] = {"mean": mean, "width": width, "slope": slope, "slope_se": se, "plays": len(history[i]),
+                    "improving": bool(slope - z * se > 0),
+                    "optimistic": mean + width + max(0.0, slope + z * se) * window,
+                    "pessimistic": mean - width}
+    if best is None:
+        return stats, []
+    floor = stats[best]["pessimistic"]
+    contenders = []
+    for i, st in stats.items():
+        if i == best:
+            continue
+        equal = min(st["plays"], len(history[best]))  # an agent played more than the best: its whole run
+        then, then_width = _mean_and_width(history[best][max(0, equal - window):equal], z)
+        st["recommended_pessimistic_at_equal_plays"] = then - then_width
+        if st["improving"] or st["optimistic"] >= min(floor, then - then_width):
+            contenders.append(i)
+    return stats, contenders
 
 
 def _mean_and_width(values, z: float) -> tuple[float, float]:

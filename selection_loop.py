@@ -147,13 +147,13 @@ class SelectionArgs:
     selector_horizon: Optional[int] = None
     """rounds T for corral and round-scheduled successive_halving (None: budget / episode step limit)"""
     selector_window: Optional[int] = None
-    """episodes in each agent's recent statistics, d3rb_recent, d3rb_budget, trend_halving and curve_halving (None: 20)"""
+    """episodes in each agent's recent statistics, d3rb_recent, d3rb_budget and the *_halving selectors but successive_halving (None: 20)"""
     selector_warmup: Optional[float] = None
     """d3rb_budget: first share of the step budget played in turn, nobody judged (None: 0.1)"""
     selector_commit: Optional[float] = None
     """d3rb_budget: last share of the step budget given to the best recent agent (None: 0.2)"""
     selector_eta: Optional[int] = None
-    """successive_halving, trend_halving and curve_halving keep the best 1/eta of the agents at each rung (None: 2, 3, 3)"""
+    """the *_halving selectors keep the best 1/eta of the agents at each rung (None: 2 for successive_halving, 3 for the others)"""
     selector_schedule: Optional[str] = None
     """successive_halving counts rungs in shares of the step budget or of the round horizon: steps, rounds (None: steps)"""
     return_range: Optional[tuple[float, float]] = None

@@ -158,3 +158,24 @@ def test_curve_halving_logs_the_forecasts_it_ranked_by():
     forecasts = selector.stats()["forecast"]
     assert selector.active.tolist() == [False, False, True]  # η = 3: one of three survives
     assert forecasts[2] > forecasts[1] > forecasts[0] > 0.0 and abs(forecasts[2] - 0.8) < 0.1
+
+
+def test_patient_halving_keeps_a_survivor_the_leader_has_not_ruled_out():
+    # three agents, eta 3: trend_halving keeps only the leader after the first rung; the patient
+    # variant also keeps the one still climbing, and drops the flat one behind
+    kept = {}
+    for name in ("trend_halving", "patient_halving"):
+        selector = make_selector(name, 3, seed=0, horizon=600)
+        rng = np.random.default_rng(4)
+        plays = [0, 0, 0]
+        for t in range(600):
+            selector.set_progress(t / 600)
+            i = selector.sample()
+            level = (0.8, 0.2 + 0.0005 * plays[1], 0.2)[i]  # leader; climbing slowly from far below; flat, behind
+            selector.update(i, float(np.clip(level + 0.01 * rng.standard_normal(), 0, 1)))
+            plays[i] += 1
+            if selector.rung == 1:
+                break
+        kept[name] = selector.active.tolist()
+    assert kept["trend_halving"] == [True, False, False]
+    assert kept["patient_halving"] == [True, True, False]
