@@ -595,7 +595,14 @@ class SuccessiveHalving(Selector):
             self.active[self._best_recent(~self.retired)] = True
 
     def _halve(self) -> None:
-        survivors = np.flatnonzero(self.active)
+        keep = self._keep([int(i) for i in np.flatnonzero(self.active)])
+        self.active[:] = False
+        self.active[keep] = True
+        self.rung += 1
+        self.rung_plays[:] = 0
+
+    def _keep(self, survivors: list[int]) -> list[int]:
+        """The survivors of this rung's end, best first."""
 
         def rung_mean(i: int) -> float:
             plays = int(self.rung_plays[i])
@@ -603,11 +610,7 @@ class SuccessiveHalving(Selector):
             return math.fsum(recent) / len(recent) if recent else -math.inf
 
         score = {i: rung_mean(i) for i in survivors}
-        keep = sorted(survivors, key=lambda i: (-score[i], i))[: self.rung_sizes[self.rung + 1]]
-        self.active[:] = False
-        self.active[keep] = True
-        self.rung += 1
-        self.rung_plays[:] = 0
+        return sorted(survivors, key=lambda i: (-score[i], i))[: self.rung_sizes[self.rung + 1]]
 
     def recommend_rule(self) -> str:
         return (f"the surviving agent with the highest mean normalised return over its last "
@@ -672,14 +675,13 @@ class TrendHalving(SuccessiveHalving):
         lookahead = self.eta * max(1, int(self.rung_plays[agent]))
         return min(1.0, m + max(0.0, slope - self.z * se) * lookahead)
 
-    def _halve(self) -> None:
-        survivors = np.flatnonzero(self.active)
-        key = {i: (-self.forecast(i), -self.trend(i)[0], i) for i in survivors}
-        keep = sorted(survivors, key=lambda i: key[i])[: self.rung_sizes[self.rung + 1]]
-        self.active[:] = False
-        self.active[keep] = True
-        self.rung += 1
-        self.rung_plays[:] = 0
+    def _keep(self, survivors: list[int]) -> list[int]:
+        return self._best_by(survivors, {i: self.forecast(i) for i in survivors})
+
+    def _best_by(self, survivors: list[int], forecasts: dict[int, float]) -> list[int]:
+        """The best ⌈|S|/η⌉ survivors by forecast (ties: the higher recent mean, then the lower index), best first."""
+        key = {i: (-forecasts[i], -self.trend(i)[0], i) for i in survivors}
+        return sorted(survivors, key=lambda i: key[i])[: self.rung_sizes[self.rung + 1]]
 
     def _extra_stats(self) -> dict:
         # 0 while unplayed, like mean_reward: a NaN would break the equality of resumed runs' scalars
@@ -702,19 +704,13 @@ class PatientHalving(TrendHalving):
 
     name = "patient_halving"
 
-    def _halve(self) -> None:
-        survivors = [int(i) for i in np.flatnonzero(self.active)]
-        key = {i: (-self.forecast(i), -self.trend(i)[0], i) for i in survivors}
-        ranked = sorted(survivors, key=lambda i: key[i])
-        keep = set(ranked[: self.rung_sizes[self.rung + 1]])
-        played = [i for i in survivors if self.history[i]]
-        if ranked[0] in played:
-            _, contenders = _contenders(self.history, ranked[0], played, self.window, self.z)
-            keep.update(contenders)
-        self.active[:] = False
-        self.active[sorted(keep)] = True
-        self.rung += 1
-        self.rung_plays[:] = 0
+    def _keep(self, survivors: list[int]) -> list[int]:
+        keep = super()._keep(survivors)
+        leader, played = keep[0], [i for i in survivors if self.history[i]]
+        if leader not in played:
+            return keep
+        _, contenders = _contenders(self.history, leader, played, self.window, self.z)
+        return keep + [i for i in contenders if i not in keep]
 
 
 class CurveHalving(TrendHalving):
@@ -794,10 +790,11 @@ class CurveHalving(TrendHalving):
         se = math.sqrt(variance * (1.0 / n + (x_end - x.mean()) ** 2 / float(((x - x.mean()) ** 2).sum())))
         return float(np.clip(a - b * x_end - self.z * se, 0.0, 1.0))
 
-    def _halve(self) -> None:
-        for i in np.flatnonzero(self.active):
-            self.last_forecast[i] = self.forecast(i)
-        super()._halve()
+    def _keep(self, survivors: list[int]) -> list[int]:
+        forecasts = {i: self.forecast(i) for i in survivors}  # one curve fit per survivor
+        for i, value in forecasts.items():
+            self.last_forecast[i] = value
+        return self._best_by(survivors, forecasts)
 
     def _extra_stats(self) -> dict:
         return {**SuccessiveHalving._extra_stats(self), "forecast": self.last_forecast.copy()}
