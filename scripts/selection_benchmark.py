@@ -132,6 +132,9 @@ SETUPS = {
     "default": [],
 }
 LAST_FRACTION = 0.05  # a run's final return: its episodes that end in the last 5% of the budget
+# Issue 17's protocol: seeds 1-3 choose the default and seeds 4-5 confirm it, with these targets.
+CHOOSING_SEEDS = (1, 2, 3)
+TARGET_IQM, TARGET_ENV_MEAN = 0.85, 0.6
 
 
 def candidate_flags(args: Args) -> list[str]:
@@ -514,6 +517,51 @@ def summarise(result: dict, args: Args) -> list[dict]:
     return rows
 
 
+def against_targets(result: dict, rows: list[dict]) -> dict:
+    """Each set-up against the broad benchmark's score targets: an IQM >= TARGET_IQM on the
+    choosing seeds and again on the confirming ones, a mean >= TARGET_ENV_MEAN on every env, and
+    at least successive halving's IQM. When no set-up meets them all, the default is the one with
+    the fewest cells below 0.5 on the choosing seeds, then the highest IQM there ("pick")."""
+    groups = {"choosing": [c for c in result["cells"] if c["seed"] in CHOOSING_SEEDS],
+              "confirming": [c for c in result["cells"] if c["seed"] not in CHOOSING_SEEDS]}
+    reference = next((r["iqm"] for r in rows if r["setup"] == "successive_halving"), None)
+    table = []
+    for row in rows:
+        entry = {"setup": row["setup"], "worst_env": row["worst_env"], "worst_env_mean": row["worst_env_mean"]}
+        missed = []
+        for group, cells in groups.items():
+            scores = [c["runs"][row["setup"]]["score"] for c in cells]
+            entry[group] = {"cells": len(scores), "iqm": iqm(scores) if scores else None,
+                            "below_half": int(sum(s < 0.5 for s in scores))}
+            if scores and entry[group]["iqm"] < TARGET_IQM:
+                missed.append(f"IQM on the {group} seeds")
+        if row["worst_env_mean"] < TARGET_ENV_MEAN:
+            missed.append(f"{row['worst_env']} below {TARGET_ENV_MEAN}")
+        if reference is not None and row["iqm"] < reference - 1e-12:
+            missed.append("below successive halving's IQM")
+        entry["missed"] = missed
+        table.append(entry)
+    meeting = [e["setup"] for e in table if not e["missed"] and all(e[g]["cells"] for g in groups)]
+    ranked = [e for e in table if e["choosing"]["cells"]]
+    pick = min(ranked, key=lambda e: (e["choosing"]["below_half"], -e["choosing"]["iqm"]))["setup"] if ranked else None
+    return {"setups": table, "meet_all": meeting, "pick": pick}
+
+
+def targets_markdown(targets: dict) -> list[str]:
+    def group(g: dict) -> str:
+        return "–" if not g["cells"] else f"{g['iqm']:.2f} ({g['below_half']} of {g['cells']})"
+    lines = ["", f"Against the targets (IQM ≥ {TARGET_IQM} on seeds {', '.join(map(str, CHOOSING_SEEDS))} and again "
+             f"on the other seeds, ≥ {TARGET_ENV_MEAN} on every env, at least successive halving's IQM); in brackets "
+             "the cells below 0.5:", "",
+             "| set-up | IQM, choosing seeds | IQM, confirming seeds | worst env | targets missed |", "|---|---:|---:|---|---|"]
+    for e in targets["setups"]:
+        lines.append(f"| {e['setup']} | {group(e['choosing'])} | {group(e['confirming'])} "
+                     f"| {e['worst_env_mean']:.2f} ({e['worst_env']}) | {'; '.join(e['missed']) or 'none'} |")
+    lines += ["", f"Every target met: {', '.join(targets['meet_all']) or 'no set-up'}. Fewest cells below 0.5 on "
+              f"the choosing seeds, then the highest IQM there: {targets['pick'] or '–'}."]
+    return lines
+
+
 def paired(row: dict) -> str:
     """The default's score minus this set-up's, mean over cells [95% CI], and on how many cells the default is higher."""
     if "default_minus" not in row or row["setup"] == "default":
@@ -526,7 +574,7 @@ def fraction(value: float | None) -> str:
     return "–" if value is None else f"{value:.2f}"
 
 
-def markdown(rows: list[dict], result: dict, args: Args) -> str:
+def markdown(rows: list[dict], result: dict, args: Args, targets: dict) -> str:
     envs = list(dict.fromkeys(c["env"] for c in result["cells"]))
     seeds = sorted({c["seed"] for c in result["cells"]})
     lines = [f"Score = (R − worst solo) / (best solo − worst solo), R = mean return of the episodes ending in the "
@@ -550,6 +598,7 @@ def markdown(rows: list[dict], result: dict, args: Args) -> str:
     if judged < len(result["cells"]):
         lines += ["", f"The last three columns count the {judged} cells scored here; the others, from an earlier "
                   f"results.json, keep the verdict of the rule they were scored with."]
+    lines += targets_markdown(targets)
     cells = result["cells"]
     lines += ["", "Per cell: score, and the agent the run recommends at the end (see summary.json's "
               "`recommended_by`) with that agent's own mean return over its last 10 episodes in the run:", "",
@@ -681,12 +730,13 @@ def main(args: Args) -> None:
         sys.exit(f"error: no finished env/seed grid under {args.runs_dir} or {args.traces_dir}; "
                  f"run without --skip-runs first")
     rows = summarise(result, args)
+    targets = against_targets(result, rows)
     os.makedirs(args.out_dir, exist_ok=True)
-    table = markdown(rows, result, args)
+    table = markdown(rows, result, args, targets)
     with open(os.path.join(args.out_dir, "results.md"), "w") as f:
         f.write(table)
     with open(os.path.join(args.out_dir, "results.json"), "w") as f:
-        json.dump({"summary": rows, **result, "args": vars(args)}, f, indent=1)
+        json.dump({"summary": rows, "targets": targets, **result, "args": vars(args)}, f, indent=1)
     plot(rows, os.path.join(args.out_dir, "selection_benchmark.png"))
     print(table)
     print(f"results in {args.out_dir}", flush=True)

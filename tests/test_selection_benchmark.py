@@ -237,3 +237,35 @@ def test_sharing_benchmark_budget_defaults_to_each_algos_setup(tmp_path, algo, b
     sharing_benchmark.main(args)
     written = json.loads((tmp_path / "report" / "results.json").read_text())
     assert written["args"]["total_timesteps"] == budget and written["cells"] == []
+
+
+def test_targets_split_choosing_from_confirming_seeds_and_pick_by_the_bad_case_first():
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import selection_benchmark as bench
+
+    # per set-up, scores on (env A seeds 1 2 3 4, env B seeds 1 2 5)
+    scores = {"successive_halving": [0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9],
+              "steady": [0.6, 0.6, 0.7, 0.95, 0.7, 0.7, 0.95],    # nothing below 0.5, lowest IQM
+              "fast": [1.0, 1.0, 1.0, 0.3, 0.4, 1.0, 0.9],       # the best choosing IQM, one cell below 0.5
+              "bad_env": [1.0, 1.0, 1.0, 1.0, 0.1, 0.2, 0.3]}    # env B's mean is 0.2
+    keys = [("A", 1), ("A", 2), ("A", 3), ("A", 4), ("B", 1), ("B", 2), ("B", 5)]
+    cells = [{"env": env, "seed": seed, "runs": {name: {"score": s[k]} for name, s in scores.items()}}
+             for k, (env, seed) in enumerate(keys)]
+    rows = [{"setup": name, "iqm": bench.iqm(s),
+             "worst_env": min("AB", key=lambda e, s=s: np.mean([v for (env, _), v in zip(keys, s) if env == e])),
+             "worst_env_mean": min(np.mean(s[:4]), np.mean(s[4:]))} for name, s in scores.items()]
+    targets = bench.against_targets({"cells": cells}, rows)
+    by_name = {e["setup"]: e for e in targets["setups"]}
+    assert by_name["fast"]["choosing"] == {"cells": 5, "iqm": pytest.approx(1.0), "below_half": 1}
+    assert by_name["fast"]["confirming"]["cells"] == 2 and by_name["fast"]["confirming"]["below_half"] == 1
+    assert by_name["steady"]["missed"] == ["IQM on the choosing seeds", "below successive halving's IQM"]
+    assert "B below 0.6" in by_name["bad_env"]["missed"]
+    assert targets["meet_all"] == ["successive_halving"]
+    # fewest cells below 0.5 on the choosing seeds first: steady and successive halving have none,
+    # and successive halving's IQM there is the higher; fast's best IQM does not outweigh its bad cell
+    assert targets["pick"] == "successive_halving"
+    del scores["successive_halving"]
+    cells = [{**c, "runs": {n: r for n, r in c["runs"].items() if n != "successive_halving"}} for c in cells]
+    targets = bench.against_targets({"cells": cells}, [r for r in rows if r["setup"] != "successive_halving"])
+    assert targets["pick"] == "steady" and targets["meet_all"] == []
+    assert "| fast | 1.00 (1 of 5) | 0.60 (1 of 2) |" in "\n".join(bench.targets_markdown(targets))
