@@ -60,6 +60,10 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     assert "surviving agent" in summary["recommended_by"] and "last 10 episodes" in summary["recommended_by"]
     table = (report / "results.md").read_text()
     assert "| default |" in table and "IQM" in table and "default minus this, paired" in table
+    # quick's seeds 1 and 2 both choose: nothing is confirmed, so no set-up meets every target
+    targets = result["targets"]
+    assert targets["pick"] in names and targets["meet_all"] == [] and "Against the targets" in table
+    assert all(e["choosing"]["cells"] == 2 and e["confirming"]["cells"] == 0 for e in targets["setups"])
     assert (report / "selection_benchmark.png").stat().st_size > 10_000
 
     # The calls below run in this process (each subprocess would pay torch's import again).
