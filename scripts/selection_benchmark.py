@@ -101,6 +101,10 @@ class Args:
     """earlier results.json files whose cells are added where this benchmark has no traces for
     that env and seed (the runs are deterministic, so an earlier score of a cell is its score);
     they must hold every set-up being scored"""
+    targets_with: list[str] = field(default_factory=list)
+    """results.json files of the other --task: their cells join the choosing and confirming IQMs
+    of the targets table and its rule, so that the default is chosen over both tasks; they must
+    hold every set-up being scored"""
     bootstrap: int = 2000
     """bootstrap resamples for the intervals"""
     quick: bool = False
@@ -517,13 +521,28 @@ def summarise(result: dict, args: Args) -> list[dict]:
     return rows
 
 
-def against_targets(result: dict, rows: list[dict]) -> dict:
+def read_results(path: str, flag: str) -> dict:
+    """An earlier results.json of this benchmark, or a one-line exit that names the file."""
+    try:
+        with open(path) as f:
+            results = json.load(f)
+    except (OSError, ValueError) as error:
+        sys.exit(f"error: {flag} {path}: cannot read it as a results.json ({error.__class__.__name__})")
+    if not isinstance(results, dict) or "cells" not in results or "args" not in results:
+        sys.exit(f"error: {flag} {path} is not a results.json of scripts/selection_benchmark.py")
+    return results
+
+
+def against_targets(result: dict, rows: list[dict], other_task_cells: list[dict] = ()) -> dict:
     """Each set-up against the broad benchmark's score targets: an IQM >= TARGET_IQM on the
     choosing seeds and again on the confirming ones, a mean >= TARGET_ENV_MEAN on every env, and
     at least successive halving's IQM. When no set-up meets them all, the default is the one with
-    the fewest cells below 0.5 on the choosing seeds, then the highest IQM there ("pick")."""
-    groups = {"choosing": [c for c in result["cells"] if c["seed"] in CHOOSING_SEEDS],
-              "confirming": [c for c in result["cells"] if c["seed"] not in CHOOSING_SEEDS]}
+    the fewest cells below 0.5 on the choosing seeds, then the highest IQM there ("pick").
+    `other_task_cells` (another --task's cells) join the two seed groups; the env means and the
+    IQM against successive halving's stay this task's (`rows`)."""
+    cells = [*result["cells"], *other_task_cells]
+    groups = {"choosing": [c for c in cells if c["seed"] in CHOOSING_SEEDS],
+              "confirming": [c for c in cells if c["seed"] not in CHOOSING_SEEDS]}
     reference = next((r["iqm"] for r in rows if r["setup"] == "successive_halving"), None)
     table = []
     for row in rows:
@@ -544,15 +563,17 @@ def against_targets(result: dict, rows: list[dict]) -> dict:
     meeting = [e["setup"] for e in table if not e["missed"] and all(e[g]["cells"] for g in groups)]
     ranked = [e for e in table if e["choosing"]["cells"]]
     pick = min(ranked, key=lambda e: (e["choosing"]["below_half"], -e["choosing"]["iqm"]))["setup"] if ranked else None
-    return {"setups": table, "meet_all": meeting, "pick": pick}
+    return {"setups": table, "meet_all": meeting, "pick": pick, "other_task_cells": len(other_task_cells)}
 
 
 def targets_markdown(targets: dict) -> list[str]:
     def group(g: dict) -> str:
         return "–" if not g["cells"] else f"{g['iqm']:.2f} ({g['below_half']} of {g['cells']})"
+    both = (f" The two IQM columns include {targets['other_task_cells']} cells of the other task (--targets-with)."
+            if targets["other_task_cells"] else "")
     lines = ["", f"Against the targets (IQM ≥ {TARGET_IQM} on seeds {', '.join(map(str, CHOOSING_SEEDS))} and again "
              f"on the other seeds, ≥ {TARGET_ENV_MEAN} on every env, at least successive halving's IQM); in brackets "
-             "the cells below 0.5:", "",
+             f"the cells below 0.5.{both}", "",
              "| set-up | IQM, choosing seeds | IQM, confirming seeds | worst env | targets missed |", "|---|---:|---:|---|---|"]
     for e in targets["setups"]:
         lines.append(f"| {e['setup']} | {group(e['choosing'])} | {group(e['confirming'])} "
@@ -709,12 +730,25 @@ def main(args: Args) -> None:
     unknown = [name for name in args.verify if name not in setups]
     if unknown:
         sys.exit(f"error: --verify {unknown[0]!r} is not a set-up being scored; valid: {', '.join(setups)}")
+    for path in args.with_cells:
+        read_results(path, "--with-cells")  # a bad path is refused before any scoring
+    other_task_cells = []
+    for path in args.targets_with:
+        other = read_results(path, "--targets-with")
+        if other["args"].get("task", "step_size") == args.task:
+            sys.exit(f"error: --targets-with {path} is this task's ({args.task}); give the other task's results.json")
+        for cell in other["cells"]:
+            missing = [name for name in setups if name not in cell["runs"]]
+            if missing:
+                sys.exit(f"error: {path} has no {missing[0]!r} run for {cell['env']} seed {cell['seed']}; score that "
+                         f"task with the same set-ups first")
+            other_task_cells.append({**cell, "task": other["args"].get("task", "step_size")})
     if args.verify:
         verify(args, setups, args.verify)
     result = score_all(args, setups)
     here = {(c["env"], c["seed"]) for c in result["cells"]}
     for path in args.with_cells:
-        for cell in json.load(open(path))["cells"]:
+        for cell in read_results(path, "--with-cells")["cells"]:
             key = (cell["env"], cell["seed"])
             if key in here or cell["env"] not in args.envs or cell["seed"] not in args.seeds:
                 continue
@@ -730,7 +764,7 @@ def main(args: Args) -> None:
         sys.exit(f"error: no finished env/seed grid under {args.runs_dir} or {args.traces_dir}; "
                  f"run without --skip-runs first")
     rows = summarise(result, args)
-    targets = against_targets(result, rows)
+    targets = against_targets(result, rows, other_task_cells)
     os.makedirs(args.out_dir, exist_ok=True)
     table = markdown(rows, result, args, targets)
     with open(os.path.join(args.out_dir, "results.md"), "w") as f:

@@ -273,3 +273,25 @@ def test_targets_split_choosing_from_confirming_seeds_and_pick_by_the_bad_case_f
     targets = bench.against_targets({"cells": cells}, [r for r in rows if r["setup"] != "successive_halving"])
     assert targets["pick"] == "steady" and targets["meet_all"] == []
     assert "| fast | 1.00 (1 of 5) | 0.60 (1 of 2) |" in "\n".join(bench.targets_markdown(targets))
+    # another task's cells join both seed groups: two choosing cells where steady does badly
+    other = [{"env": "A", "seed": 1, "task": "t2", "runs": {"steady": {"score": 0.1}, "fast": {"score": 0.9}}},
+             {"env": "B", "seed": 2, "task": "t2", "runs": {"steady": {"score": 0.2}, "fast": {"score": 0.8}}}]
+    rows = [r for r in rows if r["setup"] in ("steady", "fast")]
+    cells = [{**c, "runs": {n: c["runs"][n] for n in ("steady", "fast")}} for c in cells]
+    both = bench.against_targets({"cells": cells}, rows, other)
+    assert both["other_task_cells"] == 2 and both["pick"] == "fast"  # 1 cell below 0.5 against 2
+    assert {e["setup"]: e["choosing"]["cells"] for e in both["setups"]} == {"steady": 7, "fast": 7}
+    assert "2 cells of the other task" in "\n".join(bench.targets_markdown(both))
+
+
+def test_targets_with_refuses_this_tasks_file_and_a_bad_path_in_one_line(tmp_path):
+    same_task = tmp_path / "results.json"
+    same_task.write_text(json.dumps({"cells": [], "args": {"task": "step_size"}}))
+    for flag, path, expected in [("--targets-with", tmp_path / "none.json", "cannot read it as a results.json"),
+                                 ("--targets-with", same_task, "is this task's (step_size)"),
+                                 ("--with-cells", tmp_path / "none.json", "--with-cells")]:
+        proc = subprocess.run([sys.executable, SCRIPT, "--skip-runs", "--runs-dir", str(tmp_path / "runs"),
+                               "--traces-dir", str(tmp_path / "traces"), "--out-dir", str(tmp_path / "out"),
+                               flag, str(path)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert proc.returncode != 0 and expected in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
