@@ -268,9 +268,13 @@ def print_status(args: Args) -> None:
 
     labels = agent_labels(args)
     counts = {"traced": 0, "finished": 0, "running": 0, "stopped": 0, "not started": 0}
+    complete = {"choosing": [0, 0], "confirming": [0, 0]}  # cells whose every solo run is traced, of all
     print(f"solo grid of --task {args.task} ({len(labels)} agents: {', '.join(labels)}), traces in {args.traces_dir}")
     for seed in args.seeds:
         for env_id in args.envs:
+            group = complete["choosing" if seed in CHOOSING_SEEDS else "confirming"]
+            group[0] += all(has_trace(args, env_id, seed, i) for i in range(len(labels)))
+            group[1] += 1
             states = []
             for i in range(len(labels)):
                 parent = solo_run_dir(args, env_id, seed, i)
@@ -292,6 +296,9 @@ def print_status(args: Args) -> None:
     total = sum(counts.values())
     print(f"{counts['traced'] + counts['finished']} of {total} solo runs done, {counts['running']} running, "
           f"{counts['stopped']} stopped part-way (a run without --status resumes them), {counts['not started']} not started")
+    print(f"cells with every solo run traced: {complete['choosing'][0]} of {complete['choosing'][1]} choosing "
+          f"(seeds {', '.join(map(str, CHOOSING_SEEDS))}), {complete['confirming'][0]} of {complete['confirming'][1]} "
+          f"confirming")
 
 
 def solo_command(args: Args, env_id: str, seed: int, agent: int) -> list[str]:

@@ -108,7 +108,9 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     status = call([*flags, "--status"]).splitlines()
     step = checkpoints.read_meta(str(stopped))["global_step"]
     assert f"  Pusher-v5 seed 1: stopped at {step:,} | traced | traced" in status
-    assert status[-1] == "5 of 6 solo runs done, 0 running, 1 stopped part-way (a run without --status resumes them), 0 not started"
+    assert status[-2] == "5 of 6 solo runs done, 0 running, 1 stopped part-way (a run without --status resumes them), 0 not started"
+    # seed 1's cell waits on its stopped run; quick's seeds 1 and 2 both choose
+    assert status[-1] == "cells with every solo run traced: 1 of 2 choosing (seeds 1, 2, 3), 0 of 0 confirming"
     assert not (stopped.parent / "summary.json").exists()
     out = call(flags)
     assert "1 run(s), 2 at a time" in out and "seed 1 solo lr=0.01 (resumed): ok" in out
