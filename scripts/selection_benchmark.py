@@ -272,9 +272,6 @@ def print_status(args: Args) -> None:
     print(f"solo grid of --task {args.task} ({len(labels)} agents: {', '.join(labels)}), traces in {args.traces_dir}")
     for seed in args.seeds:
         for env_id in args.envs:
-            group = complete["choosing" if seed in CHOOSING_SEEDS else "confirming"]
-            group[0] += all(has_trace(args, env_id, seed, i) for i in range(len(labels)))
-            group[1] += 1
             states = []
             for i in range(len(labels)):
                 parent = solo_run_dir(args, env_id, seed, i)
@@ -293,6 +290,9 @@ def print_status(args: Args) -> None:
                 counts[state] += 1
                 states.append(shown)
             print(f"  {env_id} seed {seed}: " + " | ".join(states))
+            group = complete["choosing" if seed in CHOOSING_SEEDS else "confirming"]
+            group[0] += all(shown == "traced" for shown in states)
+            group[1] += 1
     total = sum(counts.values())
     print(f"{counts['traced'] + counts['finished']} of {total} solo runs done, {counts['running']} running, "
           f"{counts['stopped']} stopped part-way (a run without --status resumes them), {counts['not started']} not started")
@@ -555,8 +555,8 @@ def against_targets(result: dict, rows: list[dict], other_task_cells: list[dict]
     for row in rows:
         entry = {"setup": row["setup"], "worst_env": row["worst_env"], "worst_env_mean": row["worst_env_mean"]}
         missed = []
-        for group, cells in groups.items():
-            scores = [c["runs"][row["setup"]]["score"] for c in cells]
+        for group, members in groups.items():
+            scores = [c["runs"][row["setup"]]["score"] for c in members]
             entry[group] = {"cells": len(scores), "iqm": iqm(scores) if scores else None,
                             "below_half": int(sum(s < 0.5 for s in scores))}
             if scores and entry[group]["iqm"] < TARGET_IQM:
@@ -737,8 +737,8 @@ def main(args: Args) -> None:
     unknown = [name for name in args.verify if name not in setups]
     if unknown:
         sys.exit(f"error: --verify {unknown[0]!r} is not a set-up being scored; valid: {', '.join(setups)}")
-    for path in args.with_cells:
-        read_results(path, "--with-cells")  # a bad path is refused before any scoring
+    # read before any scoring, so that a bad path is refused at once
+    earlier = [(path, read_results(path, "--with-cells")) for path in args.with_cells]
     other_task_cells = []
     for path in args.targets_with:
         other = read_results(path, "--targets-with")
@@ -749,13 +749,13 @@ def main(args: Args) -> None:
             if missing:
                 sys.exit(f"error: {path} has no {missing[0]!r} run for {cell['env']} seed {cell['seed']}; score that "
                          f"task with the same set-ups first")
-            other_task_cells.append({**cell, "task": other["args"].get("task", "step_size")})
+            other_task_cells.append(cell)
     if args.verify:
         verify(args, setups, args.verify)
     result = score_all(args, setups)
     here = {(c["env"], c["seed"]) for c in result["cells"]}
-    for path in args.with_cells:
-        for cell in read_results(path, "--with-cells")["cells"]:
+    for path, results in earlier:
+        for cell in results["cells"]:
             key = (cell["env"], cell["seed"])
             if key in here or cell["env"] not in args.envs or cell["seed"] not in args.seeds:
                 continue

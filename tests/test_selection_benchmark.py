@@ -276,8 +276,8 @@ def test_targets_split_choosing_from_confirming_seeds_and_pick_by_the_bad_case_f
     assert targets["pick"] == "steady" and targets["meet_all"] == []
     assert "| fast | 1.00 (1 of 5) | 0.60 (1 of 2) |" in "\n".join(bench.targets_markdown(targets))
     # another task's cells join both seed groups: two choosing cells where steady does badly
-    other = [{"env": "A", "seed": 1, "task": "t2", "runs": {"steady": {"score": 0.1}, "fast": {"score": 0.9}}},
-             {"env": "B", "seed": 2, "task": "t2", "runs": {"steady": {"score": 0.2}, "fast": {"score": 0.8}}}]
+    other = [{"env": "A", "seed": 1, "runs": {"steady": {"score": 0.1}, "fast": {"score": 0.9}}},
+             {"env": "B", "seed": 2, "runs": {"steady": {"score": 0.2}, "fast": {"score": 0.8}}}]
     rows = [r for r in rows if r["setup"] in ("steady", "fast")]
     cells = [{**c, "runs": {n: c["runs"][n] for n in ("steady", "fast")}} for c in cells]
     both = bench.against_targets({"cells": cells}, rows, other)
