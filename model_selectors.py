@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import inspect
 import math
+from collections.abc import Sequence
 from numbers import Integral, Real
 
 import numpy as np
@@ -1115,7 +1116,11 @@ def observe_return(selector: Selector, normalizer: "ReturnNormalizer", agent: in
     return reward
 
 
-def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.0) -> dict:
+UNTESTED_SHARE = 0.5  # of the recommended agent's plays: an agent ruled out with fewer is "untested"
+
+
+def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.0,
+                             agent_steps: Sequence[int] | None = None) -> dict:
     """How sure the selector's recommendation is, on its own statistics at the end of a run.
 
     For every played agent that is not retired: m_i, the mean of its last `window` rewards,
@@ -1129,24 +1134,35 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
       - and below the recommended agent's pessimistic estimate after the same number of plays as
         i had (its `window` rewards up to play n_i): the recommendation was ahead at equal
         experience, not only after more of it.
-    Every other agent is a contender; the recommendation is separated when there is none. An
-    extension beyond arXiv 2512.02214 (docs/results.md §1 measures how often "separated" is right).
+    Every other agent is a contender. A ruled-out agent that had fewer than
+    `UNTESTED_SHARE` of the recommended agent's environment steps (`agent_steps`; its plays when
+    they are not given) is also listed as untested: it was left
+    before the stretch of learning in which the recommendation pulled ahead, so a late bloomer
+    among the untested cannot be ruled out (on the benchmark, every wrong "separated" of the
+    earlier rule was of this kind). The recommendation is separated when there is no contender
+    and no untested agent. An extension beyond arXiv 2512.02214 (docs/results.md §1 measures how
+    often "separated" is right).
     """
     recommended = selector.recommend()
     played = [i for i, history in enumerate(selector.history) if history and not selector.retired[i]]
     if recommended < 0 or recommended not in played:
         stats, _ = _contenders(selector.history, None, played, window, z)
-        return {"recommended": None, "separated": False, "contenders": [],
+        return {"recommended": None, "separated": False, "contenders": [], "untested": [],
                 "agents": {str(i): st for i, st in stats.items()}, "rule": "nothing to recommend"}
     stats, contenders = _contenders(selector.history, recommended, played, window, z)
-    return {"recommended": recommended, "separated": not contenders, "contenders": contenders,
+    experience = ([len(h) for h in selector.history] if agent_steps is None else [int(n) for n in agent_steps])
+    untested = [i for i in played if i != recommended and i not in contenders
+                and experience[i] < UNTESTED_SHARE * experience[recommended]]
+    return {"recommended": recommended, "separated": not contenders and not untested, "contenders": contenders,
+            "untested": untested,
             "recommended_improving": stats[recommended]["improving"],
             "contenders_improving": [i for i in contenders if stats[i]["improving"]],
             "agents": {str(i): st for i, st in stats.items()},
             "rule": (f"an agent is ruled out when it was no longer improving and its mean of its last {window} "
                      f"normalised returns plus {z:g} standard errors, plus its optimistic slope (+{z:g} s.e.) over "
                      f"{window} more plays, stays below the recommended agent's mean minus {z:g} standard errors, "
-                     f"both now and after as many plays as it had")}
+                     f"both now and after as many plays as it had; one ruled out with under {UNTESTED_SHARE:g} of the "
+                     f"recommended agent's {'plays' if agent_steps is None else 'steps'} is untested")}
 
 
 def _contenders(history: list[list[float]], best: int | None, agents: list[int], window: int,

@@ -288,16 +288,22 @@ class RoundLogger:
                   f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}; "
                   f"{summary['certainty']['verdict']}")
 
-    def certainty(self) -> dict:
+    def certainty(self, agent_steps: list[int] | None = None) -> dict:
         """How sure the recommendation is (model_selectors.recommendation_certainty), with a
         one-line verdict; also written to TensorBoard (selector/separated and a text entry)."""
-        report = recommendation_certainty(self.selector)
+        report = recommendation_certainty(self.selector, agent_steps=agent_steps)
         label = lambda i: f"{i} ({self.agent_labels[i]})"  # noqa: E731
         if report["recommended"] is None:
             verdict = "no recommendation: every agent failed"
         elif report["separated"]:
             verdict = (f"the recommendation is separated from every other agent"
                        f"{' and was still improving at the end' if report['recommended_improving'] else ''}")
+        elif not report["contenders"]:
+            verdict = (f"the recommendation is not separated from untested agent(s) "
+                       f"{', '.join(label(i) for i in report['untested'])}: it was ahead of them at equal experience, "
+                       f"but they were left with under half its {'steps' if agent_steps is not None else 'plays'}, so "
+                       f"a late bloomer among them cannot be ruled out; a larger budget or fewer candidates would tell "
+                       f"them apart")
         else:
             still = [label(i) for i in report["contenders_improving"]]
             verdict = (f"the recommendation is not separated from agent(s) {', '.join(label(i) for i in report['contenders'])}"
@@ -362,7 +368,7 @@ class RoundLogger:
                 for i in range(self.num_agents)
             ],
         }
-        summary["certainty"] = self.certainty()
+        summary["certainty"] = self.certainty(agent_steps)
         summary.update(extra or {})
         os.makedirs(run_dir, exist_ok=True)
         tmp = os.path.join(run_dir, "summary.json.tmp")

@@ -395,7 +395,7 @@ def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, a
     from model_selectors import observe_return, recommendation_certainty
 
     selector, normalizer = build_from_flags(flags, env_id, seed, args)
-    played = [0] * len(traces)
+    played, steps = [0] * len(traces), [0] * len(traces)
     rounds, global_step = [], 0
     while global_step < args.total_timesteps:
         selector.set_progress(global_step / args.total_timesteps)
@@ -407,9 +407,10 @@ def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, a
         global_step += episode["episodic_length"]
         if global_step > args.total_timesteps:
             break  # cut short by the budget, not reported (selection_loop.run_selection)
+        steps[i] += episode["episodic_length"]
         observe_return(selector, normalizer, i, episode["episodic_return"])
         rounds.append({**episode, "agent": i, "global_step": global_step})
-    return rounds, selector.recommend(), recommendation_certainty(selector)
+    return rounds, selector.recommend(), recommendation_certainty(selector, agent_steps=steps)
 
 
 def iqm(values) -> float:
@@ -476,6 +477,7 @@ def score_all(args: Args, setups: dict[str, list[str]]) -> dict:
                     "rounds": len(rounds),
                     "separated": certainty["separated"],
                     "contenders": certainty["contenders"],
+                    "untested": certainty["untested"],
                 }
             cells.append(cell)
     return {"cells": cells, "setups": setups}
@@ -513,9 +515,11 @@ def summarise(result: dict, args: Args) -> list[dict]:
         row["judged_cells"] = len(judged)
         row["separated_share"] = len(separated) / len(judged) if judged else None
         row["separated_right"] = float(np.mean(separated)) if separated else None
-        # the best solo agent is the recommendation or one the run could not rule out
-        row["best_not_ruled_out"] = (float(np.mean([c["best_solo"] in (r["recommended"], *r["contenders"])
-                                                    for r, c in judged])) if judged else None)
+        # the best solo agent is the recommendation or one the run could not rule out (a contender
+        # or untested; cells scored before "untested" existed count contenders only)
+        row["best_not_ruled_out"] = (float(np.mean([
+            c["best_solo"] in (r["recommended"], *r["contenders"], *r.get("untested", [])) for r, c in judged]))
+            if judged else None)
         rows.append(row)
     # Set-ups are compared cell by cell: every set-up replays the same solo runs, so the default's
     # score minus another's on the same cell is a paired difference, with less noise than two IQMs.

@@ -1,9 +1,13 @@
 """The restructured scripts give the same runs as before the restructuring, on CPU, seed for seed.
 
-tests/golden/*_before.json were written by the scripts at the commit named in each file (the last
-one before the shared flags, the selection loop module and the one-scale normalisation), from the
-TensorBoard events of the command in the file. The paper's normalisation is now
+tests/golden/*_before_<cpu>.json were written by the scripts at the commit named in each file (the
+last one before the shared flags, the selection loop module and the one-scale normalisation), from
+the TensorBoard events of the command in the file. The paper's normalisation is now
 `--return-normalization arrival`; everything else is the same command.
+
+PyTorch's CPU kernels round differently on different instruction sets, so a golden is recorded per
+CPU capability (torch.backends.cpu.get_cpu_capability(): AVX512, AVX2) with
+scripts/record_golden_runs.py, and the test compares bit for bit against this machine's.
 """
 
 import json
@@ -27,8 +31,17 @@ def _scalars(run_dir):
 
 @pytest.mark.parametrize("name", ["ppo", "dqn"])
 def test_same_command_same_run_as_before(name, tmp_path):
-    with open(os.path.join(GOLDEN, f"{name}_before.json")) as f:
+    import torch
+
+    capability = torch.backends.cpu.get_cpu_capability()
+    path = os.path.join(GOLDEN, f"{name}_before_{capability.lower()}.json")
+    if not os.path.exists(path):
+        recorded = sorted(f.split("_before_")[1][:-5].upper() for f in os.listdir(GOLDEN) if f.startswith(f"{name}_before_"))
+        pytest.skip(f"no {name} golden run for CPU capability {capability} (recorded: {', '.join(recorded)}); "
+                    f"record one with scripts/record_golden_runs.py")
+    with open(path) as f:
         before = json.load(f)
+    assert before["cpu_capability"] == capability
     argv = [*before["argv"], "--return-normalization", "arrival", "--runs-dir", str(tmp_path / "runs")]
     proc = subprocess.run([sys.executable, os.path.join(ROOT, before["script"]), *argv], capture_output=True,
                           text=True, timeout=300, cwd=tmp_path)

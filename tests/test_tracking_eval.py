@@ -192,6 +192,9 @@ def test_eval_episodes_at_the_end_of_a_run(trained_ppo_run):
     certainty = summary["certainty"]
     assert certainty["recommended"] == summary["recommended_agent"] and isinstance(certainty["separated"], bool)
     assert certainty["verdict"].startswith("the recommendation is")
+    # "untested" is judged on the agents' environment steps, which the run knows
+    assert "steps is untested" in certainty["rule"] and isinstance(certainty["untested"], list)
+    assert certainty["separated"] == (not certainty["contenders"] and not certainty["untested"])
     # the pointer names a section that docs/results.md has
     section = certainty["how_often_right"].split("'")[1]
     results_md = os.path.join(ROOT, "docs", "results.md")

@@ -99,9 +99,22 @@ def test_certainty_judges_a_dropped_agent_at_equal_plays_not_against_the_later_l
     assert level["contenders"] == [1] and not level["separated"]
     at_equal = level["agents"]["1"]["recommended_pessimistic_at_equal_plays"]
     assert 0.25 < at_equal < 0.35  # agent 0's first 40 plays, not its last
-    # behind the recommendation at equal plays as well, and flat: ruled out
+    # behind the recommendation at equal plays as well, and flat: ruled out, but after 40 plays
+    # of agent 0's 400 it is untested, and the run does not call that separated
     behind = recommendation_certainty(climbing_and_dropped(0.1))
-    assert behind["separated"] and behind["contenders"] == []
+    assert behind["contenders"] == [] and behind["untested"] == [1] and not behind["separated"]
+    # ruled out after half the recommendation's plays or more: separated
+    tested = recommendation_certainty(climbing_and_dropped(0.1, dropped_plays=200))
+    assert tested["contenders"] == [] and tested["untested"] == [] and tested["separated"]
+
+
+def test_certainty_measures_untested_by_steps_when_it_has_them():
+    selector = climbing_and_dropped(0.1, dropped_plays=200)  # half of agent 0's plays ...
+    by_plays = recommendation_certainty(selector)
+    assert by_plays["separated"] and by_plays["untested"] == []
+    # ... but a fifth of its steps (short episodes): left before it had comparable experience
+    by_steps = recommendation_certainty(selector, agent_steps=[400_000, 80_000])
+    assert by_steps["untested"] == [1] and not by_steps["separated"] and "steps" in by_steps["rule"]
 
 
 def test_certainty_keeps_an_agent_dropped_while_still_climbing():
