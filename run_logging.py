@@ -283,8 +283,9 @@ class RoundLogger:
             wall, steps = summary["wall_time_s"], summary["global_step"]
             retired = "".join(f"; agent {r['agent']} ({r['label']}) retired at step {r['step']:,}"
                               for r in summary.get("retired", []))
+            mean10 = summary["selector_mean_return_last10"]
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
-                  f"(last 10 rounds) {summary['selector_mean_return_last10']}; recommended agent "
+                  f"(last 10 rounds) {'-' if mean10 is None else f'{mean10:.1f}'}; recommended agent "
                   f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}; "
                   f"{summary['certainty']['verdict']}")
 
@@ -306,9 +307,11 @@ class RoundLogger:
                        f"them apart")
         else:
             still = [label(i) for i in report["contenders_improving"]]
+            untested = [label(i) for i in report["untested"]]
             verdict = (f"the recommendation is not separated from agent(s) {', '.join(label(i) for i in report['contenders'])}"
-                       f"{' (still improving: ' + ', '.join(still) + ')' if still else ''}; a larger budget or fewer "
-                       f"candidates would tell them apart")
+                       f"{' (still improving: ' + ', '.join(still) + ')' if still else ''}"
+                       f"{'; untested (left with under half its experience): ' + ', '.join(untested) if untested else ''}"
+                       f"; a larger budget or fewer candidates would tell them apart")
         report["verdict"] = verdict
         report["how_often_right"] = CERTAINTY_ON_THE_BENCHMARK
         step = int(sum(self.agent_rounds)) if self.rounds else 0

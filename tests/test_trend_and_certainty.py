@@ -192,3 +192,27 @@ def test_patient_halving_keeps_a_survivor_the_leader_has_not_ruled_out():
         kept[name] = selector.active.tolist()
     assert kept["trend_halving"] == [True, False, False]
     assert kept["patient_halving"] == [True, True, False]
+
+
+def test_verdict_line_names_contenders_and_untested_agents(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from run_logging import RoundLogger
+
+    # agent 0 leads after 400 plays; agent 1 was left after 40, level with agent 0 then (a
+    # contender); agent 2 after 40, far behind then too (untested)
+    selector = make_selector("round_robin", 3, seed=0)
+    rng = np.random.default_rng(3)
+    for k in range(400):
+        selector.update(0, float(np.clip(0.3 + 0.5 * k / 400 + 0.02 * rng.standard_normal(), 0, 1)))
+    for _ in range(40):
+        selector.update(1, float(np.clip(0.35 + 0.02 * rng.standard_normal(), 0, 1)))
+        selector.update(2, float(np.clip(0.05 + 0.02 * rng.standard_normal(), 0, 1)))
+    writer = SummaryWriter(str(tmp_path))
+    logger = RoundLogger(writer, selector, selector_name="round_robin", agent_labels=["a", "b", "c"],
+                         total_timesteps=1000, progress=False)
+    report = logger.certainty(agent_steps=[400_000, 40_000, 40_000])
+    writer.close()
+    assert report["contenders"] == [1] and report["untested"] == [2] and not report["separated"]
+    assert report["verdict"].startswith("the recommendation is not separated from agent(s) 1 (b)")
+    assert "untested (left with under half its experience): 2 (c)" in report["verdict"]
