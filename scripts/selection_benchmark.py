@@ -388,6 +388,20 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
     return selector, normalizer
 
 
+def default_settings(args: Args) -> dict:
+    """What the "default" set-up (no selector flags) is today: the selector and its settings, so
+    that a results.json read back later says which default its "default" scores belong to."""
+    from model_selectors import selector_param_names
+
+    selector, normalizer = build_from_flags([], args.envs[0], 1, args)
+    settings = {"selector": selector.name, "return_normalization": normalizer.mode}
+    for name in sorted(selector_param_names(selector.name) - {"horizon"}):  # the horizon follows the env
+        value = getattr(selector, name, None)
+        if isinstance(value, (bool, int, float, str)):
+            settings[name] = value
+    return settings
+
+
 def replay(flags: list[str], traces: list[list[dict]], env_id: str, seed: int, args: Args):
     """The selector run these flags give, re-played from the solo runs' episodes (exact: agent i's
     k-th episode in any run is its solo run's k-th). Returns (its rounds, recommended agent, how
@@ -754,6 +768,15 @@ def main(args: Args) -> None:
                 sys.exit(f"error: {path} has no {missing[0]!r} run for {cell['env']} seed {cell['seed']}; score that "
                          f"task with the same set-ups first")
             other_task_cells.append(cell)
+    today = default_settings(args)
+    for path, results in [*earlier, *[(p, read_results(p, "--targets-with")) for p in args.targets_with]]:
+        then = results.get("default_settings")
+        if "default" in setups and then is None:
+            print(f"note: {path} does not say which default it scored (it predates 2026-12-18); its \"default\" "
+                  f"is taken to be today's, {today}", flush=True)
+        if "default" in setups and then is not None and then != today:
+            sys.exit(f"error: {path} scored \"default\" as {then}, but today's default is {today}; score its cells "
+                     f"from traces, or leave the \"default\" set-up out")
     if args.verify:
         verify(args, setups, args.verify)
     result = score_all(args, setups)
@@ -781,7 +804,8 @@ def main(args: Args) -> None:
     with open(os.path.join(args.out_dir, "results.md"), "w") as f:
         f.write(table)
     with open(os.path.join(args.out_dir, "results.json"), "w") as f:
-        json.dump({"summary": rows, "targets": targets, **result, "args": vars(args)}, f, indent=1)
+        json.dump({"summary": rows, "targets": targets, **result, "args": vars(args), "default_settings": today}, f,
+                  indent=1)
     plot(rows, os.path.join(args.out_dir, "selection_benchmark.png"))
     print(table)
     print(f"results in {args.out_dir}", flush=True)

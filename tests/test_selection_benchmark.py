@@ -141,6 +141,15 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     assert "keep the verdict of the rule they were scored with" in (tmp_path / "report3" / "results.md").read_text()
     assert [c.get("from") for c in merged] == [None, "results.json"]
     assert [{k: v for k, v in c.items() if k != "from"} for c in merged] == result["cells"]
+    # the file says which default its "default" scores belong to; one scored under another default is refused
+    assert result["default_settings"]["selector"] == "trend_halving" and result["default_settings"]["eta"] == 3
+    other_default = tmp_path / "other_default.json"
+    other_default.write_text(json.dumps({**result, "default_settings": {**result["default_settings"], "eta": 2}}))
+    with pytest.raises(SystemExit) as refused:
+        call([*flags[:flags.index("--out-dir")], "--skip-runs", "--traces-dir", str(runs / "traces"),
+              "--out-dir", str(tmp_path / "report4"), "--bootstrap", "200", "--with-cells", str(other_default)])
+    assert "scored \"default\" as" in str(refused.value.code) and "'eta': 2" in str(refused.value.code)
+    assert not (tmp_path / "report4").exists()
 
     # a trace made with other settings is refused with one line, not mixed into the score
     trace_path = runs / "traces" / "step_size" / "Pusher-v5" / "seed1" / "solo0.csv.gz"
