@@ -1116,7 +1116,7 @@ def observe_return(selector: Selector, normalizer: "ReturnNormalizer", agent: in
     return reward
 
 
-UNTESTED_SHARE = 0.5  # of the recommended agent's plays: an agent ruled out with fewer is "untested"
+UNTESTED_SHARE = 0.5  # of the recommended agent's steps (or plays): an agent ruled out with fewer is "untested"
 
 
 def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.0,

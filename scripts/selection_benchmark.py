@@ -758,8 +758,8 @@ def main(args: Args) -> None:
     # read before any scoring, so that a bad path is refused at once
     earlier = [(path, read_results(path, "--with-cells")) for path in args.with_cells]
     other_task_cells = []
-    for path in args.targets_with:
-        other = read_results(path, "--targets-with")
+    others = [(path, read_results(path, "--targets-with")) for path in args.targets_with]
+    for path, other in others:
         if other["args"].get("task", "step_size") == args.task:
             sys.exit(f"error: --targets-with {path} is this task's ({args.task}); give the other task's results.json")
         for cell in other["cells"]:
@@ -769,7 +769,7 @@ def main(args: Args) -> None:
                          f"task with the same set-ups first")
             other_task_cells.append(cell)
     today = default_settings(args)
-    for path, results in [*earlier, *[(p, read_results(p, "--targets-with")) for p in args.targets_with]]:
+    for path, results in [*earlier, *others]:
         then = results.get("default_settings")
         if "default" in setups and then is None:
             print(f"note: {path} does not say which default it scored (it predates 2026-12-18); its \"default\" "
