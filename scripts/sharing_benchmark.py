@@ -61,7 +61,7 @@ class Args:
     """selection_benchmark.py results.json files that give a cell's solo finals and its default run's
     score where the traces are not here (PPO)"""
     out_dir: str = "runs/sharing_benchmark/report"
-    """where results.md, results.json and (PPO) own_curves.png go"""
+    """where results.md, results.json and own_curves.png (PPO) or run_curves.png (DQN) go"""
     jobs: int = 1
     """runs in parallel"""
     torch_threads: int = 1
@@ -173,16 +173,21 @@ def against_best_solo(cells: list[dict]) -> None:
         cell["vs_best_solo"] = cell["last10"] / best if best else None
 
 
+def trailing_mean(returns: np.ndarray, window: int = 10) -> np.ndarray:
+    """Each episode's mean return over it and the `window` - 1 before it (fewer at the start)."""
+    return np.convolve(returns, np.ones(window))[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), window)
+
+
 def own_curve(episodes: list[tuple[int, float]], window: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """(own steps at each episode's end, mean return of the last `window` episodes) of one agent."""
     lengths, returns = np.array([n for n, _ in episodes]), np.array([r for _, r in episodes])
-    smooth = np.convolve(returns, np.ones(window))[: len(returns)] / np.minimum(np.arange(1, len(returns) + 1), window)
-    return np.cumsum(lengths), smooth
+    return np.cumsum(lengths), trailing_mean(returns, window)
 
 
-def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str) -> None:
-    """One panel per env and seed: each agent that played 100k or more of its own steps in a shared
-    run, its return against its own steps in each shared run (solid) beside its solo run (dashed)."""
+def draw_panels(runs: list[tuple[str, int, str, str]], columns: int, size: tuple[float, float], xlabel: str,
+                ylabel: str, path: str, draw) -> None:
+    """One panel per (env, seed) of `runs`, `columns` to a row, filled by draw(ax, env_id, seed); nothing
+    is written when there are no runs."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,14 +196,46 @@ def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str
     cells = list(dict.fromkeys((env_id, seed) for env_id, seed, _, _ in runs))
     if not cells:
         return
-    grid_args = grid.Args(total_timesteps=args.total_timesteps, traces_dir=args.traces_dir)
-    labels = grid.agent_labels(grid_args)
-    columns = min(3, len(cells))
+    columns = min(columns, len(cells))
     rows = -(-len(cells) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(4.6 * columns, 3.6 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, columns, figsize=(size[0] * columns, size[1] * rows), squeeze=False)
     for ax in axes.ravel()[len(cells):]:
         ax.set_visible(False)
     for ax, (env_id, seed) in zip(axes.ravel(), cells):
+        draw(ax, env_id, seed)
+        ax.set_title(f"{env_id} seed {seed}", fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.legend(fontsize=6)
+    for row in axes:
+        row[0].set_ylabel(ylabel)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_run_curves(runs: list[tuple[str, int, str, str]], path: str) -> None:
+    """DQN: one panel per game and seed, each finished run's score (mean of its last 10 games,
+    whichever agent played them) against the run's steps; the architectures alone dashed."""
+    names = list(dict.fromkeys(name for _, _, name, _ in runs))
+
+    def draw(ax, env_id: str, seed: int) -> None:
+        for env, s, name, run in runs:
+            if (env, s) == (env_id, seed):
+                rounds = read_rounds(run)
+                alone = name.endswith(" alone")
+                ax.plot([r["global_step"] for r in rounds], trailing_mean(np.array([r["episodic_return"] for r in rounds])),
+                        color=f"C{names.index(name)}", lw=1.0 if alone else 1.4, ls="--" if alone else "-", label=name)
+
+    draw_panels(runs, 2, (5.6, 3.8), "the run's steps", "game score (mean of the last 10)", path, draw)
+
+
+def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str) -> None:
+    """One panel per env and seed: each agent that played 100k or more of its own steps in a shared
+    run, its return against its own steps in each shared run (solid) beside its solo run (dashed)."""
+    grid_args = grid.Args(total_timesteps=args.total_timesteps, traces_dir=args.traces_dir)
+    labels = grid.agent_labels(grid_args)
+
+    def draw(ax, env_id: str, seed: int) -> None:
         solo_drawn = set()
         for k, (name, run) in enumerate((name, run) for e, s, name, run in runs if (e, s) == (env_id, seed)):
             with open(os.path.join(run, "rounds.csv")) as f:
@@ -213,14 +250,8 @@ def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str
                     solo = grid.solo_trace(grid_args, env_id, seed, i)
                     ax.plot(*own_curve([(t["episodic_length"], t["episodic_return"]) for t in solo]), color=f"C{i}",
                             lw=1.0, ls="--", alpha=0.7, label=f"{label}, solo")
-        ax.set_title(f"{env_id} seed {seed}", fontsize=10)
-        ax.set_xlabel("the agent's own steps")
-        ax.legend(fontsize=6)
-    for row in axes:
-        row[0].set_ylabel("episodic return (mean of 10)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+
+    draw_panels(runs, 3, (4.6, 3.6), "the agent's own steps", "episodic return (mean of 10)", path, draw)
 
 
 def summarise(cells: list[dict], reps: int = 2000) -> dict[str, dict]:
@@ -312,6 +343,8 @@ def main(args: Args) -> None:
             f.write(markdown(cells, summary, args))
         if args.algo == "ppo":
             plot_own_curves(args, finished, os.path.join(args.out_dir, "own_curves.png"))
+        else:
+            plot_run_curves(finished, os.path.join(args.out_dir, "run_curves.png"))
 
     jobs = []
     for env_id, seed, name, flags in todo:

@@ -184,6 +184,32 @@ def test_own_curve_is_the_running_mean_against_own_steps():
     assert smooth.tolist() == pytest.approx([1.0, 2.0, 4.0, 8.0])
 
 
+def test_dqn_run_curves_draw_one_panel_per_game_and_seed(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    def run(name, returns):
+        path = tmp_path / name
+        path.mkdir()
+        with open(path / "rounds.csv", "w") as f:
+            f.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n")
+            f.writelines(f"{i},{100 * (i + 1)},{i % 3},{r},100,0.5\n" for i, r in enumerate(returns))
+        return str(path)
+
+    runs = [("Breakout", 1, "default + --share-replay, all", run("a", [1.0, 2.0, 4.0])),
+            ("Breakout", 1, "nature alone", run("b", [0.0, 3.0])),
+            ("Breakout", 2, "nature alone", run("c", [5.0]))]
+    out = tmp_path / "run_curves.png"
+    sharing_benchmark.plot_run_curves(runs, str(out))
+    with open(out, "rb") as f:
+        header = f.read(24)
+    assert header[:8] == b"\x89PNG\r\n\x1a\n"
+    assert int.from_bytes(header[16:20], "big") == round(2 * 5.6 * 110)  # two panels side by side
+    assert sharing_benchmark.trailing_mean(np.array([1.0, 2.0, 4.0]), window=2).tolist() == [1.0, 1.5, 3.0]
+    sharing_benchmark.plot_run_curves([], str(tmp_path / "none.png"))
+    assert not (tmp_path / "none.png").exists()
+
+
 def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_and_seed():
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
