@@ -205,6 +205,7 @@ def draw_panels(runs: list[tuple[str, int, str, str]], columns: int, size: tuple
         draw(ax, env_id, seed)
         ax.set_title(f"{env_id} seed {seed}", fontsize=10)
         ax.set_xlabel(xlabel)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1e3:.0f}k")
         ax.legend(fontsize=6)
     for row in axes:
         row[0].set_ylabel(ylabel)
