@@ -16,7 +16,8 @@ agent's own return inside the shared run (its last 10 episodes) beside its solo 
 DQN (--algo dqn): the independent default, --share-replay with --train-agents acting and all,
 and each architecture alone, all real runs: the last 10 / 50 games, the last 10 over the best
 architecture's solo last 10 on the same game and seed (the target is 1.0 or more), the recommended
-agent's evaluation (10 games, ε = 0.05), the replay memory's size and the SPS.
+agent's evaluation (10 games, ε = 0.05), the replay memory (what it holds, transitions × bytes
+each, and what it allocated, in whole chunks) and the SPS.
 
     python scripts/sharing_benchmark.py --algo dqn --envs BreakoutNoFrameskip-v4 --seeds 1 2
 """
@@ -158,6 +159,7 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
             "last50": float(np.mean(returns[-50:])), "games": len(returns),
             "eval_mean": summary.get("eval", {}).get("mean"), "eval_std": summary.get("eval", {}).get("std"),
             "recommended": summary["recommended_label"], "replay_bytes": sum(summary["replay_bytes"]),
+            "replay_held_bytes": sum(summary["replay_transitions"]) * summary["bytes_per_transition"],
             "replay_memories": summary["replay_memories"], "sps": summary["sps"],
             "updates": summary["agent_updates"]}
 
@@ -297,12 +299,13 @@ def markdown(cells: list[dict], summary: dict[str, dict], args: Args) -> str:
                       "each env)"]
         return "\n".join(lines) + "\n"
     lines = ["| game | seed | set-up | last 10 / 50 games | last 10 over the best solo's | games | recommended | "
-             "eval (10 games) | replay memory | SPS | gradient steps |", "|---|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
+             "eval (10 games) | replay memory: held / allocated | SPS | gradient steps |", "|---|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
     for c in cells:
         ev = f"{c['eval_mean']:.1f} ± {c['eval_std']:.1f}" if c["eval_mean"] is not None else "–"
         ratio = f"{c['vs_best_solo']:.2f}" if c.get("vs_best_solo") is not None else "– (no solo run yet)"
         lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {ratio} | {c['games']} | "
-                     f"{c['recommended']} | {ev} | {c['replay_bytes'] / 2**20:.0f} MiB ({c['replay_memories']}) | "
+                     f"{c['recommended']} | {ev} | {c['replay_held_bytes'] / 2**20:.0f} / {c['replay_bytes'] / 2**20:.0f} MiB "
+                     f"({c['replay_memories']}) | "
                      f"{c['sps']:.0f} | {', '.join(f'{u:,}' for u in c['updates'])} |")
     return "\n".join(lines) + "\n"
 

@@ -210,6 +210,23 @@ def test_dqn_run_curves_draw_one_panel_per_game_and_seed(tmp_path):
     assert not (tmp_path / "none.png").exists()
 
 
+def test_dqn_table_gives_what_the_memories_hold_and_what_they_allocated(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    with open(tmp_path / "rounds.csv", "w") as f:
+        f.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n0,100,0,2.0,100,0.1\n")
+    summary = {"recommended_label": "nature", "replay_transitions": [100_000, 32_460], "bytes_per_transition": 7072,
+               "replay_bytes": [736_101_376, 477_396_992], "replay_memories": 2, "sps": 150.0,
+               "agent_updates": [10, 20], "eval": {"mean": 1.0, "std": 0.5}}
+    with open(tmp_path / "summary.json", "w") as f:
+        json.dump(summary, f)
+    cell = sharing_benchmark.dqn_cell(None, "Breakout", 1, "independent (default)", str(tmp_path))
+    assert cell["replay_held_bytes"] == 132_460 * 7072
+    table = sharing_benchmark.markdown([cell], {}, sharing_benchmark.Args(algo="dqn"))
+    assert "| 893 / 1157 MiB (2) |" in table.splitlines()[-1]
+
+
 def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_and_seed():
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
@@ -227,7 +244,8 @@ def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_a
     # seed 2 has no solo run yet, and a best solo of 0 gives no ratio: neither is scored
     assert cells[3]["vs_best_solo"] is None and cells[4]["vs_best_solo"] is None
     table = sharing_benchmark.markdown([{**c, "last50": c["last10"], "games": 1, "eval_mean": None, "eval_std": None,
-                                         "recommended": "nature", "replay_bytes": 2**20, "replay_memories": 1,
+                                         "recommended": "nature", "replay_bytes": 2**20, "replay_held_bytes": 2**20,
+                                         "replay_memories": 1,
                                          "sps": 10.0, "updates": [1]} for c in cells], {},
                                        sharing_benchmark.Args(algo="dqn"))
     assert "| 0.75 |" in table and "– (no solo run yet)" in table
