@@ -115,7 +115,8 @@ def command(args: Args, env_id: str, seed: int, flags: list[str], parent: str) -
 def read_rounds(path: str) -> list[dict]:
     with open(os.path.join(path, "rounds.csv")) as f:
         return [{"global_step": int(r["global_step"]), "agent": int(r["agent"]),
-                 "episodic_return": float(r["episodic_return"])} for r in csv.DictReader(f)]
+                 "episodic_return": float(r["episodic_return"]), "episodic_length": int(r["episodic_length"])}
+                for r in csv.DictReader(f)]
 
 
 def ppo_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict | None:
@@ -241,10 +242,9 @@ def plot_own_curves(args: Args, runs: list[tuple[str, int, str, str]], path: str
     def draw(ax, env_id: str, seed: int) -> None:
         solo_drawn = set()
         for k, (name, run) in enumerate((name, run) for e, s, name, run in runs if (e, s) == (env_id, seed)):
-            with open(os.path.join(run, "rounds.csv")) as f:
-                rows = list(csv.DictReader(f))
+            rounds = read_rounds(run)
             for i, label in enumerate(labels):
-                mine = [(int(r["episodic_length"]), float(r["episodic_return"])) for r in rows if int(r["agent"]) == i]
+                mine = [(r["episodic_length"], r["episodic_return"]) for r in rounds if r["agent"] == i]
                 if sum(n for n, _ in mine) < 100_000:
                     continue
                 ax.plot(*own_curve(mine), color=f"C{i}", lw=1.2, ls=["-", "-.", ":"][k % 3], label=f"{label}, {name}")
