@@ -25,6 +25,7 @@ each, and what it allocated, in whole chunks) and the SPS.
 from __future__ import annotations
 
 import csv
+import importlib
 import json
 import os
 import sys
@@ -326,6 +327,12 @@ def main(args: Args) -> None:
         sys.exit(f"error: unknown --setups {unknown[0]!r} for --algo {args.algo}; valid: " + ", ".join(map(repr, setups)))
     if args.setups:
         setups = {name: setups[name] for name in args.setups}
+    if not args.skip_runs:
+        # the run script's own check (one line and exit status 2), so that a bad id stops here
+        # rather than in every run it would start
+        script = importlib.import_module("ppo_mujoco_modsel" if args.algo == "ppo" else "dqn_atari_modsel")
+        for env_id in args.envs:
+            script.check_env(env_id)
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:

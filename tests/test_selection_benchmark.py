@@ -175,6 +175,20 @@ def test_sharing_benchmark_refuses_bad_input_in_one_line(tmp_path):
         assert not (tmp_path / "runs").exists()  # refused before anything is made
 
 
+@pytest.mark.parametrize("flags, expected", [
+    (["--algo", "ppo", "--envs", "HalfCheetah-v4", "Pusher-v4"], "Pusher-v4 needs mujoco<3"),
+    (["--algo", "dqn", "--envs", "BreakoutNoFrameskip-v4", "Pong-v4"], "Pong-v4 skips frames itself"),
+])
+def test_sharing_benchmark_checks_every_env_before_any_run_starts(tmp_path, flags, expected):
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "sharing_benchmark.py"),
+                           "--runs-dir", str(tmp_path / "runs"), *flags], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    # the ALE's own banner aside, the one line is the run script's check
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith(("A.L.E", "[Powered"))]
+    assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
 def test_own_curve_is_the_running_mean_against_own_steps():
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
