@@ -15,7 +15,8 @@ agent's own return inside the shared run (its last 10 episodes) beside its solo 
 
 DQN (--algo dqn): the independent default, --share-replay with --train-agents acting and all,
 and each architecture alone, all real runs: the last 10 / 50 games, the last 10 over the best
-architecture's solo last 10 on the same game and seed (the target is 1.0 or more), the recommended
+architecture's solo last 10 on the same game and seed (the target is 1.0 or more; with a 95%
+bootstrap interval, each run's games resampled, and the same ratio over 50 games), the recommended
 agent's evaluation (10 games, ε = 0.05), the replay memory (what it holds, transitions × bytes
 each, and what it allocated, in whole chunks) and the SPS.
 
@@ -95,6 +96,7 @@ DQN_SETUPS = {
     "shallow alone": ["--selector", "fixed", "--architectures", "shallow"],
     "tiny alone": ["--selector", "fixed", "--architectures", "tiny"],
 }
+TARGET_SETUP = "default + --share-replay, all"  # the DQN set-up the issue sets its target for
 
 
 def run_dir(args: Args, env_id: str, seed: int, name: str) -> str:
@@ -158,7 +160,7 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
         summary = json.load(f)
     returns = [r["episodic_return"] for r in read_rounds(path)]
     return {"env": env_id, "seed": seed, "setup": name, "last10": float(np.mean(returns[-10:])),
-            "last50": float(np.mean(returns[-50:])), "games": len(returns),
+            "last50": float(np.mean(returns[-50:])), "games": len(returns), "last_games": returns[-50:],
             "eval_mean": summary.get("eval", {}).get("mean"), "eval_std": summary.get("eval", {}).get("std"),
             "recommended": summary["recommended_label"], "replay_bytes": sum(summary["replay_bytes"]),
             "replay_held_bytes": sum(summary["replay_transitions"]) * summary["bytes_per_transition"],
@@ -166,15 +168,33 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
             "updates": summary["agent_updates"]}
 
 
+def ratio_interval(games: list[float], solo_games: list[float], reps: int = 2000) -> list[float] | None:
+    """95% bootstrap interval of mean(games) / mean(solo_games), the games of each run resampled
+    apart (the two runs are independent); None where the solo's resampled mean can be 0."""
+    rng = np.random.default_rng(0)
+    ours = rng.choice(games, size=(reps, len(games))).mean(axis=1)
+    theirs = rng.choice(solo_games, size=(reps, len(solo_games))).mean(axis=1)
+    if np.any(theirs <= 0):
+        return None
+    return [float(q) for q in np.percentile(ours / theirs, [2.5, 97.5])]
+
+
 def against_best_solo(cells: list[dict]) -> None:
     """DQN: each cell's last-10 score over the best architecture's solo last-10 on the same game and
-    seed (`vs_best_solo`; the issue's target is >= 1.0), None until a solo run there is finished."""
+    seed (`vs_best_solo`; the issue's target is >= 1.0), None until a solo run there is finished.
+    Where the cells carry their games, also its 95% bootstrap interval (`vs_best_solo_ci`) and the
+    same ratio over the last 50 games against the same solo run (`vs_best_solo_50`), which is less
+    noisy than 10 games."""
     for cell in cells:
-        solo = [c["last10"] for c in cells if (c["env"], c["seed"]) == (cell["env"], cell["seed"])
-                and c["setup"].endswith(" alone")]
-        best = max(solo, default=None)
-        cell["best_solo_last10"] = best
-        cell["vs_best_solo"] = cell["last10"] / best if best else None
+        solo = [c for c in cells if (c["env"], c["seed"]) == (cell["env"], cell["seed"]) and c["setup"].endswith(" alone")]
+        best = max(solo, key=lambda c: c["last10"], default=None)
+        cell["best_solo_last10"] = best["last10"] if best else None
+        scored = best is not None and best["last10"] > 0
+        cell["vs_best_solo"] = cell["last10"] / best["last10"] if scored else None
+        cell["vs_best_solo_ci"] = cell["vs_best_solo_50"] = None
+        if scored and cell is not best and "last_games" in cell and "last_games" in best:
+            cell["vs_best_solo_ci"] = ratio_interval(cell["last_games"][-10:], best["last_games"][-10:])
+            cell["vs_best_solo_50"] = cell["last50"] / best["last50"] if best["last50"] > 0 else None
 
 
 def trailing_mean(returns: np.ndarray, window: int = 10) -> np.ndarray:
@@ -299,15 +319,25 @@ def markdown(cells: list[dict], summary: dict[str, dict], args: Args) -> str:
                       f"higher on {s['cells_higher']} of {s['cells']} (95% bootstrap intervals, seeds resampled within "
                       "each env)"]
         return "\n".join(lines) + "\n"
-    lines = ["| game | seed | set-up | last 10 / 50 games | last 10 over the best solo's | games | recommended | "
-             "eval (10 games) | replay memory: held / allocated | SPS | gradient steps |", "|---|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
+    lines = ["| game | seed | set-up | last 10 / 50 games | last 10 over the best solo's [95%] | last 50 over its | games | "
+             "recommended | eval (10 games) | replay memory: held / allocated | SPS | gradient steps |",
+             "|---|---:|---|---:|---:|---:|---:|---|---:|---:|---:|---|"]
     for c in cells:
         ev = f"{c['eval_mean']:.1f} ± {c['eval_std']:.1f}" if c["eval_mean"] is not None else "–"
         ratio = f"{c['vs_best_solo']:.2f}" if c.get("vs_best_solo") is not None else "– (no solo run yet)"
-        lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {ratio} | {c['games']} | "
+        if c.get("vs_best_solo_ci") is not None:
+            ratio += " [{:.2f}, {:.2f}]".format(*c["vs_best_solo_ci"])
+        ratio_50 = f"{c['vs_best_solo_50']:.2f}" if c.get("vs_best_solo_50") is not None else "–"
+        lines.append(f"| {c['env']} | {c['seed']} | {c['setup']} | {c['last10']:.1f} / {c['last50']:.1f} | {ratio} | {ratio_50} | {c['games']} | "
                      f"{c['recommended']} | {ev} | {c['replay_held_bytes'] / 2**20:.0f} / {c['replay_bytes'] / 2**20:.0f} MiB "
                      f"({c['replay_memories']}) | "
                      f"{c['sps']:.0f} | {', '.join(f'{u:,}' for u in c['updates'])} |")
+    target = [c for c in cells if c["setup"] == TARGET_SETUP and c.get("vs_best_solo") is not None]
+    if target:
+        sure = [c for c in target if c.get("vs_best_solo_ci") is not None and c["vs_best_solo_ci"][0] >= 1.0]
+        lines += ["", f"{TARGET_SETUP} (the target, >= 1.0 on every game and seed): at or above 1.0 on "
+                  f"{sum(c['vs_best_solo'] >= 1.0 for c in target)} of {len(target)} scored cell(s), with the 95% "
+                  f"interval's lower end at or above 1.0 on {len(sure)}"]
     return "\n".join(lines) + "\n"
 
 

@@ -263,6 +263,35 @@ def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_a
                                          "sps": 10.0, "updates": [1]} for c in cells], {},
                                        sharing_benchmark.Args(algo="dqn"))
     assert "| 0.75 |" in table and "– (no solo run yet)" in table
+    assert "at or above 1.0 on 0 of 1 scored cell(s), with the 95% interval's lower end at or above 1.0 on 0" in table
+
+
+def test_dqn_score_interval_resamples_both_runs_games():
+    sys.path.insert(0, os.path.join(ROOT, "scripts"))
+    import sharing_benchmark
+
+    def cell(setup, games):
+        return {"env": "Breakout", "seed": 1, "setup": setup, "last_games": games, "last10": float(np.mean(games[-10:])),
+                "last50": float(np.mean(games))}
+
+    rng = np.random.default_rng(3)
+    shared = cell("default + --share-replay, all", list(rng.normal(30.0, 3.0, size=50)))
+    alone = cell("nature alone", list(rng.normal(20.0, 3.0, size=50)))
+    flat = cell("default + --share-replay, acting", [20.0] * 50)
+    sharing_benchmark.against_best_solo([shared, alone, flat])
+    low, high = shared["vs_best_solo_ci"]
+    assert 1.0 < low < shared["vs_best_solo"] < high < 2.0  # 30 against 20, games spread 3
+    assert shared["vs_best_solo_50"] == pytest.approx(shared["last50"] / alone["last50"])
+    # a run of constant games still has an interval, from the solo run's spread alone
+    assert flat["vs_best_solo_ci"][0] < flat["vs_best_solo"] < flat["vs_best_solo_ci"][1]
+    assert alone["vs_best_solo_ci"] is None and alone["vs_best_solo"] == 1.0  # no interval against itself
+    # a solo run that could resample to a mean of 0 gives no interval
+    assert sharing_benchmark.ratio_interval([1.0, 2.0], [0.0, 3.0]) is None
+    table = sharing_benchmark.markdown([{**c, "games": 50, "eval_mean": None, "eval_std": None, "recommended": "nature",
+                                         "replay_bytes": 1, "replay_held_bytes": 1, "replay_memories": 1, "sps": 1.0,
+                                         "updates": [1]} for c in (shared, alone)], {}, sharing_benchmark.Args(algo="dqn"))
+    assert f"| {shared['vs_best_solo']:.2f} [{low:.2f}, {high:.2f}] | {shared['vs_best_solo_50']:.2f} |" in table
+    assert "at or above 1.0 on 1 of 1 scored cell(s), with the 95% interval's lower end at or above 1.0 on 1" in table
 
 
 def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
