@@ -192,9 +192,10 @@ def against_best_solo(cells: list[dict]) -> None:
         scored = best is not None and best["last10"] > 0
         cell["vs_best_solo"] = cell["last10"] / best["last10"] if scored else None
         cell["vs_best_solo_ci"] = cell["vs_best_solo_50"] = None
-        if scored and cell is not best and "last_games" in cell and "last_games" in best:
-            cell["vs_best_solo_ci"] = ratio_interval(cell["last_games"][-10:], best["last_games"][-10:])
+        if scored and "last_games" in cell and "last_games" in best:
             cell["vs_best_solo_50"] = cell["last50"] / best["last50"] if best["last50"] > 0 else None
+            if cell is not best:
+                cell["vs_best_solo_ci"] = ratio_interval(cell["last_games"][-10:], best["last_games"][-10:])
 
 
 def trailing_mean(returns: np.ndarray, window: int = 10) -> np.ndarray:

@@ -284,7 +284,7 @@ def test_dqn_score_interval_resamples_both_runs_games():
     assert shared["vs_best_solo_50"] == pytest.approx(shared["last50"] / alone["last50"])
     # a run of constant games still has an interval, from the solo run's spread alone
     assert flat["vs_best_solo_ci"][0] < flat["vs_best_solo"] < flat["vs_best_solo_ci"][1]
-    assert alone["vs_best_solo_ci"] is None and alone["vs_best_solo"] == 1.0  # no interval against itself
+    assert alone["vs_best_solo_ci"] is None and alone["vs_best_solo"] == alone["vs_best_solo_50"] == 1.0  # itself
     # a solo run that could resample to a mean of 0 gives no interval
     assert sharing_benchmark.ratio_interval([1.0, 2.0], [0.0, 3.0]) is None
     table = sharing_benchmark.markdown([{**c, "games": 50, "eval_mean": None, "eval_std": None, "recommended": "nature",
