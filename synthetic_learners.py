@@ -141,3 +141,13 @@ class FailingLearner(SyntheticLearner):
 
     def __repr__(self) -> str:
         return f"FailingLearner(gamma={self.gamma}, good={self.good!r}, bad={self.bad!r})"
+
+
+def well_separated_suites():
+    """Agents that are apart from their first plays: plateaus, and curves that reach theirs fast."""
+    return {
+        "3 plateaus 0.9/0.6/0.3": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.6, 0.3)],
+        "5 plateaus 0.9 ... 0.1": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.7, 0.5, 0.3, 0.1)],
+        "3 curves 0 -> 0.9/0.6/0.3": [LearningCurveLearner(lo=0.0, hi=p, tau=30) for p in (0.9, 0.6, 0.3)],
+        "2 plateaus 0.8/0.4": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.8, 0.4)],
+    }

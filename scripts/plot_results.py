@@ -355,6 +355,20 @@ def read_solo_trace(path: str) -> tuple[dict, np.ndarray, np.ndarray]:
     return settings, steps, returns
 
 
+def agent_settings(spec: str) -> dict:
+    """An agent's "key=value,..." spec or label as {key: value}, numbers as floats, so that a
+    trace's "learning_rate=0.0001" and a run's label "lr=1e-04" compare equal."""
+    settings = {}
+    for item in filter(None, spec.split(",")):
+        key, _, text = item.partition("=")
+        try:
+            value: float | str = float(text)
+        except ValueError:
+            value = text
+        settings["lr" if key == "learning_rate" else key] = value
+    return settings
+
+
 def plot_run_and_solo(args: Args) -> str:
     """One run's return beside each candidate's solo run, and which agent played each round."""
     run_dir = args.run
@@ -377,7 +391,7 @@ def plot_run_and_solo(args: Args) -> str:
                 fail(f"--solo-trace-files: {path} is not a benchmark trace file solo<k>.csv.gz")
             settings, steps, returns = read_solo_trace(path)
             traced = settings.get("agents", [])[int(index.group(1))].replace("learning_rate=", "lr=")
-            if traced.replace("lr=0.0001", "lr=1e-4") != labels[i].replace("lr=0.0001", "lr=1e-4"):
+            if agent_settings(traced) != agent_settings(labels[i]):
                 fail(f"{path} is the solo run of {traced}, but the run's agent {i} is {labels[i]}")
             solo[i] = (steps, returns)
     elif args.solo_traces:

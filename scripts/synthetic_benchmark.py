@@ -39,6 +39,7 @@ from synthetic_learners import (  # noqa: E402
     FailingLearner,
     LearningCurveLearner,
     RegretCoefficientLearner,
+    well_separated_suites,
 )
 
 EXPERIMENTS = (1, 2, 3, 4, 5, 6)
@@ -340,16 +341,6 @@ def experiment_late_bloomer(args, horizon, seeds, out_dir):
 # ---------------------------------------------------------------------------------------------
 # Experiment 6: well-separated agents
 # ---------------------------------------------------------------------------------------------
-def well_separated_suites():
-    """Agents that are apart from their first plays: plateaus, and curves that reach theirs fast."""
-    return {
-        "3 plateaus 0.9/0.6/0.3": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.6, 0.3)],
-        "5 plateaus 0.9 ... 0.1": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.7, 0.5, 0.3, 0.1)],
-        "3 curves 0 -> 0.9/0.6/0.3": [LearningCurveLearner(lo=0.0, hi=p, tau=30) for p in (0.9, 0.6, 0.3)],
-        "2 plateaus 0.8/0.4": [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.8, 0.4)],
-    }
-
-
 def experiment_well_separated(args, horizon, seeds, out_dir):
     """Mean regret per selector on each suite; trend_halving also with early_stop."""
     variants = [(name, args) for name in args.selectors]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from model_selectors import make_selector, recommendation_certainty
-from synthetic_learners import LearningCurveLearner
+from synthetic_learners import LearningCurveLearner, well_separated_suites
 
 
 def play(selector, learners, horizon: int, seed: int) -> np.ndarray:
@@ -155,13 +155,6 @@ def test_verdict_line_names_contenders_and_untested_agents(tmp_path):
 # trend_halving's two options: early_stop (a clearly beaten agent is not played to the rung's
 # end) and incumbent (safe selection around one agent)
 
-WELL_SEPARATED = {
-    "three plateaus": lambda: [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.6, 0.3)],
-    "five plateaus": lambda: [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.9, 0.7, 0.5, 0.3, 0.1)],
-    "three curves": lambda: [LearningCurveLearner(lo=0.0, hi=p, tau=30) for p in (0.9, 0.6, 0.3)],
-    "two plateaus": lambda: [LearningCurveLearner(lo=p, hi=p, tau=1) for p in (0.8, 0.4)],
-}
-
 
 def regret(name: str, learners, horizon: int, seeds, **params) -> float:
     total = []
@@ -174,17 +167,17 @@ def regret(name: str, learners, horizon: int, seeds, **params) -> float:
     return float(np.mean(total))
 
 
-@pytest.mark.parametrize("suite", list(WELL_SEPARATED))
+@pytest.mark.parametrize("suite", list(well_separated_suites()))
 def test_early_stop_brings_the_regret_on_well_separated_agents_below_d3rbs(suite):
     seeds = range(4)
-    d3rb = regret("d3rb", WELL_SEPARATED[suite](), 3000, seeds)
-    early = regret("trend_halving", WELL_SEPARATED[suite](), 3000, seeds, early_stop=True)
-    plain = regret("trend_halving", WELL_SEPARATED[suite](), 3000, seeds)
+    d3rb = regret("d3rb", well_separated_suites()[suite], 3000, seeds)
+    early = regret("trend_halving", well_separated_suites()[suite], 3000, seeds, early_stop=True)
+    plain = regret("trend_halving", well_separated_suites()[suite], 3000, seeds)
     assert early <= d3rb and early < plain
 
 
 def test_early_stop_drops_a_beaten_agent_for_good_after_a_third_of_the_rung():
-    learners = WELL_SEPARATED["three plateaus"]()
+    learners = well_separated_suites()["3 plateaus 0.9/0.6/0.3"]
     selector = make_selector("trend_halving", 3, seed=0, horizon=3000, early_stop=True)
     choices = play(selector, learners, 3000, 0)
     # rung 0 is the first half of the budget: without early_stop each agent gets 500 of its rounds
@@ -214,7 +207,7 @@ def test_the_incumbent_stays_unless_another_is_ahead_with_confidence():
 
 
 def test_early_stop_and_incumbent_resume_exactly():
-    learners = WELL_SEPARATED["five plateaus"]()
+    learners = well_separated_suites()["5 plateaus 0.9 ... 0.1"]
     rng = np.random.default_rng(5)
     for learner in learners:
         learner.reset(rng)
