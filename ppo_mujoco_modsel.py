@@ -341,13 +341,18 @@ class Agent(nn.Module):
 
 
 KL_ADAPTIVE_MIN_LR, KL_ADAPTIVE_MAX_LR = 1e-5, 1e-2
+# At an update's first minibatch the policy is the one that collected the batch, and its KL is 0
+# in exact arithmetic; float32 products of other shapes leave a residue of order 1e-14, whose sign
+# and size depend on the CPU's kernels. Below this floor a KL is that residue, not a move.
+KL_ROUNDING_FLOOR = 1e-10
 
 
 def kl_adaptive_lr(lr: float, kl: float, desired_kl: float) -> float:
-    """rsl_rl's adaptive schedule: one minibatch's KL moves the step size by a factor of 1.5."""
+    """rsl_rl's adaptive schedule: one minibatch's KL moves the step size by a factor of 1.5; a
+    KL under KL_ROUNDING_FLOOR counts as no move, and leaves the rate as it is."""
     if kl > 2.0 * desired_kl:
         return max(KL_ADAPTIVE_MIN_LR, lr / 1.5)
-    if 0.0 < kl < desired_kl / 2.0:
+    if KL_ROUNDING_FLOOR <= kl < desired_kl / 2.0:
         return min(KL_ADAPTIVE_MAX_LR, lr * 1.5)
     return lr
 

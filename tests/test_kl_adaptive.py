@@ -23,12 +23,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def test_the_rule_on_a_scripted_kl_sequence():
     desired, lr, path = 0.01, 1e-3, []
-    # above 2x: / 1.5; inside [x/2, 2x]: kept; exactly 2x or x/2: kept; 0 (no move at all): kept; below x/2: x 1.5
-    for kl in (0.03, 0.025, 0.01, 0.02, 0.005, 0.0, 0.004, 0.001):
+    # above 2x: / 1.5; inside [x/2, 2x]: kept; exactly 2x or x/2: kept; 0 (no move at all) or a float32
+    # residue of 0: kept; below x/2: x 1.5
+    for kl in (0.03, 0.025, 0.01, 0.02, 0.005, 0.0, 3e-14, 0.004, 0.001):
         lr = ppo.kl_adaptive_lr(lr, kl, desired)
         path.append(lr)
-    expected = [1e-3 / 1.5, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5,
-                1e-3]
+    expected = [1e-3 / 1.5, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2, 1e-3 / 1.5**2,
+                1e-3 / 1.5**2, 1e-3 / 1.5, 1e-3]
     assert path == pytest.approx(expected, rel=1e-12)
 
 
