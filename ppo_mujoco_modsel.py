@@ -35,6 +35,7 @@
 #         python ppo_mujoco_modsel.py --selector fixed --fixed-agent 1  # solo rate 1e-3
 from __future__ import annotations
 
+import copy
 import ctypes.util
 import dataclasses
 import math
@@ -142,6 +143,8 @@ class Args(SelectionArgs):
     """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these tiny networks)"""
+    shared_policy: bool = False
+    """one policy for all candidates: each round the selector picks whose update rule (rate, schedule, KL rule, own Adam state) trains it next, so every step of the budget trains the kept policy"""
     share_rollouts: bool = False
     """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
     share_epochs: Optional[int] = None
@@ -746,6 +749,7 @@ class PPOBaseAgent:
         self.buffer_names = self._BUFFER
         self.share: SharedRollouts | None = None  # set by SharedRollouts with --share-rollouts
         self.shared_updates = 0  # updates on other agents' rollouts
+        self.learned_steps = 0  # the transitions that went into this agent's updates, its own and shared
 
     def enable_sharing(self, share: SharedRollouts) -> None:
         """Also keep the raw (unnormalised) observations and rewards, which other agents
@@ -866,6 +870,7 @@ class PPOBaseAgent:
         var_y = np.var(ret)
         explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
         self.updates += 1
+        self.learned_steps += len(self.obs)
         self.pos = 0
 
         i = self.index
@@ -977,6 +982,7 @@ class PPOBaseAgent:
             raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
         self._check_update(stats, what)
         self.shared_updates += 1
+        self.learned_steps += len(raw_obs)
         i = self.index
         writer.add_scalar(f"agents/{i}/shared/updates", self.shared_updates, global_step)
         writer.add_scalar(f"agents/{i}/shared/mean_truncated_ratio", float(truncated_ratio.mean()), global_step)
@@ -1008,6 +1014,7 @@ class PPOBaseAgent:
             "learner": self.learner.checkpoint_state(),
             "buffer": {name: getattr(self, name)[: self.pos] for name in self.buffer_names},
             "pos": self.pos, "steps": self.steps, "updates": self.updates, "episodes": self.episodes,
+            "learned_steps": self.learned_steps,
             "noise_rng": self.noise_rng.bit_generator.state, "shuffle_rng": self.shuffle_rng.bit_generator.state,
             "obs_rms": checkpoints.rms_state(env.get_wrapper_attr("obs_rms")),
             "return_rms": checkpoints.rms_state(env.get_wrapper_attr("return_rms")),
@@ -1027,6 +1034,8 @@ class PPOBaseAgent:
             self.share_rng.bit_generator.state = state["share_rng"]
             self.shared_updates = int(state["shared_updates"])
         self.steps, self.updates, self.episodes = int(state["steps"]), int(state["updates"]), int(state["episodes"])
+        # a checkpoint written before this counter existed: every update was on a full buffer of its own
+        self.learned_steps = int(state.get("learned_steps", self.updates * self.args.num_steps))
         self.noise_rng.bit_generator.state = state["noise_rng"]
         self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
         env = self.env
@@ -1090,6 +1099,160 @@ class SharedRollouts(SharedLearning):
                 agent.learn_from(rollout, behaviour, global_step, writer)
             except AgentFailure as e:  # retired after this round; the agent that plays goes on
                 self.record_failure(agent.index, f"on agent {source.index}'s rollout: {e.reason}")
+
+
+# --------------------------------------------------------------------------------------
+# --shared-policy: one policy, the update rule selected
+
+
+def _learner_snapshot(learner) -> object:
+    """A copy of the learner's parameters, to put back when an update diverges."""
+    if isinstance(learner, NumpyPPOLearner):
+        return learner.theta.copy()
+    return copy.deepcopy(learner.net.state_dict())
+
+
+def _learner_rollback(learner, snapshot) -> None:
+    if isinstance(learner, NumpyPPOLearner):
+        learner.theta[...] = snapshot  # in place: learner.p holds views of it
+    else:
+        learner.net.load_state_dict(snapshot)
+        learner._sync()
+
+
+class SharedPolicyLearner(PPOBaseAgent):
+    """The one PPO learner that every candidate trains under --shared-policy: the env and its
+    normalisation, the network, the rollout buffer and the generators, with agent 0's seeds, so
+    that a single candidate gives exactly that candidate's solo run. Each update is made by the
+    candidate `rule` that plays the round: its flags, its step size and its own Adam moments."""
+
+    rule: "SharedPolicyCandidate"
+
+    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
+        rule, learner = self.rule, self.learner
+        self.args = learner.args = rule.args
+        self.index, self.lr = rule.index, rule.args.learning_rate  # its TensorBoard tags; its base rate
+        rule.lend_optimizer(learner)
+        before = _learner_snapshot(learner)
+        try:
+            # anneal_lr runs over self.updates, the policy's progress through the budget
+            super().update(next_obs, global_step, writer)
+        except AgentFailure:
+            # the policy goes on as it was before this rule's update; the rollout is dropped
+            _learner_rollback(learner, before)
+            self.pos = 0
+            raise
+        finally:
+            rule.take_back_optimizer(learner)
+        rule.updates += 1
+        writer.add_scalar("charts/learned_share", self.updates * self.args.num_steps / max(global_step, 1),
+                          global_step)
+
+
+class SharedPolicy(SharedLearning):
+    """--shared-policy (run_experiment's `link_agents`): builds the one learner and hands it to
+    every candidate; its checkpoint state is the learner's, saved once."""
+
+    def __init__(self, candidates: list["SharedPolicyCandidate"], is_live):
+        super().__init__()
+        first = candidates[0]
+        self.learner = SharedPolicyLearner(0, first.args, first.device, first.video_folder)
+        for candidate in candidates:
+            candidate.attach(self.learner)
+
+    def checkpoint_state(self) -> dict:
+        return {**super().checkpoint_state(), "learner": self.learner.checkpoint_state()}
+
+    def restore(self, state: dict) -> None:
+        super().restore(state)
+        self.learner.restore(state["learner"])
+
+
+class SharedPolicyCandidate:
+    """Base agent i under --shared-policy: an update rule of the one shared policy, not a learner.
+
+    Candidate i owns what makes a PPO update: its flags (step size, annealing, KL rule, epochs,
+    clipping ...), its step size as the KL rule left it and its own Adam moments. Its round plays
+    whole episodes with the shared policy until the rollout buffer is full, where candidate i
+    makes the update, then one more whole episode: the return of that episode, played by the
+    policy i's update made, is the round's return, so the selector (any of them, unchanged) is
+    rewarded by what follows the rule it chose. Every transition goes into the policy's updates,
+    whoever is kept: selecting costs no samples (HOOF, Paul et al. 2019, selects among step sizes
+    on one policy too, by importance sampling instead of a bandit)."""
+
+    def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
+        self.index, self.args, self.device, self.video_folder = index, args, device, video_folder
+        self.lr = args.learning_rate  # the rate it starts from (summary.json's learning_rates)
+        self.steps = 0  # the steps of its rounds
+        self.updates = 0  # the updates it made to the shared policy
+        self.learner: SharedPolicyLearner | None = None
+        self._numpy = device.type == "cpu" and args.numpy_update
+        self._adam = None  # (exp_avg, exp_avg_sq, step) in numpy; a torch optimizer otherwise
+        self._rate = args.learning_rate  # its current step size (the KL rule moves it)
+
+    def attach(self, learner: SharedPolicyLearner) -> None:
+        self.learner = learner
+        if self._numpy:
+            theta = learner.learner.theta
+            self._adam = [np.zeros_like(theta), np.zeros_like(theta), 0]
+        else:
+            self._adam = optim.Adam(learner.learner.params, lr=self._rate, eps=1e-5)
+
+    def lend_optimizer(self, learner) -> None:
+        if self._numpy:
+            learner.exp_avg, learner.exp_avg_sq, learner.adam_step = self._adam
+        else:
+            learner.optimizer = self._adam
+        learner.set_lr(self._rate)
+
+    def take_back_optimizer(self, learner) -> None:
+        if self._numpy:
+            self._adam = [learner.exp_avg, learner.exp_avg_sq, learner.adam_step]
+        self._rate = learner.lr
+
+    @property
+    def learned_steps(self) -> int:
+        """The transitions that went into the updates of the policy this agent plays."""
+        return self.learner.learned_steps
+
+    def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
+        learner = self.learner
+        learner.rule = self
+        updates_before, steps_before = self.updates, learner.steps
+        try:
+            while True:
+                taken = learner.steps - steps_before
+                after_my_update = self.updates > updates_before  # this episode starts from i's update
+                finished, ep_return, ep_len, _ = learner.play_round(global_step + taken, max_steps - taken, writer,
+                                                                    tick)
+                taken = learner.steps - steps_before
+                if not finished:
+                    return False, float("nan"), ep_len, taken
+                if after_my_update:
+                    return True, ep_return, ep_len, taken
+        finally:
+            self.steps += learner.steps - steps_before
+
+    def state_dict(self) -> dict:
+        return {**self.learner.state_dict(), "index": self.index, "learning_rate": self.lr,
+                "agent_args": dataclasses.asdict(self.args)}
+
+    def checkpoint_state(self) -> dict:
+        adam = ({"exp_avg": self._adam[0].copy(), "exp_avg_sq": self._adam[1].copy(), "step": self._adam[2]}
+                if self._numpy else self._adam.state_dict())
+        return {"steps": self.steps, "updates": self.updates, "rate": self._rate, "adam": adam}
+
+    def restore(self, state: dict) -> None:
+        self.steps, self.updates, self._rate = int(state["steps"]), int(state["updates"]), float(state["rate"])
+        if self._numpy:
+            self._adam = [np.array(state["adam"]["exp_avg"], dtype=np.float32),
+                          np.array(state["adam"]["exp_avg_sq"], dtype=np.float32), int(state["adam"]["step"])]
+        else:
+            self._adam.load_state_dict(state["adam"])
+
+    def close(self) -> None:
+        if self.index == 0:  # the learner's env, closed once
+            self.learner.env.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -1199,6 +1362,22 @@ def check_agent_args(args: Args, label: str) -> None:
     args.minibatch_size = args.num_steps // args.num_minibatches
 
 
+# what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
+SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
+
+
+def check_shared_policy(args: Args, agents: list) -> None:
+    """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
+    if args.share_rollouts:
+        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
+             "agent's rollout to share; choose one")
+    for key in SHARED_POLICY_FIXED:
+        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
+        if len(values) > 1:
+            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
+                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
+
+
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
@@ -1211,6 +1390,8 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     if args.share_epochs is not None and args.share_epochs <= 0:
         fail(f"--share-epochs must be positive, got {args.share_epochs}")
     check_agent_args(args, None)
+    if args.shared_policy:
+        check_shared_policy(args, agents)
     for i, (label, _, agent_args) in enumerate(agents):
         check_agent_args(agent_args, f"{i} ({label})")
         if args.share_correction == "dual_clip" and not args.share_dual_clip > 1 + agent_args.clip_coef:
@@ -1234,8 +1415,11 @@ def main(argv: Optional[list[str]] = None) -> dict:
             extra["agent_shared_updates"] = [a.shared_updates for a in agents]
         return extra
 
-    link_agents = SharedRollouts if args.share_rollouts else None
-    return run_experiment(args, agent_specs, max_episode_steps, PPOBaseAgent, summary_extra, SCRIPT, link_agents,
+    if args.shared_policy:
+        make_agent, link_agents = SharedPolicyCandidate, SharedPolicy
+    else:
+        make_agent, link_agents = PPOBaseAgent, SharedRollouts if args.share_rollouts else None
+    return run_experiment(args, agent_specs, max_episode_steps, make_agent, summary_extra, SCRIPT, link_agents,
                           saved_policy=PPOPolicy)
 
 

@@ -192,6 +192,7 @@ class RoundLogger:
         self.checkpoint_seconds = 0.0
         self.retired: list[dict] = []  # {agent, label, step, reason} of each failed agent
         self.log_dir = getattr(writer, "log_dir", None)
+        self.learned_steps = None  # agents -> the transitions in each one's updates, where the script counts them
         if resumed is not None:
             self._load_state_dict(resumed)
         else:
@@ -306,8 +307,12 @@ class RoundLogger:
         gone = {r["agent"] for r in self.retired}
         last = "-" if self.last_round is None else f"agent {self.last_round[0]} {self.last_round[1]:.1f}"
         mean = f"{np.mean(self.recent_returns):.1f}" if self.recent_returns else "-"
+        learned = ""
+        if self.learned_steps is not None and global_step > 0 and self.selector.recommend() >= 0:
+            share = self.learned_steps()[self.selector.recommend()] / global_step
+            learned = f"kept agent learned from {100 * share:.0f}% | "
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
-                f"round {self.rounds} | last {last} | mean10 {mean} | "
+                f"round {self.rounds} | last {last} | mean10 {mean} | {learned}"
                 f"fractions {' '.join(f'{label} {f:.2f}' + (' RETIRED' if i in gone else '') for i, (label, f) in enumerate(zip(self.agent_labels, fractions)))}")
 
     def finish(self, summary: dict, run_dir: str) -> None:
@@ -318,9 +323,11 @@ class RoundLogger:
             retired = "".join(f"; agent {r['agent']} ({r['label']}) retired at step {r['step']:,}"
                               for r in summary.get("retired", []))
             mean10 = summary["selector_mean_return_last10"]
+            share = summary.get("kept_agent_learned_share")
+            learned = "" if share is None else f" (it learned from {100 * share:.1f}% of the steps)"
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
                   f"(last 10 rounds) {'-' if mean10 is None else f'{mean10:.1f}'}; recommended agent "
-                  f"{summary['recommended_agent']} ({summary['recommended_label']}){retired}; run folder {run_dir}; "
+                  f"{summary['recommended_agent']} ({summary['recommended_label']}){learned}{retired}; run folder {run_dir}; "
                   f"{summary['certainty']['verdict']}")
 
     def certainty(self, agent_steps: list[int] | None = None) -> dict:

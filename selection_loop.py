@@ -558,6 +558,8 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
     sharing = link_agents(agents, lambda j: not selector.retired[j]) if link_agents is not None else None
+    if all(hasattr(agent, "learned_steps") for agent in agents):
+        logger.learned_steps = lambda: [agent.learned_steps for agent in agents]
     run = ExperimentRun(args=args, script=script, selector=selector, normalizer=normalizer, preemption=preemption,
                         run_dir=run_dir, writer=writer, args_dict=args_dict, labels=labels, device=device,
                         agents=agents, logger=logger, sharing=sharing)
@@ -682,6 +684,15 @@ def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_polic
     extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
              "device": str(run.device), **(summary_extra(agents, run.device) if summary_extra is not None else {})}
     best = selector.recommend()
+    if logger.learned_steps is not None:
+        # the exploration tax, or its absence: how much of the budget trained the agent kept
+        learned = logger.learned_steps()
+        extra["agent_learned_steps"] = learned
+        global_step = sum(a.steps for a in agents)
+        share = learned[best] / max(global_step, 1) if best >= 0 else None
+        extra["kept_agent_learned_share"] = share
+        if share is not None:
+            run.writer.add_scalar("charts/kept_agent_learned_share", share, global_step)
     if args.eval_episodes > 0 and best >= 0:
         policy = saved_policy({"args": run.args_dict, "label": labels[best], "script": run.script,
                                **agents[best].state_dict()}, "the run's recommended agent")
