@@ -63,7 +63,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
-                            check_finite_arrays, check_selection_args, fail, one_line, run_experiment)
+                            check_finite_arrays, check_selection_args, exit_on_error, fail, one_line,
+                            run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -1096,7 +1097,9 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     return args, agents
 
 
-def main(argv: Optional[list[str]] = None) -> dict:
+def train(argv: Optional[list[str]] = None) -> dict:
+    """One run from these command-line arguments; returns its summary. Raises the typed errors
+    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
     args, agent_specs = parse_args(argv)
     precision = check_bf16(args)
     if args.bf16 and not (args.cuda and torch.cuda.is_available()):
@@ -1144,6 +1147,12 @@ def main(argv: Optional[list[str]] = None) -> dict:
 
     return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra, SCRIPT, link_agents,
                           saved_policy=DQNPolicy)
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    with exit_on_error():
+        return train(argv)
 
 
 if __name__ == "__main__":

@@ -80,7 +80,8 @@ import tyro
 
 import checkpoints
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
-                            check_finite_arrays, check_selection_args, fail, one_line, run_experiment)
+                            check_finite_arrays, check_selection_args, exit_on_error, fail, one_line,
+                            run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -1400,7 +1401,9 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     return args, agents
 
 
-def main(argv: Optional[list[str]] = None) -> dict:
+def train(argv: Optional[list[str]] = None) -> dict:
+    """One run from these command-line arguments; returns its summary. Raises the typed errors
+    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
     args, agent_specs = parse_args(argv)
     _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
     if args.capture_video:
@@ -1421,6 +1424,12 @@ def main(argv: Optional[list[str]] = None) -> dict:
         make_agent, link_agents = PPOBaseAgent, SharedRollouts if args.share_rollouts else None
     return run_experiment(args, agent_specs, max_episode_steps, make_agent, summary_extra, SCRIPT, link_agents,
                           saved_policy=PPOPolicy)
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    with exit_on_error():
+        return train(argv)
 
 
 if __name__ == "__main__":

@@ -41,6 +41,58 @@ from model_selectors import (
 
 
 NO_AGENT_LEFT_EXIT = 3  # every agent the selector could play has failed (2: bad input, 75: resume me)
+CONFIGURATION_EXIT = 2
+RESUMABLE_EXIT = 75  # EX_TEMPFAIL: stopped cleanly, resume with --resume (checkpoints.RESUMABLE_EXIT)
+
+
+class ModselError(Exception):
+    """What the library raises where a run cannot go on; `exit_status` is what an entry point
+    (a script's `main`, through `exit_on_error`) exits with after printing the message."""
+
+    exit_status = 1
+    prefix = "error: "
+
+    def __init__(self, message: str):
+        super().__init__(" ".join(str(message).split()))
+
+
+class ConfigurationError(ModselError, ValueError):
+    """A bad flag, agent setting, env id or run folder: raised before any expensive work starts;
+    the message names what is wrong and what to do instead."""
+
+    exit_status = CONFIGURATION_EXIT
+
+
+class RunStopped(ModselError):
+    """The run stopped cleanly on a preemption signal; the message says whether a checkpoint
+    was written and how to resume."""
+
+    exit_status = RESUMABLE_EXIT
+    prefix = ""
+
+
+class NoAgentLeft(ModselError):
+    """Every agent failed; summary.json and TensorBoard were written first (`summary`)."""
+
+    exit_status = NO_AGENT_LEFT_EXIT
+
+    def __init__(self, message: str, summary: dict | None = None):
+        super().__init__(message)
+        self.summary = summary
+
+
+class exit_on_error:
+    """The entry points' side of the typed errors: `with exit_on_error(): ...` turns a
+    ModselError into its one line on stderr and its exit status."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        if isinstance(error, ModselError):
+            print(f"{error.prefix}{error}", file=sys.stderr, flush=True)
+            sys.exit(error.exit_status)
+        return False
 
 
 class AgentFailure(Exception):
@@ -318,9 +370,8 @@ def one_line(e: BaseException) -> str:
 
 
 def fail(message: str) -> NoReturn:
-    """Stop the run with one readable line on stderr (no traceback) and exit status 2."""
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
-    sys.exit(2)
+    """Raise ConfigurationError(message): an entry point prints it as one line and exits 2."""
+    raise ConfigurationError(message)
 
 
 def build_selector(name: str, num_agents: int, *, seed: int, horizon: int, fixed_agent: int = 0,
@@ -640,8 +691,7 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
         logger.close_rounds()
         if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)):
             message += f"; continue with --resume {run.run_dir}"
-        print(f"{message} (exit status {checkpoints.RESUMABLE_EXIT})", file=sys.stderr, flush=True)
-        sys.exit(checkpoints.RESUMABLE_EXIT)
+        raise RunStopped(f"{message} (exit status {RESUMABLE_EXIT})")
 
     def tick(step: int) -> None:
         logger.tick(step)
@@ -721,8 +771,6 @@ def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_polic
     if not selector.available().any():
         reasons = "; ".join(f"agent {r['agent']} ({r['label']}) at step {r['step']:,}: {r['reason']}"
                             for r in summary["retired"])
-        print(f"error: no agent left to play after step {summary['global_step']:,} ({reasons}); summary.json "
-              f"and TensorBoard in {run.run_dir} are complete (exit status {NO_AGENT_LEFT_EXIT})", file=sys.stderr,
-              flush=True)
-        sys.exit(NO_AGENT_LEFT_EXIT)
+        raise NoAgentLeft(f"no agent left to play after step {summary['global_step']:,} ({reasons}); summary.json "
+                          f"and TensorBoard in {run.run_dir} are complete (exit status {NO_AGENT_LEFT_EXIT})", summary)
     return summary

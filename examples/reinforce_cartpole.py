@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__)))) 
 
 import checkpoints  # noqa: E402
 from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents,  # noqa: E402
-                            check_selection_args, fail, one_line, run_experiment)
+                            check_selection_args, exit_on_error, fail, one_line, run_experiment)
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
 # 1 diverges (its baseline overflows within a few hundred episodes, and it is retired); 0.1 learns fastest
@@ -155,7 +155,9 @@ class ReinforceAgent:
         checkpoints.restore_env_state(self.env, state["env"])
 
 
-def main(argv: Optional[list[str]] = None) -> dict:
+def train(argv: Optional[list[str]] = None) -> dict:
+    """One run from these command-line arguments; returns its summary. Raises the typed errors
+    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     agent_specs = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", DEFAULT_LEARNING_RATES)
     check_selection_args(args, len(agent_specs))
@@ -170,6 +172,12 @@ def main(argv: Optional[list[str]] = None) -> dict:
         return {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
 
     return run_experiment(args, agent_specs, episode_steps, ReinforceAgent, summary_extra, SCRIPT)
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    with exit_on_error():
+        return train(argv)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 import checkpoints  # noqa: E402
+from selection_loop import ConfigurationError  # noqa: E402
 
 torch = pytest.importorskip("torch")
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
@@ -273,11 +274,10 @@ def test_resume_refuses_flags_that_change_the_experiment(stopped_ppo_run, flags,
 
     folder, _, _ = stopped_ppo_run
     before = files_digest(folder / "stopped")
-    with pytest.raises(SystemExit) as stopped:
+    with pytest.raises(ConfigurationError) as refused:  # the library raises; the command line prints it
         ppo_mujoco_modsel.parse_args(["--resume", str(folder / "stopped"), *flags])
-    err = capsys.readouterr().err
-    assert stopped.value.code == 2
-    assert err.startswith("error: --resume continues the run as it was started")
+    err = str(refused.value)
+    assert err.startswith("--resume continues the run as it was started")
     assert message in err and "--torch-threads" in err
     assert len(err.strip().splitlines()) == 1
     assert files_digest(folder / "stopped") == before

@@ -12,7 +12,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 from model_selectors import ReturnNormalizer
 from run_logging import RoundLogger
-from selection_loop import SelectionArgs, build_selector, estimate_horizon, run_experiment, run_selection
+from selection_loop import (ConfigurationError, SelectionArgs, build_selector, check_selection_args, estimate_horizon, fail,
+                            run_experiment, run_selection)
 
 
 def test_round_logger_tags_and_summary(tmp_path):
@@ -90,21 +91,24 @@ def test_estimate_horizon():
     assert estimate_horizon(10, None) == 2
 
 
-def test_fail_prints_one_line_and_exits_2(tmp_path):
-    code = "from selection_loop import fail; fail('bad thing\\nsecond line')"
+def test_the_library_raises_a_typed_error_and_an_entry_point_prints_one_line_and_exits_2(tmp_path):
+    with pytest.raises(ConfigurationError) as raised:
+        fail("bad thing\nsecond line")
+    assert str(raised.value) == "bad thing second line" and isinstance(raised.value, ValueError)
+    code = "from selection_loop import exit_on_error, fail\nwith exit_on_error(): fail('bad thing\\nsecond line')"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=str(tmp_path), env={"PYTHONPATH": str(Path(__file__).parents[1])})
     assert proc.returncode == 2
     assert proc.stderr == "error: bad thing second line\n"
 
 
-def test_eval_episodes_is_refused_before_anything_when_the_script_cannot_play_a_saved_agent(tmp_path, capsys):
+def test_a_bad_configuration_raises_before_anything_is_written_and_a_caller_can_catch_it(tmp_path):
     args = SelectionArgs(eval_episodes=3, runs_dir=str(tmp_path))
-    with pytest.raises(SystemExit) as stopped:
+    with pytest.raises(ConfigurationError, match="--eval-episodes: my_script cannot play a saved agent"):
         run_experiment(args, [("a", {}, args)], None, None, None, "my_script")  # no saved_policy
-    assert stopped.value.code == 2
-    assert capsys.readouterr().err == "error: --eval-episodes: my_script cannot play a saved agent; leave the flag out\n"
     assert list(tmp_path.iterdir()) == []  # no run folder was made
+    with pytest.raises(ConfigurationError, match="unknown selector 'nope'; choose one of: d3rb"):
+        check_selection_args(SelectionArgs(selector="nope"), 2)
 
 
 def test_run_rounds_nan_return_retires_the_agent_and_goes_on(tmp_path, capsys):
