@@ -220,10 +220,33 @@ class SelectionArgs:
     """adaptive normalisation: minmax (re-normalise all rewards when the range moves), quantile (5%/95%), arrival (the paper's)"""
 
 
+# Each selector parameter of model_selectors and the SelectionArgs field that sets it.
+SELECTOR_FLAGS = {"agent": "fixed_agent", "c": "selector_c", "delta": "selector_delta", "d_min": "selector_d_min",
+                  "horizon": "selector_horizon", "window": "selector_window", "warmup": "selector_warmup",
+                  "commit": "selector_commit", "eta": "selector_eta", "schedule": "selector_schedule",
+                  "early_stop": "selector_early_stop", "incumbent": "selector_incumbent"}
+
+
+def flag_name(field: str) -> str:
+    return "--" + field.replace("_", "-")
+
+
+def _selector_flags_given(args: SelectionArgs) -> list[str]:
+    """The selector parameters this command line sets (a flag at its default sets nothing)."""
+    defaults = {"fixed_agent": 0, "selector_early_stop": False}
+    return [param for param, field in SELECTOR_FLAGS.items() if getattr(args, field) != defaults.get(field)]
+
+
 def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
-    """Exit with one line on a bad shared flag, before anything is built or written."""
+    """Raise ConfigurationError on a bad shared flag, before anything is built or written."""
     if args.selector not in SELECTORS:
         fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
+    takes = selector_param_names(args.selector)
+    ignored = [param for param in _selector_flags_given(args) if param not in takes]
+    if ignored:
+        valid = sorted(flag_name(SELECTOR_FLAGS[p]) for p in takes if p in SELECTOR_FLAGS)
+        fail(f"--selector {args.selector} does not take {', '.join(flag_name(SELECTOR_FLAGS[p]) for p in ignored)}; "
+             f"it takes {', '.join(valid) if valid else 'no selector flag'}")
     if args.selector == "fixed" and not 0 <= args.fixed_agent < num_agents:
         fail(f"--fixed-agent {args.fixed_agent} is out of range for {num_agents} agent(s) (0..{num_agents - 1})")
     if args.seed < 0:
@@ -424,8 +447,17 @@ def selector_from_args(args, num_agents: int, episode_steps: int | None) -> tupl
         else:
             normalizer = ReturnNormalizer(mode=args.return_normalization)
     except ValueError as e:
-        fail(str(e))
+        fail(_name_the_flag(str(e)))
     return selector, normalizer, horizon
+
+
+def _name_the_flag(message: str) -> str:
+    """A selector's message about its parameter ("window must be ...") as one about the flag."""
+    for param, field in SELECTOR_FLAGS.items():
+        for spelled in (param, param.replace("_", " ")):
+            if message.startswith(f"{spelled} must") or message.startswith(f"fixed {spelled} must"):
+                return flag_name(field) + message[message.index(" must"):]
+    return message
 
 
 def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
@@ -450,6 +482,14 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     writer = logger.writer
     global_step = start_step
     agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
+
+    def retire_side_failures() -> None:
+        # before any checkpoint of this round: a resumed run must not play them again
+        for j, reason in side_failures() if side_failures is not None else ():
+            if not selector.retired[j]:
+                selector.retire(j)
+                logger.log_retired(global_step, j, reason)
+
     while global_step < total_timesteps and selector.available().any():
         selector.set_progress(global_step / total_timesteps)
         i = selector.sample()
@@ -467,15 +507,13 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
             global_step += failure.steps_taken
             selector.retire(i)
             logger.log_retired(global_step, i, failure.reason)
+            retire_side_failures()
             if after_round is not None and global_step < total_timesteps:
                 after_round(global_step, agent_seconds)
             continue
         agent_seconds[i] += time.perf_counter() - t0
         global_step += taken
-        for j, reason in side_failures() if side_failures is not None else ():
-            if not selector.retired[j]:
-                selector.retire(j)
-                logger.log_retired(global_step, j, reason)
+        retire_side_failures()
         if not finished:
             break
         try:

@@ -11,9 +11,10 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from torch.utils.tensorboard import SummaryWriter
 
 from model_selectors import ReturnNormalizer
+import ppo_mujoco_modsel as ppo
 from run_logging import RoundLogger
-from selection_loop import (ConfigurationError, SelectionArgs, build_selector, check_selection_args, estimate_horizon, fail,
-                            run_experiment, run_selection)
+from selection_loop import (AgentFailure, ConfigurationError, SelectionArgs, build_selector, check_selection_args,
+                            estimate_horizon, fail, run_experiment, run_selection, selector_from_args)
 
 
 def test_round_logger_tags_and_summary(tmp_path):
@@ -108,7 +109,7 @@ def test_a_bad_configuration_raises_before_anything_is_written_and_a_caller_can_
         run_experiment(args, [("a", {}, args)], None, None, None, "my_script")  # no saved_policy
     assert list(tmp_path.iterdir()) == []  # no run folder was made
     with pytest.raises(ConfigurationError, match="unknown selector 'nope'; choose one of: d3rb"):
-        check_selection_args(SelectionArgs(selector="nope"), 2)
+        check_selection_args(ppo.Args(selector="nope"), 2)
 
 
 def test_run_rounds_nan_return_retires_the_agent_and_goes_on(tmp_path, capsys):
@@ -159,3 +160,70 @@ def test_run_rounds_budget_and_per_agent_seconds(tmp_path):
     acc = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
     acc.Reload()
     assert acc.Scalars("charts/SPS")[-1].step == 25
+
+
+def test_an_agent_that_fails_on_shared_data_is_retired_before_the_checkpoint_of_that_round(tmp_path, capsys):
+    """Agent 0 fails in round 3 and, in the same round, agent 2 fails on agent 0's shared data: the
+    checkpoint written at the end of that round already has both retired, so a run stopped right
+    after it and resumed never plays agent 2 again."""
+    sel = build_selector("round_robin", 3, seed=0, horizon=10, fixed_agent=0)
+    writer = SummaryWriter(str(tmp_path))
+    log = RoundLogger(writer, sel, selector_name="round_robin", agent_labels=["a", "b", "c"], total_timesteps=200,
+                      progress=False)
+    pending, checkpoints_written = [], []
+
+    def play(i, step, left):
+        if step == 30:  # round 4: agent 0 fails; agent 2 failed while learning from agent 0's data
+            pending.append((2, "non-finite loss on agent 0's rollout"))
+            failure = AgentFailure("floating-point error in update 3")
+            failure.steps_taken = 4
+            raise failure
+        return True, 1.0, 10, 10
+
+    def side_failures():
+        found = list(pending)
+        pending.clear()
+        return found
+
+    def after_round(step, seconds):
+        checkpoints_written.append((step, sel.state_dict()))
+        if step == 34:
+            raise StopIteration  # the run is stopped right after this checkpoint
+
+    with pytest.raises(StopIteration):
+        run_selection(sel, ReturnNormalizer(), log, 200, play, after_round=after_round, side_failures=side_failures)
+    step, state = checkpoints_written[-1]
+    assert step == 34 and state["retired"].tolist() == [True, False, True]
+    resumed = build_selector("round_robin", 3, seed=0, horizon=10, fixed_agent=0)
+    resumed.load_state_dict(state)
+    played = []
+
+    def play_on(i, step, left):
+        played.append(i)
+        return True, 1.0, 10, 10
+
+    run_selection(resumed, ReturnNormalizer(), log, 200, play_on, start_step=34, side_failures=side_failures)
+    writer.close()
+    assert played and set(played) == {1}
+    assert [r["agent"] for r in log.retired] == [0, 2]
+
+
+@pytest.mark.parametrize("flags, message", [
+    ({"selector": "ucb", "selector_window": 5}, "--selector ucb does not take --selector-window; it takes --selector-delta"),
+    ({"selector": "round_robin", "selector_early_stop": True},
+     "--selector round_robin does not take --selector-early-stop; it takes no selector flag"),
+    ({"selector": "d3rb", "fixed_agent": 1}, "--selector d3rb does not take --fixed-agent; it takes --selector-c, "
+                                              "--selector-d-min, --selector-delta"),
+])
+def test_a_selector_flag_the_selector_does_not_take_is_refused_naming_those_it_takes(flags, message):
+    with pytest.raises(ConfigurationError) as refused:
+        check_selection_args(ppo.Args(**flags), 3)
+    assert str(refused.value) == message
+    check_selection_args(ppo.Args(selector="trend_halving", selector_window=5, selector_early_stop=True), 3)
+
+
+def test_a_bad_selector_value_names_its_flag():
+    with pytest.raises(ConfigurationError, match=r"^--selector-window must be an integer >= 2"):
+        selector_from_args(ppo.Args(selector="trend_halving", selector_window=1), 3, 1000)
+    with pytest.raises(ConfigurationError, match=r"^--selector-eta must be an integer >= 2"):
+        selector_from_args(ppo.Args(selector="successive_halving", selector_eta=1), 3, 1000)
