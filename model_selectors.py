@@ -1026,7 +1026,7 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
       - and below the recommended agent's pessimistic estimate after the same number of plays as
         i had (its `window` rewards up to play n_i): the recommendation was ahead at equal
         experience, not only after more of it.
-    Every other agent is a contender. A ruled-out agent that had fewer than
+    Every other agent is a contender. An agent that never played is untested, and so is a ruled-out one that had fewer than
     `UNTESTED_SHARE` of the recommended agent's environment steps (`agent_steps`; its plays when
     they are not given) is also listed as untested: it was left
     before the stretch of learning in which the recommendation pulled ahead, so a late bloomer
@@ -1043,10 +1043,12 @@ def recommendation_certainty(selector: Selector, window: int = 20, z: float = 2.
                 "agents": {str(i): st for i, st in stats.items()}, "rule": "nothing to recommend"}
     stats, contenders = _contenders(selector.history, recommended, played, window, z)
     experience = ([len(h) for h in selector.history] if agent_steps is None else [int(n) for n in agent_steps])
-    untested = [i for i in played if i != recommended and i not in contenders
-                and experience[i] < UNTESTED_SHARE * experience[recommended]]
+    # an agent that never played (and is not retired) has no history to rule it out with
+    never_played = [i for i, history in enumerate(selector.history) if not history and not selector.retired[i]]
+    untested = sorted([i for i in played if i != recommended and i not in contenders
+                       and experience[i] < UNTESTED_SHARE * experience[recommended]] + never_played)
     return {"recommended": recommended, "separated": not contenders and not untested, "contenders": contenders,
-            "untested": untested,
+            "untested": untested, "never_played": never_played,
             "recommended_improving": stats[recommended]["improving"],
             "contenders_improving": [i for i in contenders if stats[i]["improving"]],
             "agents": {str(i): st for i, st in stats.items()},

@@ -325,9 +325,11 @@ class RoundLogger:
             mean10 = summary["selector_mean_return_last10"]
             share = summary.get("kept_agent_learned_share")
             learned = "" if share is None else f" (it learned from {100 * share:.1f}% of the steps)"
+            recommended = ("no agent to recommend" if summary["recommended_agent"] is None else
+                           f"recommended agent {summary['recommended_agent']} ({summary['recommended_label']}){learned}")
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
-                  f"(last 10 rounds) {'-' if mean10 is None else f'{mean10:.1f}'}; recommended agent "
-                  f"{summary['recommended_agent']} ({summary['recommended_label']}){learned}{retired}; run folder {run_dir}; "
+                  f"(last 10 rounds) {'-' if mean10 is None else f'{mean10:.1f}'}; {recommended}{retired}; "
+                  f"run folder {run_dir}; "
                   f"{summary['certainty']['verdict']}")
 
     def certainty(self, agent_steps: list[int] | None = None) -> dict:
@@ -340,6 +342,10 @@ class RoundLogger:
         elif report["separated"]:
             verdict = (f"the recommendation is separated from every other agent"
                        f"{' and was still improving at the end' if report['recommended_improving'] else ''}")
+        elif not report["contenders"] and set(report["untested"]) == set(report["never_played"]):
+            verdict = (f"the recommendation is not separated from agent(s) "
+                       f"{', '.join(label(i) for i in report['never_played'])}, which never played: nothing rules "
+                       f"them out; a larger budget or fewer candidates would tell them apart")
         elif not report["contenders"]:
             verdict = (f"the recommendation is not separated from untested agent(s) "
                        f"{', '.join(label(i) for i in report['untested'])}: it was ahead of them at equal experience, "

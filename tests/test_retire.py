@@ -181,9 +181,10 @@ def test_dqn_diverging_agent_is_retired_not_left_playing(tmp_path):
 
 def test_every_agent_failed_writes_the_summary_and_exits_3(tmp_path):
     proc = run("ppo_mujoco_modsel.py", ["--env-id", "Hopper-v4", "--learning-rates", "50", "80", "--num-steps",
-                                        "256", "--num-minibatches", "4", "--total-timesteps", "20000",
-                                        "--no-progress"], tmp_path)
+                                        "256", "--num-minibatches", "4", "--total-timesteps", "20000"], tmp_path)
     assert proc.returncode == NO_AGENT_LEFT_EXIT == 3, proc.stderr[-2000:]
+    (done,) = [line for line in proc.stdout.splitlines() if line.startswith("done:")]
+    assert "no agent to recommend" in done and "None" not in done
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "no agent left" in errors[0]
     assert "agent 0 (lr=50)" in errors[0] and "agent 1 (lr=80)" in errors[0]

@@ -117,6 +117,17 @@ def test_certainty_measures_untested_by_steps_when_it_has_them():
     assert by_steps["untested"] == [1] and not by_steps["separated"] and "steps" in by_steps["rule"]
 
 
+def test_an_agent_that_never_played_is_untested_and_the_recommendation_not_separated():
+    selector = make_selector("fixed", 3, seed=0, agent=1)
+    for _ in range(100):
+        selector.update(1, 0.9)
+    report = recommendation_certainty(selector, agent_steps=[0, 100_000, 0])
+    assert report["recommended"] == 1 and report["contenders"] == []
+    assert report["untested"] == [0, 2] and report["never_played"] == [0, 2] and not report["separated"]
+    selector.retire(2)  # a retired agent is out, not untested
+    assert recommendation_certainty(selector)["untested"] == [0]
+
+
 def test_certainty_keeps_an_agent_dropped_while_still_climbing():
     selector = make_selector("round_robin", 2, seed=0)
     for k in range(400):
