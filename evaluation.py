@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import glob
 import os
+import re
+import sys
 
 from run_logging import eval_seed, evaluate  # noqa: F401  (a run's --eval-episodes records the same way)
 
@@ -35,18 +37,65 @@ class ModelFileError(Exception):
     """A model file that is missing or cannot be read; the message names it."""
 
 
+def _numpy_globals() -> list:
+    """What a numpy array or scalar needs to unpickle, and nothing that can run other code: the
+    model files written before they held tensors only had numpy arrays in them."""
+    import numpy as np
+
+    core = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray
+    dtypes = [type(np.dtype(t)) for t in (np.float16, np.float32, np.float64, np.int8, np.int16, np.int32, np.int64,
+                                          np.uint8, np.uint16, np.uint32, np.uint64, np.bool_)]
+    return [core._reconstruct, core.scalar, np.ndarray, np.dtype, *dtypes]
+
+
 def _read(path: str) -> dict:
+    """A model file's contents, loaded with weights_only=True (tensors and plain data; loading runs
+    no code). A file from before that, with numpy arrays, loads with numpy's array types allowed
+    as well, and a note says how to convert it; a file that needs anything else is refused."""
+    import pickle
+
     import torch
 
     if not os.path.isfile(path):
         raise ModelFileError(f"{path}: no such model file (it is written by --save-model)")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        try:
+            with torch.serialization.safe_globals(_numpy_globals()):
+                payload = torch.load(path, map_location="cpu", weights_only=True)
+        except pickle.UnpicklingError as e:
+            named = re.search(r"GLOBAL (\S+)", str(e))
+            needs = named.group(1) if named else "objects other than tensors and plain data"
+            raise ModelFileError(f"{path} needs {needs} to load, which could run code: refused, nothing in it was run; "
+                                 f"a model file of these scripts holds tensors and plain data only") from None
+        except Exception as e:  # noqa: BLE001 - whatever torch.load raises, the file is not one of ours
+            raise ModelFileError(f"{path} is damaged or not a saved model ({type(e).__name__})") from None
+        print(f"note: {path} was written before model files held tensors only; it loaded, and `python "
+              f"scripts/evaluate.py {os.path.dirname(path) or '.'} --convert` rewrites it so", file=sys.stderr)
     except Exception as e:  # noqa: BLE001 - whatever torch.load raises, the file is not one of ours
         raise ModelFileError(f"{path} is damaged or not a saved model ({type(e).__name__})") from None
     if not isinstance(payload, dict) or "args" not in payload:
         raise ModelFileError(f"{path} is not a model file of these scripts (no recorded arguments)")
     return payload
+
+
+def convert_model_files(run_dir: str) -> list[str]:
+    """Rewrite the run's model files with tensors and plain data only (run_logging.plain_data);
+    returns the files rewritten. Each is written beside the old one and then moved over it."""
+    import torch
+
+    from run_logging import plain_data
+
+    done = []
+    for path in sorted(glob.glob(os.path.join(run_dir, "*.cleanrl_model"))):
+        payload = plain_data(_read(path))
+        torch.save(payload, path + ".tmp")
+        os.replace(path + ".tmp", path)
+        done.append(path)
+    if not done:
+        raise ModelFileError(f"{run_dir}: no .cleanrl_model file to convert (they are written by --save-model)")
+    return done
 
 
 def model_path(run_dir: str, agent: int | None = None) -> str:

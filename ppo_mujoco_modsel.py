@@ -1288,8 +1288,9 @@ class PPOPolicy:
         while not isinstance(layer, FastNormalizeObservation):
             layer = layer.env
         rms = layer.obs_rms
-        rms.mean = np.array(self.obs_rms["mean"], dtype=np.float64)
-        rms.var = np.array(self.obs_rms["var"], dtype=np.float64)
+        # a tensor in a model file, a numpy array in a run's own --eval-episodes
+        rms.mean = torch.as_tensor(self.obs_rms["mean"], dtype=torch.float64).numpy().copy()
+        rms.var = torch.as_tensor(self.obs_rms["var"], dtype=torch.float64).numpy().copy()
         rms.count = float(self.obs_rms["count"])
         layer.update_running_mean = False
         return env

@@ -81,6 +81,23 @@ def write_hparams(writer, args: dict) -> None:
     writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{rows}")
 
 
+def plain_data(value):
+    """`value` as tensors and plain data only (numpy arrays become tensors, numpy scalars Python
+    numbers), so that the file it is saved in loads with torch.load(weights_only=True): loading
+    it runs no code."""
+    import torch
+
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.array(value))  # a copy: the file must not share the live arrays
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {key: plain_data(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain_data(item) for item in value)
+    return value
+
+
 def save_agents(run_dir: str, args_dict: dict, agents: list, selector: Selector, labels: list[str],
                 exp_name: str, script: str | None = None) -> None:
     """--save-model: every agent and the selector in one file (CleanRL's name), and the agent the
@@ -89,14 +106,15 @@ def save_agents(run_dir: str, args_dict: dict, agents: list, selector: Selector,
     import torch
 
     model_path = os.path.join(run_dir, f"{exp_name}.cleanrl_model")
-    torch.save({"args": args_dict, "script": script, "labels": list(labels), "agents": [a.state_dict() for a in agents],
-                "selector": selector.state_dict()}, model_path)
+    torch.save(plain_data({"args": args_dict, "script": script, "labels": list(labels),
+                           "agents": [a.state_dict() for a in agents], "selector": selector.state_dict()}), model_path)
     best = selector.recommend()
     if best < 0:  # every agent failed: there is nothing to recommend
         print(f"model saved to {model_path}; every agent failed, so no recommended agent was saved")
         return
     best_path = os.path.join(run_dir, "recommended_agent.cleanrl_model")
-    torch.save({"args": args_dict, "script": script, "label": labels[best], **agents[best].state_dict()}, best_path)
+    torch.save(plain_data({"args": args_dict, "script": script, "label": labels[best], **agents[best].state_dict()}),
+               best_path)
     print(f"model saved to {model_path}; the recommended agent, {best} ({labels[best]}), alone in {best_path}")
 
 

@@ -36,6 +36,8 @@ class Args:
     """play as in training: sampled PPO actions, DQN's training epsilon"""
     capture_video: bool = False
     """record every evaluation episode into RUN_DIR/videos/eval"""
+    convert: bool = False
+    """rewrite the run's model files with tensors and plain data only (for files from before they were so), then stop"""
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -48,6 +50,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     if not os.path.isdir(args.run_dir):
         fail(f"{args.run_dir}: no such run folder")
+    if args.convert:
+        try:
+            done = evaluation.convert_model_files(args.run_dir)
+        except evaluation.ModelFileError as e:
+            fail(str(e))
+        print(f"converted {len(done)} model file(s): {', '.join(done)}; they load with weights_only=True")
+        return {"converted": done}
     if args.eval_episodes < 1:
         fail(f"--eval-episodes must be >= 1, got {args.eval_episodes}")
     try:

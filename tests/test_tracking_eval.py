@@ -313,3 +313,54 @@ def test_capture_video_writes_playable_mp4(tmp_path, algo):
     else:
         # RecordVideo sits under max-and-skip: 4 emulator frames per agent step, more for no-ops and lives
         assert frames >= 4 * length
+
+
+class _CreatesAFile:
+    """A pickled object whose loading would create a file: what a malicious model file does."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return open, (self.path, "w")
+
+
+def test_a_model_file_holds_tensors_and_plain_data_and_one_carrying_code_is_refused(trained_ppo_run, tmp_path):
+    import torch
+
+    for path in glob.glob(str(trained_ppo_run / "*.cleanrl_model")):
+        torch.load(path, weights_only=True)  # loads as it is: nothing in it needs more
+    evil = tmp_path / "evil"
+    evil.mkdir()
+    created = tmp_path / "created_by_the_model_file"
+    payload = torch.load(str(trained_ppo_run / "recommended_agent.cleanrl_model"), weights_only=True)
+    torch.save({**payload, "extra": _CreatesAFile(str(created))}, str(evil / "recommended_agent.cleanrl_model"))
+    proc = run([EVALUATE, str(evil)], tmp_path)
+    assert proc.returncode == 2 and not created.exists()
+    assert proc.stderr.count("\n") == 1 and "refused, nothing in it was run" in proc.stderr and "io.open" in proc.stderr
+
+
+def test_a_model_file_from_before_with_numpy_arrays_loads_says_how_to_convert_and_converts(trained_ppo_run, tmp_path):
+    import shutil
+
+    import torch
+
+    old = tmp_path / "old"
+    shutil.copytree(trained_ppo_run, old)
+    path = old / "recommended_agent.cleanrl_model"
+    payload = torch.load(str(path), weights_only=True)
+    rms = payload["obs_rms"]
+    payload["obs_rms"] = {"mean": rms["mean"].numpy(), "var": rms["var"].numpy(), "count": np.float64(rms["count"])}
+    torch.save(payload, str(path))  # as files were written before: numpy arrays inside
+    with pytest.raises(Exception):
+        torch.load(str(path), weights_only=True)
+    before = run([EVALUATE, str(old), "--eval-episodes", "2", "--seed", "5"], tmp_path)
+    assert before.returncode == 0, before.stderr[-2000:]
+    assert before.stderr.count("\n") == 1 and f"scripts/evaluate.py {old} --convert" in before.stderr
+    returns_before = json.loads((old / "eval.json").read_text())["returns"]
+    converted = run([EVALUATE, str(old), "--convert"], tmp_path)
+    assert converted.returncode == 0 and "converted 2 model file(s)" in converted.stdout
+    torch.load(str(path), weights_only=True)
+    after = run([EVALUATE, str(old), "--eval-episodes", "2", "--seed", "5"], tmp_path)
+    assert after.returncode == 0 and after.stderr == ""
+    assert json.loads((old / "eval.json").read_text())["returns"] == returns_before  # the same agent
