@@ -19,8 +19,6 @@ import gymnasium as gym
 import numpy as np
 import tyro
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the shared modules
-
 import checkpoints  # noqa: E402
 from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents,  # noqa: E402
                             check_selection_args, exit_on_error, fail, one_line, run_experiment)

@@ -22,8 +22,6 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 
 def trained(model_path: str, precision: str, denormals: str) -> None:
     import numpy as np

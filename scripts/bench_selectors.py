@@ -12,8 +12,6 @@ import sys
 import time
 
 import numpy as np
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from model_selectors import SELECTORS, make_selector  # noqa: E402
 
 TARGET_US = {"corral": 500.0}  # everything else: 50 µs at M = 10

@@ -103,8 +103,6 @@ def run_cleanrl(opts, workdir: str) -> dict:
 def measure_bytes_per_transition(capacity: int = 20000, env_id: str = "BreakoutNoFrameskip-v4") -> dict:
     """Resident-memory growth while a FrameReplayBuffer fills with real frames."""
     import numpy as np
-
-    sys.path.insert(0, ROOT)
     import dqn_atari_modsel as dqn
 
     def rss() -> int:
@@ -157,8 +155,6 @@ def measure_grad_step_ms(threads: int, reps: int = 60) -> dict:
     filled replay memory) in float32 and bf16, and a replica of CleanRL's update."""
     import numpy as np
     import torch
-
-    sys.path.insert(0, ROOT)
     import dqn_atari_modsel as dqn
 
     torch.set_num_threads(threads)

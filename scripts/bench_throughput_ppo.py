@@ -40,7 +40,6 @@ TARGET_MB_PER_AGENT = 50.0
 
 def _child(argv: list[str]) -> None:
     """Run ppo_mujoco_modsel.main(argv) in this process and print one JSON line of figures."""
-    sys.path.insert(0, ROOT)
     import ppo_mujoco_modsel
     import run_logging
 

@@ -19,8 +19,6 @@ from typing import Optional
 
 import tyro
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 
 @dataclass
 class Args:

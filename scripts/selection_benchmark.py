@@ -51,8 +51,6 @@ import tyro
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-sys.path.insert(0, REPO)
-
 PPO_SCRIPT = os.path.join(REPO, "ppo_mujoco_modsel.py")
 
 

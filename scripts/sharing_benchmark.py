@@ -37,8 +37,6 @@ import numpy as np
 import tyro
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(REPO, "scripts"))
-sys.path.insert(0, REPO)
 
 import selection_benchmark as grid  # noqa: E402
 

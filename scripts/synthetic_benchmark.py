@@ -32,8 +32,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from model_selectors import SELECTORS, make_selector, selector_param_names  # noqa: E402
 from synthetic_learners import (  # noqa: E402
     FailingLearner,

@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 import checkpoints  # noqa: E402
 from selection_loop import ConfigurationError  # noqa: E402
@@ -100,7 +99,6 @@ def test_a_damaged_checkpoint_is_named_not_loaded(tmp_path, monkeypatch, damage)
 
 WRITER = """
 import sys, numpy as np
-sys.path.insert(0, {root!r})
 import checkpoints
 frames = np.zeros(60_000_000, np.uint8)
 r = 0

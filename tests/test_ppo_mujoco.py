@@ -20,7 +20,6 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "ppo_mujoco_modsel.py")
-sys.path.insert(0, ROOT)
 
 gym = pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")

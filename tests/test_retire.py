@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 from model_selectors import SELECTORS, make_selector  # noqa: E402
 from selection_loop import NO_AGENT_LEFT_EXIT  # noqa: E402

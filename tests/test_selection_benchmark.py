@@ -83,7 +83,6 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     assert (report / "selection_benchmark.png").stat().st_size > 10_000
 
     # The calls below run in this process (each subprocess would pay torch's import again).
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import checkpoints
     import selection_benchmark as bench
 
@@ -206,7 +205,6 @@ def test_sharing_benchmark_checks_every_env_before_any_run_starts(tmp_path, flag
 
 
 def test_own_curve_is_the_running_mean_against_own_steps():
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     steps, smooth = sharing_benchmark.own_curve([(10, 1.0), (20, 3.0), (5, 5.0), (5, 11.0)], window=2)
@@ -215,7 +213,6 @@ def test_own_curve_is_the_running_mean_against_own_steps():
 
 
 def test_dqn_run_curves_draw_one_panel_per_game_and_seed(tmp_path):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     def run(name, returns):
@@ -241,7 +238,6 @@ def test_dqn_run_curves_draw_one_panel_per_game_and_seed(tmp_path):
 
 
 def test_dqn_table_gives_what_the_memories_hold_and_what_they_allocated(tmp_path):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     with open(tmp_path / "rounds.csv", "w") as f:
@@ -258,7 +254,6 @@ def test_dqn_table_gives_what_the_memories_hold_and_what_they_allocated(tmp_path
 
 
 def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_and_seed():
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     def cell(env, seed, setup, last10):
@@ -283,7 +278,6 @@ def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_a
 
 
 def test_dqn_score_interval_resamples_both_runs_games():
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     def cell(setup, games):
@@ -311,7 +305,6 @@ def test_dqn_score_interval_resamples_both_runs_games():
 
 
 def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     def cell(env, seed, setup, score, unshared):
@@ -332,7 +325,6 @@ def test_sharing_summary_pairs_each_cell_with_its_unshared_run():
 
 
 def test_sharing_benchmark_help_names_every_setup(capsys):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     with pytest.raises(SystemExit):
@@ -346,7 +338,6 @@ def test_sharing_benchmark_help_names_every_setup(capsys):
 
 @pytest.mark.parametrize("algo, budget", [("ppo", 1_000_000), ("dqn", 200_000)])
 def test_sharing_benchmark_budget_defaults_to_each_algos_setup(tmp_path, algo, budget, capsys):
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import sharing_benchmark
 
     envs = ["BreakoutNoFrameskip-v4"] if algo == "dqn" else ["Hopper-v4"]
@@ -358,7 +349,6 @@ def test_sharing_benchmark_budget_defaults_to_each_algos_setup(tmp_path, algo, b
 
 
 def test_set_ups_are_held_against_the_single_runs_by_seed_group():
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import selection_benchmark as bench
 
     # per set-up, scores on (env A seeds 1 2 3 4, env B seeds 1 2 5); raw return = 1000 x score

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, REPO)
 SCRIPT = os.path.join(REPO, "scripts", "synthetic_benchmark.py")
 PNGS = (
     "exp1_resource_allocation.png",

@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 wandb_pb = pytest.importorskip("wandb.proto.wandb_internal_pb2")
@@ -210,7 +209,6 @@ def test_evaluate_script_is_reproducible_and_logs(trained_ppo_run, capsys):
     assert "eval:" in first.stdout and "±" in first.stdout
     a = json.loads((trained_ppo_run / "eval.json").read_text())
     # the command line once; the rest in this process (each subprocess would pay torch's import again)
-    sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import evaluate
 
     evaluate.main([str(trained_ppo_run), "--eval-episodes", "4", "--seed", "7"])

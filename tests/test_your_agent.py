@@ -18,7 +18,6 @@ import time
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 import checkpoints  # noqa: E402
 from selection_loop import NO_AGENT_LEFT_EXIT, base_agents, run_experiment  # noqa: E402
@@ -28,7 +27,6 @@ ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator
 torch = pytest.importorskip("torch")
 
 EXAMPLE = os.path.join(ROOT, "examples", "reinforce_cartpole.py")
-sys.path.insert(0, os.path.dirname(EXAMPLE))
 import reinforce_cartpole as example  # noqa: E402
 
 
