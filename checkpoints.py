@@ -122,6 +122,30 @@ def save_checkpoint(run_dir: str, state: dict, meta: dict) -> tuple[int, float]:
     return size, time.perf_counter() - t0
 
 
+def round_trip(state: dict) -> dict:
+    """`state` as `load_checkpoint` would give it back after `save_checkpoint`, in memory."""
+    return _from_plain(pickle.loads(pickle.dumps(_to_plain(state), protocol=5)))
+
+
+def same_state(a, b) -> bool:
+    """Whether two checkpoint states hold the same values (arrays and tensors element by element,
+    NaN equal to NaN)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same_state(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(same_state(x, y) for x, y in zip(a, b))
+    if hasattr(a, "detach"):
+        a = a.detach().cpu().numpy()
+    if hasattr(b, "detach"):
+        b = b.detach().cpu().numpy()
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        a, b = np.asarray(a), np.asarray(b)
+        return a.shape == b.shape and a.dtype == b.dtype and bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True
+    return type(a) is type(b) and a == b
+
+
 def _read_table(f, path: str) -> dict:
     size = os.fstat(f.fileno()).st_size
     tail = len(END_MAGIC) + 8

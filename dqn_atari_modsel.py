@@ -124,7 +124,7 @@ class Args(SelectionArgs):
     train_agents: str = "acting"
     """with --share-replay, which agents learn: acting (the agent that plays, on its own steps) or all (every agent, every train_frequency steps of the run)"""
     bf16: bool = False
-    """run the Q and target networks' forward and backward passes in bfloat16 (AMX/AVX-512 BF16 CPUs, CUDA), with the numbers torch.autocast gives; weights, Adam and the TD loss stay float32; on CPU, denormal floats are flushed to zero"""
+    """run the networks' forward and backward passes in bfloat16 (CPUs with AMX or AVX-512 BF16, CUDA); weights, Adam and the TD loss stay float32"""
 
 
 ARCHITECTURES = ("shallow", "nature", "tiny")
@@ -772,6 +772,9 @@ class DQNBaseAgent:
             "steps": self.steps,
             "updates": self.updates,
         }
+
+    def close(self) -> None:
+        self.env.close()
 
     def checkpoint_state(self) -> dict:
         """Everything this agent needs to go on exactly as if it had not stopped, between two

@@ -99,7 +99,7 @@ class Args(SelectionArgs):
     learning_rates: Optional[list[float]] = None
     """the base agents' learning rates (the paper's task: 1e-2 1e-3 1e-4 1e-5 1e-6); one rate is plain PPO"""
     agents: Optional[list[str]] = None
-    """one "key=value,..." entry per base agent, overriding the per-agent flags below (e.g. learning_rate, ent_coef); without it or --learning-rates: CleanRL's default config (3e-4, annealed), a KL-adaptive step size (start 1e-3, desired KL 0.01) and lr 1e-4"""
+    """one "key=value,..." per base agent over the per-agent flags below (e.g. learning_rate, ent_coef); default: CleanRL's config, a KL-adaptive step size and lr 1e-4"""
 
     # algorithm specific arguments: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
     # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
@@ -137,7 +137,7 @@ class Args(SelectionArgs):
     target_kl: Optional[float] = None
     """the target KL divergence threshold"""
     desired_kl: Optional[float] = None
-    """KL-adaptive step size (rsl_rl's schedule="adaptive"): before each minibatch's step, the rate is divided by 1.5 where the KL from the collecting policy exceeds 2 x desired_kl and multiplied by 1.5 where it is under desired_kl / 2, within [1e-5, 1e-2]; --learning-rate is the start (None: off)"""
+    """KL-adaptive step size (rsl_rl's adaptive schedule): each minibatch, the rate moves by 1.5x toward a KL of desired_kl, within [1e-5, 1e-2], from --learning-rate (None: off)"""
     hidden_size: int = 64
     """the width of the actor's and the critic's two hidden layers"""
     numpy_update: bool = True
@@ -151,9 +151,9 @@ class Args(SelectionArgs):
     share_epochs: Optional[int] = None
     """with --share-rollouts, the epochs of each update on another agent's rollout (None: the agent's update_epochs)"""
     share_correction: str = "dual_clip"
-    """with --share-rollouts, the policy loss on another agent's rollout: dual_clip (PPO's clipped ratio to the collecting policy, and a sample with a negative advantage pushes at most as one with ratio --share-dual-clip; at least as good as behaviour on 5 of the 6 cells measured, docs/results.md), behaviour (PPO's clipped ratio alone) or decoupled (PPO's clipped ratio to the learner's own policy before the update, times the truncated weight min(1, pi_learner / pi_behaviour))"""
+    """with --share-rollouts, the loss on another agent's rollout: dual_clip (PPO's clip plus Ye et al.'s second clip), behaviour (PPO's clip alone) or decoupled (docs/agents.md)"""
     share_dual_clip: float = 3.0
-    """with --share-correction dual_clip, the ratio c above which a negative-advantage sample stops pushing (Ye et al. 2020 use 3; must exceed 1 + clip_coef)"""
+    """with --share-correction dual_clip, the ratio above which a negative-advantage sample stops pushing (must exceed 1 + clip_coef)"""
 
     # to be filled in runtime
     batch_size: int = 0
@@ -1001,6 +1001,9 @@ class PPOBaseAgent:
             "steps": self.steps,
             "updates": self.updates,
         }
+
+    def close(self) -> None:
+        self.env.close()
 
     # the rollout buffer's arrays, of which the first `pos` rows are filled
     _BUFFER = ("obs", "actions", "rewards", "terminated", "truncated", "final_obs")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shutil
 import sys
 import time
 import typing
@@ -93,6 +94,35 @@ class exit_on_error:
             print(f"{error.prefix}{error}", file=sys.stderr, flush=True)
             sys.exit(error.exit_status)
         return False
+
+
+@typing.runtime_checkable
+class BaseAgent(typing.Protocol):
+    """What `run_experiment` needs of a base agent (the scripts' PPOBaseAgent, DQNBaseAgent,
+    SharedPolicyCandidate; docs/your_agent.md builds one). Checked when the run is set up."""
+
+    steps: int
+    """the environment steps this agent has taken (its share of the budget)"""
+
+    def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
+        """Play one whole episode from a fresh reset, learning as it goes, in at most `max_steps`
+        steps; call `tick(step)` now and then. Returns (finished, raw return, length, steps
+        taken); raise AgentFailure when the agent cannot go on."""
+
+    def state_dict(self) -> dict:
+        """What --save-model keeps: tensors and plain data (the script's policy class plays it)."""
+
+    def checkpoint_state(self) -> dict:
+        """Everything needed to go on exactly, between two episodes (arrays, tensors, plain data)."""
+
+    def restore(self, state: dict) -> None:
+        """Take up a state that `checkpoint_state` gave, on a freshly built agent."""
+
+    def close(self) -> None:
+        """Close the agent's envs."""
+
+
+BASE_AGENT_METHODS = ("play_round", "state_dict", "checkpoint_state", "restore", "close")
 
 
 class AgentFailure(Exception):
@@ -189,7 +219,7 @@ class SelectionArgs:
 
     # model selection
     selector: str = "trend_halving"
-    """the model selector: trend_halving (the default), d3rb_budget (the default until 2026-12-15), the paper's d3rb and its baselines ed2rb, classic, corral, exp3 and ucb, successive_halving, round_robin (the grid at equal compute) or fixed (one agent alone, --fixed-agent)"""
+    """the model selector: trend_halving (default), the paper's d3rb and its baselines ed2rb, classic, corral, exp3, ucb; d3rb_budget, successive_halving, round_robin (the grid), fixed"""
     fixed_agent: int = 0
     """the agent that `--selector fixed` always picks"""
     selector_c: Optional[float] = None
@@ -647,12 +677,57 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
     sharing = link_agents(agents, lambda j: not selector.retired[j]) if link_agents is not None else None
+    try:
+        for i, agent in enumerate(agents):
+            missing = [name for name in BASE_AGENT_METHODS if not callable(getattr(agent, name, None))]
+            if missing or not hasattr(agent, "steps"):
+                fail(f"agent {i} ({labels[i]}) is not a base agent: it lacks {', '.join(missing or ['steps'])} "
+                     f"(selection_loop.BaseAgent says what a base agent has)")
+        if resumed is None:
+            check_round_trip(agents, labels, sharing)
+    except ConfigurationError:
+        writer.close()
+        for agent in agents:
+            try:
+                agent.close()
+            except Exception:  # noqa: BLE001 - the refusal is what matters
+                pass
+        if resumed is None:  # the folder this start made holds nothing yet
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     if all(hasattr(agent, "learned_steps") for agent in agents):
         logger.learned_steps = lambda: [agent.learned_steps for agent in agents]
     run = ExperimentRun(args=args, script=script, selector=selector, normalizer=normalizer, preemption=preemption,
                         run_dir=run_dir, writer=writer, args_dict=args_dict, labels=labels, device=device,
                         agents=agents, logger=logger, sharing=sharing)
     return run, resumed
+
+
+def check_round_trip(agents: list, labels: list[str], sharing) -> None:
+    """Save and restore every agent's checkpoint state once, before training: a state that cannot
+    be saved, or that restore() does not take back as it was, is refused now, not at the first
+    checkpoint minutes into the run. Restoring a state just taken leaves the agent as it was."""
+    import checkpoints
+
+    parts = [(f"agent {i} ({label})", agent) for i, (label, agent) in enumerate(zip(labels, agents))]
+    if sharing is not None:
+        parts.append(("what the agents share", sharing))
+    for name, part in parts:
+        try:
+            state = part.checkpoint_state()
+            saved = checkpoints.round_trip(state)
+        except Exception as e:  # noqa: BLE001 - whatever the state holds that cannot be pickled
+            fail(f"{name}: its checkpoint_state() cannot be saved ({type(e).__name__}: {one_line(e)}); "
+                 f"it must hold arrays, tensors and plain data")
+        try:
+            part.restore(saved)
+            again = part.checkpoint_state()
+        except Exception as e:  # noqa: BLE001 - a restore that fails on its own state
+            fail(f"{name}: restore() fails on the state its checkpoint_state() gave ({type(e).__name__}: "
+                 f"{one_line(e)}), so the run could not be resumed")
+        if not checkpoints.same_state(checkpoints.round_trip(again), saved):
+            fail(f"{name}: restore() does not take back the state its checkpoint_state() gave, so a resumed run "
+                 f"would differ; make restore() set everything checkpoint_state() returns")
 
 
 def resume_run(run: ExperimentRun, resumed: dict) -> tuple[int, list[float]]:
@@ -792,11 +867,8 @@ def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_polic
     summary = logger.write_summary(run.run_dir, run.args_dict, [a.steps for a in agents],
                                    agent_seconds=agent_seconds, extra=extra)
     for k, a in enumerate(agents):
-        # an agent with several envs, or a simulator of its own, closes them itself
-        close = getattr(a, "close", None) or getattr(getattr(a, "env", None), "close", None)
         try:
-            if close is not None:
-                close()
+            a.close()
         except Exception:  # noqa: BLE001 - a failed agent's env may be broken; the run is over anyway
             if not selector.retired[k]:
                 raise

@@ -141,6 +141,9 @@ class ReinforceAgent:
         return {"index": self.index, "learning_rate": self.lr, "gamma": self.gamma, "theta": self.theta,
                 "w": self.w, "steps": self.steps, "updates": self.updates}
 
+    def close(self) -> None:
+        self.env.close()
+
     def checkpoint_state(self) -> dict:
         """Everything it needs to go on exactly, between two episodes."""
         return {"theta": self.theta, "w": self.w, "steps": self.steps, "episodes": self.episodes,

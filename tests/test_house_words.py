@@ -73,3 +73,29 @@ def test_the_files_read_as_the_product_not_as_its_tracker():
     if found:
         pytest.fail(f"{len(found)} line(s) speak of a tracker or of how the work was organised; say what was "
                     f"measured instead:\n" + "\n".join(found[:60]) + ("\n..." if len(found) > 60 else ""))
+
+
+def flag_helps() -> list[tuple[str, str, str]]:
+    """(file, field, help) for every flag of the scripts' Args and SelectionArgs: each field's docstring."""
+    import ast
+
+    found = []
+    for path in ("ppo_mujoco_modsel.py", "dqn_atari_modsel.py", "selection_loop.py", "examples/reinforce_cartpole.py"):
+        with open(os.path.join(ROOT, path)) as f:
+            tree = ast.parse(f.read())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and node.name in ("Args", "SelectionArgs"):
+                for field, doc in zip(node.body, node.body[1:]):
+                    if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr) and \
+                            isinstance(doc.value, ast.Constant) and isinstance(doc.value.value, str):
+                        found.append((path, field.target.id, doc.value.value))
+    return found
+
+
+def test_every_flag_has_a_short_help_with_no_date():
+    helps = flag_helps()
+    assert len(helps) > 60
+    long = [f"{path} --{name.replace('_', '-')}: {len(text)} characters" for path, name, text in helps
+            if len(text) > 200]
+    dated = [f"{path} --{name.replace('_', '-')}" for path, name, text in helps if re.search(r"\b20\d\d-\d\d", text)]
+    assert not long and not dated, long + dated

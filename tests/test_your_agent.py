@@ -20,7 +20,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import checkpoints  # noqa: E402
-from selection_loop import NO_AGENT_LEFT_EXIT, base_agents, run_experiment  # noqa: E402
+from selection_loop import NO_AGENT_LEFT_EXIT, BaseAgent, ConfigurationError, base_agents, run_experiment  # noqa: E402
 from test_checkpoints import QUIET, assert_same_run, start, wait_for_checkpoint  # noqa: E402
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
@@ -192,3 +192,47 @@ def test_a_killed_run_resumes_exactly(tmp_path):
     log = (tmp_path / "killed" / "checkpoints.log").read_text()
     assert f"resumed from checkpoint.ckpt: round {meta['round']}, step {meta['global_step']:,}" in log
     assert_same_run(tmp_path / "killed", tmp_path / "reference")
+
+
+class KeepsAGenerator(OnlyWhatTheGuideAsks):
+    def checkpoint_state(self) -> dict:
+        return {**self._agent.checkpoint_state(), "episodes_left": (k for k in range(3))}
+
+
+class RestoresUnderAnotherName(OnlyWhatTheGuideAsks):
+    def restore(self, state: dict) -> None:
+        self._agent.restore({**state, "steps": state["step_count"]})
+
+
+class RestoresSomethingElse(OnlyWhatTheGuideAsks):
+    def restore(self, state: dict) -> None:
+        self._agent.restore({**state, "steps": int(state["steps"]) + 1})
+
+
+class LacksClose:
+    steps = 0
+
+    def __init__(self, index, agent_args, device, video_folder):
+        pass
+
+    def play_round(self, global_step, max_steps, writer, tick):
+        raise AssertionError("never played: refused at set-up")
+
+    state_dict = checkpoint_state = restore = play_round
+
+
+@pytest.mark.parametrize("agent_class, message", [
+    (KeepsAGenerator, "agent 0 (lr=0.1): its checkpoint_state() cannot be saved (TypeError"),
+    (RestoresUnderAnotherName, "agent 0 (lr=0.1): restore() fails on the state its checkpoint_state() gave (KeyError"),
+    (RestoresSomethingElse, "agent 0 (lr=0.1): restore() does not take back the state its checkpoint_state() gave"),
+    (LacksClose, "agent 0 (lr=0.1) is not a base agent: it lacks close"),
+])
+def test_an_agent_whose_state_does_not_round_trip_is_refused_before_training(tmp_path, agent_class, message):
+    args = example.Args(total_timesteps=2000, learning_rates=[0.1, 0.01], runs_dir=str(tmp_path), run_name="run",
+                        progress=False)
+    specs = base_agents(args, example.AGENT_KEYS, "learning_rates", "learning_rate", [0.1])
+    with pytest.raises(ConfigurationError) as refused:
+        run_experiment(args, specs, 500, agent_class, None, "mine")
+    assert str(refused.value).startswith(message)
+    assert not os.path.exists(tmp_path / "run")  # nothing left behind
+    assert isinstance(OnlyWhatTheGuideAsks(0, args, None, None), BaseAgent)
