@@ -63,8 +63,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
-                            check_finite_arrays, check_selection_args, exit_on_error, fail, one_line,
-                            run_experiment)
+                            check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
+                            one_line, run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
@@ -341,6 +341,11 @@ def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_e
 def check_env(env_id: str) -> tuple[int, int]:
     """Make `env_id` once to validate it (one line and exit if it cannot be used).
     Returns (number of actions, the game's limit in agent steps)."""
+    family = env_family(env_id)
+    if family in ("mujoco", "other"):
+        kind = "a MuJoCo env" if family == "mujoco" else "not an Atari game"
+        fail(f"{env_id} is {kind}; this script trains DQN on Atari games such as BreakoutNoFrameskip-v4"
+             f"{f': run ppo_mujoco_modsel.py --env-id {env_id}' if family == 'mujoco' else ''}")
     try:
         env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
     except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error

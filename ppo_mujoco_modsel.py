@@ -80,8 +80,8 @@ import tyro
 
 import checkpoints
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
-                            check_finite_arrays, check_selection_args, exit_on_error, fail, one_line,
-                            run_experiment)
+                            check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
+                            one_line, run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -167,7 +167,11 @@ class Args(SelectionArgs):
 
 
 def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
-    """Make `env_id` once to validate it; exit with one line if it cannot be used."""
+    """Make `env_id` once to validate it; raise ConfigurationError if this script cannot train on it."""
+    family = env_family(env_id)
+    if family in ("atari", "minatar"):
+        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
+             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
     _mujoco_quiet[0] = True
     try:
         env = gym.make(env_id)

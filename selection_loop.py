@@ -417,6 +417,34 @@ def seed_and_device(args: SelectionArgs):
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
 
+SCRIPT_FOR_ENVS = {"atari": "dqn_atari_modsel.py", "minatar": "dqn_atari_modsel.py", "mujoco": "ppo_mujoco_modsel.py"}
+
+
+def env_family(env_id: str) -> str | None:
+    """Which kind of env `env_id` is registered as: atari, minatar, mujoco or other (None: no such
+    id), so that a script given an env it does not take can name the one that does."""
+    import gymnasium as gym
+
+    try:
+        import ale_py
+
+        gym.register_envs(ale_py)
+    except ImportError:
+        pass
+    try:
+        import minatar  # noqa: F401  (registers MinAtar/<Game>-v1)
+    except ImportError:
+        pass
+    spec = gym.envs.registry.get(env_id)
+    if spec is None:
+        return None
+    entry = str(spec.entry_point).lower()
+    for family in ("ale_py", "minatar", "mujoco"):
+        if family in entry:
+            return "atari" if family == "ale_py" else family
+    return "other"
+
+
 def one_line(e: BaseException) -> str:
     """An exception's message on one line (its type name if the message is empty)."""
     return " ".join(str(e).split()) or type(e).__name__

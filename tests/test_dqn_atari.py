@@ -230,6 +230,8 @@ def _check_one_error_line(stderr: str, needle: str) -> None:
     [
         (["--architectures", "nature", "resnet"], "unknown architecture 'resnet'; valid: shallow, nature, tiny"),
         (["--env-id", "NoSuchGameNoFrameskip-v4"], "cannot make environment"),
+        (["--env-id", "HalfCheetah-v4"], "is a MuJoCo env; this script trains DQN on Atari games such as "
+                                         "BreakoutNoFrameskip-v4: run ppo_mujoco_modsel.py --env-id HalfCheetah-v4"),
         (["--buffer-size", "100000000", "--total-timesteps", "100000000"], "largest --buffer-size that fits is"),
         (["--agents", "architecture=nature", "architecture=nature,buffer_size=100000000", "--total-timesteps",
           "100000000"], "min(1,000,000 + 100,000,000, 100,000,000)"),

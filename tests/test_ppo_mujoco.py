@@ -193,6 +193,12 @@ BAD_INPUTS = [
     (["--learning-rates", "-1e-3"], "agent 0 (lr=-0.001): the learning rate must be positive"),
     (["--env-id", "Pusher-v4"], "Pusher-v5"),
     (["--env-id", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
+    (["--env-id", "BreakoutNoFrameskip-v4"], "is an Atari game with discrete actions; this script trains PPO on "
+                                             "continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py"),
+    (["--shared-policy", "--share-rollouts"], "--shared-policy and --share-rollouts exclude each other"),
+    (["--shared-policy", "--agents", "num_steps=512", "num_steps=1024"],
+     "--shared-policy: every candidate trains one policy, so num_steps must be the same for all"),
+    (["--selector", "ucb", "--selector-window", "5"], "--selector ucb does not take --selector-window"),
     (["--env-id", "CartPole-v1"], "Box"),
     (["--selector", "fixed", "--fixed-agent", "5"], "--fixed-agent"),
     (["--learning-rates", "1e-3", "1e-4", "--selector", "fixed", "--fixed-agent", "-1"], "--fixed-agent"),
