@@ -647,11 +647,10 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     --eval-episodes, summary.json. With --resume, everything is first restored from the run's
     checkpoint. Returns the summary.
 
-    `make_agent(i, agent_args, device, video_folder)` builds base agent i, which has
-    `play_round(global_step, steps_left, writer, tick)`, `steps`, `state_dict()` (--save-model),
-    `checkpoint_state()` / `restore(state)` (everything it needs to go on) and `close()` or an
-    `env` to close at the end; `summary_extra(agents, device)` (or None) gives the script's own
-    summary.json entries. docs/your_agent.md states this protocol in full.
+    `make_agent(i, agent_args, device, video_folder)` builds base agent i, a `BaseAgent`;
+    `summary_extra(agents, device)` (or None) gives the script's own summary.json entries.
+    docs/your_agent.md states this protocol in full. Raises ConfigurationError on bad input,
+    NoAgentLeft when every agent failed and RunStopped on a preemption signal.
 
     `link_agents(agents, is_live)`, where agents learn from each other's data, returns the object
     that connects them (or None): its `checkpoint_state()` / `restore(state)` keep what the agents

@@ -12,6 +12,7 @@ import csv
 import json
 import os
 import random
+import subprocess
 import sys
 import time
 
@@ -236,3 +237,21 @@ def test_an_agent_whose_state_does_not_round_trip_is_refused_before_training(tmp
     assert str(refused.value).startswith(message)
     assert not os.path.exists(tmp_path / "run")  # nothing left behind
     assert isinstance(OnlyWhatTheGuideAsks(0, args, None, None), BaseAgent)
+
+
+def test_the_guides_script_runs_as_written_and_refuses_a_bad_env_in_one_line(tmp_path):
+    guide = open(os.path.join(ROOT, "docs", "your_agent.md")).read()
+    section = guide[guide.index("## 1. The script"):guide.index("## 2. The base agent")]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    script = tmp_path / "my_script.py"
+    script.write_text(code)
+    env = {**os.environ, "PYTHONPATH": os.path.join(ROOT, "examples")}
+    ran = subprocess.run([sys.executable, str(script), "--total-timesteps", "3000", "--no-progress", "--run-name",
+                          "run"], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    summary = json.loads((tmp_path / "runs" / "run" / "summary.json").read_text())
+    assert summary["global_step"] == 3000 and len(summary["agent_updates"]) == 4
+    refused = subprocess.run([sys.executable, str(script), "--env-id", "CartPol-v1"], capture_output=True, text=True,
+                             cwd=tmp_path, env=env, timeout=300)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert refused.stderr.startswith("error: cannot make environment 'CartPol-v1'")
