@@ -1,0 +1,206 @@
+"""Selection without the exploration tax: the default command with --shared-policy, real runs, beside
+the single runs a PPO user would make instead and the independent default command.
+
+With --shared-policy every candidate trains one policy (ppo_mujoco_modsel.SharedPolicyCandidate),
+so its episodes depend on every rule the selector chose: such a run cannot be replayed from solo
+traces, and every cell here is a real run. The other rows come from the committed traces that
+scripts/selection_benchmark.py scores (docs/alternatives_benchmark.json, made with
+`--task alternatives` and `--task step_size`): the independent default command (replayed exactly),
+CleanRL's default config alone and the KL-adaptive step size alone, and the paper's five rates
+alone, which set the normalisation (1 = the best of them alone, 0 = the worst).
+
+    python scripts/shared_policy_benchmark.py --runs --jobs 2 --seeds 1 2 3     # real runs, hours of CPU
+    python scripts/shared_policy_benchmark.py                                    # score what is traced
+
+A finished run's rounds (and its summary's figures) are kept in benchmark_traces/shared_policy/,
+which is committed: the table outlives the machine. A run stopped part-way resumes from its
+checkpoint; a finished one is not run again.
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import tyro
+
+import selection_benchmark as grid
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone")
+SETUP_FLAGS = ["--shared-policy"]  # over the default candidates, under the default selector
+
+
+@dataclass
+class Args:
+    envs: list[str] = field(default_factory=lambda: list(grid.BROAD_ENVS))
+    """environment ids (Walker2d and Ant are held out and refused)"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
+    """seeds"""
+    runs: bool = False
+    """make the missing real runs first (otherwise only score the traces there are)"""
+    jobs: int = 2
+    """runs at a time, each with one torch thread"""
+    total_timesteps: int = 1_000_000
+    """the budget of every run (the traces it is compared with are of 1M steps)"""
+    runs_dir: str = "runs/shared_policy_benchmark"
+    """where the real runs go"""
+    traces_dir: str = os.path.join(REPO, "benchmark_traces", "shared_policy")
+    """where each finished run's rounds are kept (committed)"""
+    compare_with: str = os.path.join(REPO, "docs", "alternatives_benchmark.json")
+    """the scored traces of the other rows (scripts/selection_benchmark.py --task alternatives)"""
+    out: str = os.path.join(REPO, "docs", "shared_policy_benchmark.json")
+    """the scores, per cell and summarised"""
+    reps: int = 2000
+    """bootstrap resamples"""
+
+
+def trace_file(args: Args, env_id: str, seed: int) -> str:
+    return os.path.join(args.traces_dir, env_id, f"seed{seed}.csv.gz")
+
+
+def run_folder(args: Args, env_id: str, seed: int) -> str:
+    return os.path.join(args.runs_dir, env_id, f"seed{seed}")
+
+
+def keep_trace(args: Args, env_id: str, seed: int, folder: str) -> None:
+    """A finished run's rounds.csv (in `folder`), with its summary's figures on the first line."""
+    summary = json.load(open(os.path.join(folder, "summary.json")))
+    figures = {"flags": SETUP_FLAGS, "total_timesteps": args.total_timesteps, "wall_time_s": summary["wall_time_s"],
+               "kept_agent_learned_share": summary["kept_agent_learned_share"],
+               "recommended_label": summary["recommended_label"], "agent_labels": summary["agent_labels"],
+               "fractions": [a["fraction"] for a in summary["agents"]],
+               "step_shares": [a["steps"] / summary["global_step"] for a in summary["agents"]]}
+    path = trace_file(args, env_id, seed)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(os.path.join(folder, "rounds.csv")) as f:
+        body = f.read()
+    with gzip.open(path + ".tmp", "wt", compresslevel=9) as f:
+        f.write("# " + json.dumps(figures) + "\n" + body)
+    os.replace(path + ".tmp", path)
+
+
+def read_trace(path: str) -> tuple[dict, list[dict]]:
+    with gzip.open(path, "rt") as f:
+        figures = json.loads(f.readline()[2:])
+        rounds = [{"global_step": int(r["global_step"]), "agent": int(r["agent"]),
+                   "episodic_return": float(r["episodic_return"])} for r in csv.DictReader(f)]
+    return figures, rounds
+
+
+def make_run(args: Args, env_id: str, seed: int) -> str:
+    folder = run_folder(args, env_id, seed)
+    os.makedirs(folder, exist_ok=True)
+    run = os.path.join(folder, "run")
+    if os.path.exists(os.path.join(run, "checkpoint.ckpt")):
+        cmd = [sys.executable, grid.PPO_SCRIPT, "--resume", run, "--torch-threads", "1", "--no-progress"]
+    else:
+        cmd = [sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed), "--total-timesteps",
+               str(args.total_timesteps), "--torch-threads", "1", "--runs-dir", folder, "--run-name", "run",
+               "--no-progress", *SETUP_FLAGS]
+    with open(os.path.join(folder, "log.txt"), "a") as log:
+        code = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=folder).returncode
+    if code == 0:
+        keep_trace(args, env_id, seed, run)
+    return f"{env_id} seed {seed}: exit {code}"
+
+
+def score(args: Args) -> dict:
+    others = {(c["env"], c["seed"]): c for c in json.load(open(args.compare_with))["cells"]}
+    cells = []
+    for env_id in args.envs:
+        for seed in args.seeds:
+            path = trace_file(args, env_id, seed)
+            if not os.path.exists(path) or (env_id, seed) not in others:
+                continue
+            figures, rounds = read_trace(path)
+            other = others[(env_id, seed)]
+            low, high = min(other["solo_final"]), max(other["solo_final"])
+            raw = {"shared policy": grid.final_return(rounds, args.total_timesteps),
+                   **{row: other["runs"][row]["final_return"] for row in ROWS}}
+            cells.append({"env": env_id, "seed": seed, "raw": raw,
+                          "score": {k: (v - low) / (high - low) for k, v in raw.items()},
+                          "learned_share": figures["kept_agent_learned_share"], "wall_time_s": figures["wall_time_s"],
+                          "step_shares": figures["step_shares"], "recommended": figures["recommended_label"]})
+    return {"cells": cells, **summarise(cells, args.reps)}
+
+
+def summarise(cells: list[dict], reps: int) -> dict:
+    setups = ["shared policy", *ROWS]
+    groups = {"seeds 1-3": [c for c in cells if c["seed"] <= 3], "seeds 4-5": [c for c in cells if c["seed"] >= 4],
+              "all": cells}
+    iqm = {}
+    for name, group in groups.items():
+        if group:
+            iqm[name] = {s: {"iqm": grid.iqm([c["score"][s] for c in group]),
+                             "ci": grid.bootstrap_interval(grid.by_env(group, lambda c, s=s: c["score"][s]), grid.iqm,
+                                                           reps),
+                             "cells": len(group)} for s in setups}
+    paired = {}
+    for row in ROWS:
+        mean, ci, above, n = grid.paired_difference(
+            grid.by_env(cells, lambda c, row=row: c["score"]["shared policy"] - c["score"][row]), reps)
+        paired[row] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
+    envs = list(dict.fromkeys(c["env"] for c in cells))
+    raw_means = {env: {s: float(np.mean([c["raw"][s] for c in cells if c["env"] == env])) for s in setups}
+                 for env in envs}
+    score_means = {env: {s: float(np.mean([c["score"][s] for c in cells if c["env"] == env])) for s in setups}
+                   for env in envs}
+    wins = [env for env in envs if raw_means[env]["shared policy"] >=
+            max(raw_means[env]["CleanRL default alone"], raw_means[env]["KL-adaptive alone"])]
+    return {"iqm": iqm, "paired": paired, "raw_means": raw_means, "score_means": score_means,
+            "raw_at_least_the_better_single_run": wins,
+            "learned_share_min": min((c["learned_share"] for c in cells), default=None)}
+
+
+def markdown(result: dict) -> str:
+    setups = ["shared policy", *ROWS]
+    names = {"shared policy": "**`--shared-policy`** (the default candidates)", "the default command":
+             "the default command (independent agents)", "CleanRL default alone": "CleanRL's default config alone",
+             "KL-adaptive alone": "KL-adaptive step size alone"}
+    envs = list(result["raw_means"])
+    seeds = {env: sorted(c["seed"] for c in result["cells"] if c["env"] == env) for env in envs}
+    lines = ["Mean raw final return (the episodes that end in the last 5% of 1M steps), per env over its seeds:", "",
+             "| run | " + " | ".join(f"{e} ({len(seeds[e])})" for e in envs) + " |",
+             "|---|" + "---:|" * len(envs)]
+    for s in setups:
+        lines.append(f"| {names[s]} | " + " | ".join(f"{result['raw_means'][e][s]:,.0f}" for e in envs) + " |")
+    lines += ["", "Normalised (1 = the best of the paper's five rates alone, 0 = the worst), IQM [95% interval]:", "",
+              "| run | " + " | ".join(envs) + " | " + " | ".join(f"IQM {g}" for g in result["iqm"]) + " |",
+              "|---|" + "---:|" * (len(envs) + len(result["iqm"]))]
+    for s in setups:
+        iqms = [f"{v[s]['iqm']:.2f} [{v[s]['ci'][0]:.2f}, {v[s]['ci'][1]:.2f}] ({v[s]['cells']})"
+                for v in result["iqm"].values()]
+        lines.append(f"| {names[s]} | " + " | ".join(f"{result['score_means'][e][s]:.2f}" for e in envs) + " | " +
+                     " | ".join(iqms) + " |")
+    lines += [""] + [f"- `--shared-policy` minus {names[row]}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], "
+                     f"higher on {p['higher_on']} of {p['cells']} cells" for row, p in result["paired"].items()]
+    return "\n".join(lines)
+
+
+def main(args: Args) -> None:
+    held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
+    if held_out:
+        sys.exit(f"error: {', '.join(held_out)} are held out for verification; choose from {', '.join(grid.BROAD_ENVS)}")
+    if args.runs:
+        todo = [(e, s) for s in args.seeds for e in args.envs if not os.path.exists(trace_file(args, e, s))]
+        with ThreadPoolExecutor(args.jobs) as pool:
+            for line in pool.map(lambda cell: make_run(args, *cell), todo):
+                print(line, flush=True)
+    result = score(args)
+    if not result["cells"]:
+        sys.exit("error: no traced cell to score yet; make the runs with --runs")
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=1)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
