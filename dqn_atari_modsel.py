@@ -53,7 +53,6 @@ from typing import Optional
 
 import numpy as np
 
-import cv2
 import gymnasium as gym
 import torch
 import torch.nn as nn
@@ -62,12 +61,13 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
+from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
+from replay_memory import FrameReplayBuffer, preflight_memory
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            one_line, run_experiment)
+                            find_wrapper, one_line, run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
-cv2.setNumThreads(1)  # a single 210x160 resize: threads only add overhead
 
 try:  # ale-py ships the ROMs; gymnasium 1.x needs them registered explicitly
     import ale_py
@@ -198,123 +198,6 @@ def scale_frames(frames: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
 # environment: the DeepMind wrappers, small, for ONE gymnasium 1.x env
 
 
-class GameStats(gym.Wrapper):
-    """Innermost: the whole game's unclipped score (all lives, every frame), like CleanRL's
-    innermost RecordEpisodeStatistics, and whether the real game has ended."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        self.score = 0.0
-        self.over = False
-        self.final_score = float("nan")
-        self.resets = 0
-
-    def reset(self, **kwargs):
-        self.score, self.over = 0.0, False
-        self.resets += 1
-        return self.env.reset(**kwargs)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.score += float(reward)
-        if terminated or truncated:
-            self.over, self.final_score = True, self.score
-        return obs, reward, terminated, truncated, info
-
-
-class NoopReset(gym.Wrapper):
-    """On a real reset, take a random number (1..noop_max) of no-ops."""
-
-    def __init__(self, env, noop_max: int = 30):
-        super().__init__(env)
-        self.noop_max = noop_max
-        assert env.unwrapped.get_action_meanings()[0] == "NOOP"
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        noops = int(self.unwrapped.np_random.integers(1, self.noop_max + 1))
-        for _ in range(noops):
-            obs, _, terminated, truncated, info = self.env.step(0)
-            if terminated or truncated:
-                obs, info = self.env.reset()
-        return obs, info
-
-
-class MaxAndSkip(gym.Wrapper):
-    """Repeat the action `skip` frames, sum the rewards, max-pool the last two frames."""
-
-    def __init__(self, env, skip: int = 4):
-        super().__init__(env)
-        self.skip = skip
-        self._buf = np.zeros((2, *env.observation_space.shape), dtype=np.uint8)
-
-    def step(self, action):
-        total, terminated, truncated, info = 0.0, False, False, {}
-        buf, skip = self._buf, self.skip
-        for i in range(skip):
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            if i == skip - 2:
-                buf[0] = obs
-            elif i == skip - 1:
-                buf[1] = obs
-            total += float(reward)
-            if terminated or truncated:
-                break
-        return np.maximum(buf[0], buf[1]), total, terminated, truncated, info
-
-
-class EpisodicLife(gym.Wrapper):
-    """Life loss is terminal for learning; the real reset only happens at game over."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        self.lives = 0
-        self.was_real_done = True
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.was_real_done = terminated or truncated
-        lives = self.unwrapped.ale.lives()
-        if 0 < lives < self.lives:
-            terminated = True
-        self.lives = lives
-        return obs, reward, terminated, truncated, info
-
-    def reset(self, **kwargs):
-        if self.was_real_done:
-            obs, info = self.env.reset(**kwargs)
-        else:  # soft reset: a no-op step to get going after the lost life
-            obs, _, _, _, info = self.env.step(0)
-        self.lives = self.unwrapped.ale.lives()
-        return obs, info
-
-
-class FireReset(gym.Wrapper):
-    """Press FIRE (then action 2) on reset, for games that wait for it."""
-
-    def reset(self, **kwargs):
-        self.env.reset(**kwargs)
-        obs, _, terminated, truncated, info = self.env.step(1)
-        if terminated or truncated:
-            self.env.reset(**kwargs)
-        obs, _, terminated, truncated, info = self.env.step(2)
-        if terminated or truncated:
-            obs, info = self.env.reset(**kwargs)
-        return obs, info
-
-
-class WarpFrame(gym.ObservationWrapper):
-    """84x84 grayscale, cv2 INTER_AREA."""
-
-    def __init__(self, env, size: int = 84):
-        super().__init__(env)
-        self.size = size
-        self.observation_space = gym.spaces.Box(0, 255, (size, size), dtype=np.uint8)
-
-    def observation(self, frame):
-        return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
-
-
 def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_every_episode: bool = False,
              **make_kwargs) -> gym.Env:
     """The DeepMind stack for one env.  Reward clipping happens in the agent (the game score
@@ -365,215 +248,6 @@ def check_env(env_id: str) -> tuple[int, int]:
 
 
 # --------------------------------------------------------------------------------------
-# replay memory: a ring of frames, each stored once
-
-_GATHER_LAGS = np.array([3, 2, 1, 0, -1], dtype=np.int64)
-_GATHER_OFFSETS = -_GATHER_LAGS - 1
-
-
-class FrameReplayBuffer:
-    """Replay memory that stores each 84x84 frame once.
-
-    Transition t (absolute index, counted from 0) stores the frame that followed its
-    action (`next frame`), the action, the sign-clipped reward, terminated/truncated,
-    its learning episode's id and `since` = min(t - first transition of its episode, 4).
-    The first frame of every episode (the reset frame) lives in a small side store.
-
-    With f_u the newest frame of the stack seen before transition u's action:
-        f_{t+1} = next frame of t,  f_{t-L} = next frame of t-L-1  if since_t > L,
-                                    f_{t-L} = reset frame of t's episode otherwise,
-    so obs_t = (f_{t-3}, .., f_t) and next_obs_t = (f_{t-2}, .., f_{t+1}): exactly the
-    stacks of FrameStackObservation, whose padding at an episode start repeats the reset
-    frame.  `sample` gathers the five frames (B, 5, 84, 84) once; obs = [:, :4] and
-    next_obs = [:, 1:] are views of it.
-
-    The ring holds `capacity` transitions; its frame storage is allocated in chunks as it
-    fills.  Transitions whose oldest needed frame was overwritten (at most 4, at the
-    ring's tail) are never sampled.
-    """
-
-    STACK = 4
-    META_BYTES = 1 + 4 + 1 + 1 + 1 + 8  # action, reward, terminated, truncated, since, episode id
-
-    def __init__(self, capacity: int, frame_shape=(84, 84), *, rng: np.random.Generator | None = None,
-                 chunk_size: int = 1 << 16):
-        if capacity < 1:
-            raise ValueError(f"buffer capacity must be >= 1, got {capacity}")
-        self.capacity = int(capacity)
-        self.frame_shape = tuple(frame_shape)
-        self.chunk = int(min(chunk_size, self.capacity))
-        self.rng = rng if rng is not None else np.random.default_rng()
-        self._chunks: list[np.ndarray] = []
-        self._meta_len = 0
-        self.actions = np.zeros(0, np.uint8)
-        self.rewards = np.zeros(0, np.float32)
-        self.terminated = np.zeros(0, bool)
-        self.truncated = np.zeros(0, bool)
-        self.since = np.zeros(0, np.uint8)
-        self.episode = np.zeros(0, np.int64)
-        self._resets = np.zeros((16, *self.frame_shape), np.uint8)
-        self.head = 0  # absolute index of the next transition
-        self.cur_episode = -1
-        self._cur_since = 0
-
-    @classmethod
-    def bytes_per_transition(cls, frame_shape=(84, 84)) -> int:
-        """What a transition costs (frame + metadata), reset frames aside (one per episode)."""
-        return int(np.prod(frame_shape)) + cls.META_BYTES
-
-    def __len__(self) -> int:
-        return min(self.head, self.capacity)
-
-    @property
-    def tail(self) -> int:
-        return max(0, self.head - self.capacity)
-
-    @property
-    def nbytes(self) -> int:
-        meta = sum(a.nbytes for a in (self.actions, self.rewards, self.terminated, self.truncated,
-                                      self.since, self.episode))
-        return sum(c.nbytes for c in self._chunks) + meta + self._resets.nbytes
-
-    # -- writing -----------------------------------------------------------------------
-    def start_episode(self, frame: np.ndarray) -> None:
-        """The reset frame of a new learning episode (a new game or a new life)."""
-        e = self.cur_episode + 1
-        n_res = len(self._resets)
-        oldest_live = int(self.episode[self.tail % self.capacity]) if self.head > 0 else e
-        if e - n_res >= oldest_live:  # the slot still holds a live episode's frame: grow
-            new = np.empty((2 * n_res, *self.frame_shape), np.uint8)
-            for old in range(oldest_live, e):
-                new[old % (2 * n_res)] = self._resets[old % n_res]
-            self._resets = new
-        self._resets[e % len(self._resets)] = frame
-        self.cur_episode = e
-        self._cur_since = 0
-
-    def add(self, next_frame: np.ndarray, action: int, reward: float, terminated: bool, truncated: bool) -> None:
-        """The transition from the current stack: `next_frame` is the newest frame after it."""
-        if self.cur_episode < 0:
-            raise RuntimeError("start_episode() must come before add()")
-        p = self.head % self.capacity
-        if p >= self._meta_len:
-            self._grow_meta(p + 1)
-        c, off = divmod(p, self.chunk)
-        if c == len(self._chunks):
-            size = min(self.chunk, self.capacity - c * self.chunk)
-            self._chunks.append(np.empty((size, *self.frame_shape), np.uint8))
-        self._chunks[c][off] = next_frame
-        self.actions[p] = action
-        self.rewards[p] = reward
-        self.terminated[p] = terminated
-        self.truncated[p] = truncated
-        self.since[p] = self._cur_since
-        self.episode[p] = self.cur_episode
-        self._cur_since = min(self._cur_since + 1, self.STACK)
-        self.head += 1
-
-    def _grow_meta(self, needed: int) -> None:
-        n = min(self.capacity, max(needed, 2 * self._meta_len, 1024))
-        for name in ("actions", "rewards", "terminated", "truncated", "since", "episode"):
-            old = getattr(self, name)
-            new = np.zeros(n, old.dtype)
-            new[: len(old)] = old
-            setattr(self, name, new)
-        self._meta_len = n
-
-    # -- checkpoints ---------------------------------------------------------------------
-    _META = ("actions", "rewards", "terminated", "truncated", "since", "episode")
-
-    def state_dict(self) -> dict:
-        """The filled part only, as views of the live arrays (nothing is copied here)."""
-        n = len(self)
-        return {
-            "capacity": self.capacity, "chunk": self.chunk, "head": self.head, "cur_episode": self.cur_episode,
-            "cur_since": self._cur_since, "rng": self.rng.bit_generator.state, "meta_len": self._meta_len,
-            "frames": [c[: min(len(c), n - k * self.chunk)] for k, c in enumerate(self._chunks)],
-            "meta": {name: getattr(self, name)[:n] for name in self._META},
-            "resets": self._resets,
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        if (state["capacity"], state["chunk"]) != (self.capacity, self.chunk):
-            raise ValueError(f"replay memory of capacity {state['capacity']} (chunks of {state['chunk']}) cannot "
-                             f"load into one of capacity {self.capacity} (chunks of {self.chunk})")
-        self._chunks = []
-        for k, saved in enumerate(state["frames"]):
-            size = min(self.chunk, self.capacity - k * self.chunk)
-            if len(saved) == size and saved.flags.writeable and saved.flags.c_contiguous:
-                self._chunks.append(saved)  # the loaded array itself: no second copy of the frames
-            else:
-                chunk = np.empty((size, *self.frame_shape), np.uint8)
-                chunk[: len(saved)] = saved
-                self._chunks.append(chunk)
-        n, self._meta_len = len(state["meta"]["actions"]), int(state["meta_len"])
-        for name in self._META:
-            saved = state["meta"][name]
-            array = np.zeros(self._meta_len, saved.dtype)
-            array[:n] = saved
-            setattr(self, name, array)
-        self._resets = np.array(state["resets"])
-        self.head, self.cur_episode, self._cur_since = int(state["head"]), int(state["cur_episode"]), int(state["cur_since"])
-        self.rng.bit_generator.state = state["rng"]
-
-    # -- reading -----------------------------------------------------------------------
-    def valid(self, t: np.ndarray) -> np.ndarray:
-        """Which absolute indices t in [tail, head) have all their frames still stored."""
-        since = self.since[t % self.capacity].astype(np.int64)
-        return (t >= self.tail) & (t < self.head) & (t - since >= self.tail)
-
-    def sample_indices(self, batch_size: int, rng: np.random.Generator | None = None) -> np.ndarray:
-        rng = self.rng if rng is None else rng
-        lo, hi = self.tail, self.head
-        t = rng.integers(lo, hi, size=batch_size)
-        if lo > 0:  # at most 4 transitions at the tail lack a frame: draw those again
-            bad = ~self.valid(t)
-            while bad.any():
-                t[bad] = rng.integers(lo, hi, size=int(bad.sum()))
-                bad = ~self.valid(t)
-        return t
-
-    def gather(self, t: np.ndarray) -> np.ndarray:
-        """(B, 5, 84, 84) uint8: frames f_{t-3} .. f_{t+1} of each transition t."""
-        cap, chunk = self.capacity, self.chunk
-        t = np.asarray(t, dtype=np.int64)
-        p = t % cap
-        since = self.since[p]
-        # slot of f_{t-L} = next frame of t-L-1, for L = 3, 2, 1, 0, -1 (k = 0..4)
-        src = (t[:, None] + _GATHER_OFFSETS[None, :]) % cap
-        from_reset = since[:, None] <= _GATHER_LAGS[None, :]  # never for L = -1
-        src = src.ravel()
-        rows = np.flatnonzero(from_reset.ravel())
-        src[rows] = 0  # an allocated slot; these rows are overwritten below
-        if len(self._chunks) == 1:
-            flat = self._chunks[0][src]  # one fancy-index copy (np.take(out=) is much slower)
-        else:
-            flat = np.empty((len(src), *self.frame_shape), np.uint8)
-            chunk_id = src // chunk
-            offs = src - chunk_id * chunk
-            for c in np.unique(chunk_id):
-                m = np.flatnonzero(chunk_id == c)
-                flat[m] = self._chunks[c][offs[m]]
-        if len(rows):
-            ep = self.episode[p[rows // 5]]
-            flat[rows] = self._resets[ep % len(self._resets)]
-        return flat.reshape(len(t), 5, *self.frame_shape)
-
-    def stacks(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(obs, next_obs) stacks of transitions t, each (B, 4, 84, 84)."""
-        g = self.gather(t)
-        return g[:, :4], g[:, 1:]
-
-    def sample(self, batch_size: int, rng: np.random.Generator | None = None):
-        """(frames (B, 5, 84, 84) uint8, actions int64, rewards float32, terminated float32),
-        drawn with `rng` (default: the memory's own generator)."""
-        t = self.sample_indices(batch_size, rng)
-        p = t % self.capacity
-        return (self.gather(t), self.actions[p].astype(np.int64), self.rewards[p],
-                self.terminated[p].astype(np.float32))
-
-
-# --------------------------------------------------------------------------------------
 # one DQN base agent
 
 
@@ -598,7 +272,7 @@ class DQNBaseAgent:
         ).generate_state(4)
         self.env_seed = int(env_seed)
         self.env = make_env(args.env_id, self.env_seed, video_folder)
-        self.stats_env: GameStats = _find_wrapper(self.env, GameStats)
+        self.stats_env: GameStats = find_wrapper(self.env, GameStats)
         self.num_actions = num_actions
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(net_seed))
@@ -787,7 +461,7 @@ class DQNBaseAgent:
         emulator (with ALE's generator), the wrappers' state that outlives a game and the
         env's own generators."""
         env = self.env
-        life, skip = _find_wrapper(env, EpisodicLife), _find_wrapper(env, MaxAndSkip)
+        life, skip = find_wrapper(env, EpisodicLife), find_wrapper(env, MaxAndSkip)
         return {
             "q_network": self.q_network.state_dict(), "target_network": self.target_network.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -833,184 +507,10 @@ class DQNBaseAgent:
         env.unwrapped.ale.restoreState(state["ale"])
         for key, value in state["game_stats"].items():
             setattr(self.stats_env, key, value)
-        life = _find_wrapper(env, EpisodicLife)
+        life = find_wrapper(env, EpisodicLife)
         life.lives, life.was_real_done = state["life"]["lives"], state["life"]["was_real_done"]
-        _find_wrapper(env, MaxAndSkip)._buf[...] = state["skip_frames"]
+        find_wrapper(env, MaxAndSkip)._buf[...] = state["skip_frames"]
         checkpoints.restore_env_state(env, state["env"])
-
-
-class SharedReplay(SharedLearning):
-    """--share-replay: one replay memory for all base agents, as CERL (Khadka et al. 2019) and
-    SEARL (Franke et al. 2021) share one memory between the members of a population; the
-    paper (arXiv 2512.02214, Discussion) names sharing data between base agents as its future
-    work. Agents play whole games one at a time, so their games go into the memory one after
-    the other, each from its own reset; every agent samples its minibatches with its own
-    generator. Capacity is the run's --buffer-size, counted once.
-
-    Which step count each schedule runs on (`clock`, the steps before the current one):
-      - learning starts once the memory holds more than an agent's learning_starts
-        transitions, whoever collected them: the wait exists to fill the memory;
-      - --train-agents acting: only the playing agent learns, and its train frequency, target
-        period and ε run on its own steps, as without sharing. Each gradient step costs what
-        it costs without sharing; there are more of them, as learning starts earlier;
-      - --train-agents all: every live agent takes its gradient step every train_frequency
-        steps of the run, so each has as many gradient steps between target refreshes as a
-        solo run of the whole budget; its ε also runs on the run's steps, because its
-        greedy policy has learned from all of them (an agent picked late would otherwise
-        play almost at random). About M times the gradient work.
-    An agent that fails while another one plays is retired after the round (`failures`).
-    """
-
-    def __init__(self, agents: list[DQNBaseAgent], is_live, buffer_size: int, train_agents: str):
-        super().__init__()
-        self.rb = FrameReplayBuffer(buffer_size)  # its own generator is never drawn from
-        self.agents, self.is_live, self.train_all = agents, is_live, train_agents == "all"
-        for agent in agents:
-            agent.rb, agent.shared = self.rb, self
-
-    def clock(self, agent: DQNBaseAgent) -> int:
-        """The count an agent's ε runs on: the run's transitions (all) or its own steps (acting)."""
-        return self.rb.head if self.train_all else agent.steps
-
-    def after_step(self, actor: DQNBaseAgent, global_step: int, writer: SummaryWriter) -> None:
-        """The learning that one step of `actor` brings (it has just been added to the memory)."""
-        run_clock = self.rb.head - 1
-        for agent in (self.agents if self.train_all else [actor]):
-            if run_clock <= agent.args.learning_starts:
-                continue
-            if agent is actor:
-                agent.learn_step(run_clock if self.train_all else agent.steps - 1, global_step, writer)
-            elif not self.has_failed(agent.index) and self.is_live(agent.index):
-                try:
-                    agent.learn_step(run_clock, global_step, writer)
-                except AgentFailure as e:  # retired after this round; the actor plays on
-                    self.record_failure(agent.index, f"while agent {actor.index} played: {e.reason}")
-
-    def checkpoint_state(self) -> dict:
-        return {"replay": self.rb.state_dict(), **super().checkpoint_state()}
-
-    def restore(self, state: dict) -> None:
-        self.rb.load_state_dict(state["replay"])
-        super().restore(state)
-
-
-def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper:
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, cls):
-            return env
-        env = env.env
-    raise RuntimeError(f"{cls.__name__} not found in the wrapper stack")
-
-
-# --------------------------------------------------------------------------------------
-# a saved agent, played outside training
-
-
-EVAL_EPSILON = 0.05  # CleanRL's dqn evaluation
-
-
-class DQNPolicy:
-    """A saved DQN agent (what --save-model writes for it), as CleanRL's evaluation plays one:
-    ε-greedy with ε = 0.05 (`stochastic`: the ε it had at its last training step) on the same
-    DeepMind preprocessing as training, one whole game (all lives) per episode. Used by
-    --eval-episodes and evaluation.load_agent."""
-
-    def __init__(self, payload: dict, source: str):
-        self.args, self.source = payload["args"], source
-        self.label, self.index = payload.get("label", "agent"), payload.get("index")
-        self.env_id = self.args["env_id"]
-        model = payload["model"]
-        last_layer = max((k for k in model if k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
-        num_actions = model[last_layer].shape[0]
-        self.q_network = QNetwork(payload["architecture"], num_actions)
-        self.q_network.load_state_dict(model)
-        self.q_network.eval()
-        self.num_actions = num_actions
-        own = {**self.args, **payload.get("agent_args", {})}  # the run's flags with this agent's own
-        self.training_epsilon = linear_schedule(own["start_e"], own["end_e"],
-                                                own["exploration_fraction"] * own["total_timesteps"],
-                                                int(payload.get("steps", 0)))
-        self.epsilon = EVAL_EPSILON
-        self.rng = np.random.default_rng(0)
-
-    def make_env(self, seed: int, video_folder: str | None = None):
-        return make_env(self.env_id, seed, video_folder, video_every_episode=True)
-
-    def act(self, obs: np.ndarray) -> int:
-        if self.rng.random() < self.epsilon:
-            return int(self.rng.integers(self.num_actions))
-        with torch.inference_mode():
-            return int(self.q_network(torch.from_numpy(np.asarray(obs)).unsqueeze(0)).argmax(1).item())
-
-    def play(self, episodes: int, seed: int, stochastic: bool = False, video_folder: str | None = None) -> list[float]:
-        """Unclipped scores of `episodes` whole games (all lives) on a fresh env seeded with `seed`."""
-        self.epsilon = self.training_epsilon if stochastic else EVAL_EPSILON
-        self.rng = np.random.default_rng(seed)
-        env = self.make_env(seed, video_folder)
-        stats = _find_wrapper(env, GameStats)
-        scores = []
-        try:
-            for k in range(episodes):
-                obs, _ = env.reset(seed=seed) if k == 0 else env.reset()
-                resets = stats.resets
-                while True:
-                    obs, _, terminated, truncated, _ = env.step(self.act(obs))
-                    if terminated or truncated:
-                        if stats.over:
-                            break
-                        obs, _ = env.reset()  # a lost life: the game goes on
-                        if stats.resets != resets or stats.over:
-                            break
-                scores.append(float(stats.final_score))
-        finally:
-            env.close()
-        return scores
-
-    def describe(self) -> str:
-        return f"epsilon-greedy, epsilon {self.epsilon:g}"
-
-
-# --------------------------------------------------------------------------------------
-# memory preflight
-
-
-def mem_available_bytes() -> Optional[int]:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
-
-
-MEM_RESERVE_BYTES = 1 << 30  # interpreter, torch, envs, networks
-
-
-def preflight_memory(buffer_sizes: list[int], total_timesteps: int) -> int:
-    """Worst case of the replay memories, each agent with its own buffer size (all agents' steps
-    add up to the budget, so together they never hold more than it); exits with one line if it
-    cannot fit."""
-    bpt = FrameReplayBuffer.bytes_per_transition()
-    transitions = min(sum(min(size, total_timesteps) for size in buffer_sizes), total_timesteps)
-    need = transitions * bpt
-    avail = mem_available_bytes()
-    if avail is None:
-        return need
-    usable = avail - MEM_RESERVE_BYTES
-    if need > usable:
-        largest = max(0, usable // (len(buffer_sizes) * bpt))
-        fit = f"the largest --buffer-size that fits is {largest:,}" if largest > 0 else "no --buffer-size fits"
-        if len(buffer_sizes) > 1:
-            fit += " for every agent"
-        sizes = " + ".join(f"{size:,}" for size in buffer_sizes)
-        fail(
-            f"replay memory needs up to {need / 2**30:.1f} GiB (min({sizes}, {total_timesteps:,}) transitions x "
-            f"{bpt:,} bytes) but only {avail / 2**30:.1f} GiB is available "
-            f"({MEM_RESERVE_BYTES / 2**30:.0f} GiB kept for the rest); {fit}"
-        )
-    return need
 
 
 # --------------------------------------------------------------------------------------
@@ -1162,6 +662,137 @@ def main(argv: Optional[list[str]] = None) -> dict:
     with exit_on_error():
         return train(argv)
 
+
+# ======================================================================================
+# What follows is not needed to read the algorithm: one replay memory for all agents, and a
+# saved agent played outside training.
+
+
+# --------------------------------------------------------------------------------------
+# --share-replay: one replay memory that every agent samples from
+
+
+class SharedReplay(SharedLearning):
+    """--share-replay: one replay memory for all base agents, as CERL (Khadka et al. 2019) and
+    SEARL (Franke et al. 2021) share one memory between the members of a population; the
+    paper (arXiv 2512.02214, Discussion) names sharing data between base agents as its future
+    work. Agents play whole games one at a time, so their games go into the memory one after
+    the other, each from its own reset; every agent samples its minibatches with its own
+    generator. Capacity is the run's --buffer-size, counted once.
+
+    Which step count each schedule runs on (`clock`, the steps before the current one):
+      - learning starts once the memory holds more than an agent's learning_starts
+        transitions, whoever collected them: the wait exists to fill the memory;
+      - --train-agents acting: only the playing agent learns, and its train frequency, target
+        period and ε run on its own steps, as without sharing. Each gradient step costs what
+        it costs without sharing; there are more of them, as learning starts earlier;
+      - --train-agents all: every live agent takes its gradient step every train_frequency
+        steps of the run, so each has as many gradient steps between target refreshes as a
+        solo run of the whole budget; its ε also runs on the run's steps, because its
+        greedy policy has learned from all of them (an agent picked late would otherwise
+        play almost at random). About M times the gradient work.
+    An agent that fails while another one plays is retired after the round (`failures`).
+    """
+
+    def __init__(self, agents: list[DQNBaseAgent], is_live, buffer_size: int, train_agents: str):
+        super().__init__()
+        self.rb = FrameReplayBuffer(buffer_size)  # its own generator is never drawn from
+        self.agents, self.is_live, self.train_all = agents, is_live, train_agents == "all"
+        for agent in agents:
+            agent.rb, agent.shared = self.rb, self
+
+    def clock(self, agent: DQNBaseAgent) -> int:
+        """The count an agent's ε runs on: the run's transitions (all) or its own steps (acting)."""
+        return self.rb.head if self.train_all else agent.steps
+
+    def after_step(self, actor: DQNBaseAgent, global_step: int, writer: SummaryWriter) -> None:
+        """The learning that one step of `actor` brings (it has just been added to the memory)."""
+        run_clock = self.rb.head - 1
+        for agent in (self.agents if self.train_all else [actor]):
+            if run_clock <= agent.args.learning_starts:
+                continue
+            if agent is actor:
+                agent.learn_step(run_clock if self.train_all else agent.steps - 1, global_step, writer)
+            elif not self.has_failed(agent.index) and self.is_live(agent.index):
+                try:
+                    agent.learn_step(run_clock, global_step, writer)
+                except AgentFailure as e:  # retired after this round; the actor plays on
+                    self.record_failure(agent.index, f"while agent {actor.index} played: {e.reason}")
+
+    def checkpoint_state(self) -> dict:
+        return {"replay": self.rb.state_dict(), **super().checkpoint_state()}
+
+    def restore(self, state: dict) -> None:
+        self.rb.load_state_dict(state["replay"])
+        super().restore(state)
+
+
+# --------------------------------------------------------------------------------------
+# a saved agent, played outside training
+
+
+EVAL_EPSILON = 0.05  # CleanRL's dqn evaluation
+
+
+class DQNPolicy:
+    """A saved DQN agent (what --save-model writes for it), as CleanRL's evaluation plays one:
+    ε-greedy with ε = 0.05 (`stochastic`: the ε it had at its last training step) on the same
+    DeepMind preprocessing as training, one whole game (all lives) per episode. Used by
+    --eval-episodes and evaluation.load_agent."""
+
+    def __init__(self, payload: dict, source: str):
+        self.args, self.source = payload["args"], source
+        self.label, self.index = payload.get("label", "agent"), payload.get("index")
+        self.env_id = self.args["env_id"]
+        model = payload["model"]
+        last_layer = max((k for k in model if k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
+        num_actions = model[last_layer].shape[0]
+        self.q_network = QNetwork(payload["architecture"], num_actions)
+        self.q_network.load_state_dict(model)
+        self.q_network.eval()
+        self.num_actions = num_actions
+        own = {**self.args, **payload.get("agent_args", {})}  # the run's flags with this agent's own
+        self.training_epsilon = linear_schedule(own["start_e"], own["end_e"],
+                                                own["exploration_fraction"] * own["total_timesteps"],
+                                                int(payload.get("steps", 0)))
+        self.epsilon = EVAL_EPSILON
+        self.rng = np.random.default_rng(0)
+
+    def make_env(self, seed: int, video_folder: str | None = None):
+        return make_env(self.env_id, seed, video_folder, video_every_episode=True)
+
+    def act(self, obs: np.ndarray) -> int:
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.num_actions))
+        with torch.inference_mode():
+            return int(self.q_network(torch.from_numpy(np.asarray(obs)).unsqueeze(0)).argmax(1).item())
+
+    def play(self, episodes: int, seed: int, stochastic: bool = False, video_folder: str | None = None) -> list[float]:
+        """Unclipped scores of `episodes` whole games (all lives) on a fresh env seeded with `seed`."""
+        self.epsilon = self.training_epsilon if stochastic else EVAL_EPSILON
+        self.rng = np.random.default_rng(seed)
+        env = self.make_env(seed, video_folder)
+        stats = find_wrapper(env, GameStats)
+        scores = []
+        try:
+            for k in range(episodes):
+                obs, _ = env.reset(seed=seed) if k == 0 else env.reset()
+                resets = stats.resets
+                while True:
+                    obs, _, terminated, truncated, _ = env.step(self.act(obs))
+                    if terminated or truncated:
+                        if stats.over:
+                            break
+                        obs, _ = env.reset()  # a lost life: the game goes on
+                        if stats.resets != resets or stats.over:
+                            break
+                scores.append(float(stats.final_score))
+        finally:
+            env.close()
+        return scores
+
+    def describe(self) -> str:
+        return f"epsilon-greedy, epsilon {self.epsilon:g}"
 
 if __name__ == "__main__":
     main()

@@ -1,46 +1,27 @@
-# PPO step-size selection on MuJoCo (arXiv 2512.02214, the paper's second task), CleanRL style.
+# PPO with online model selection on MuJoCo (arXiv 2512.02214's step-size task), CleanRL style.
+# Each round the selector picks a base agent, a whole CleanRL ppo_continuous_action learner, and
+# it plays one episode and learns from it (selection_loop.run_selection, the paper's Algorithm 2).
 #
-# M PPO base agents share one step budget. The selection loop is selection_loop.run_selection
-# (the paper's Algorithm 2), started by selection_loop.run_experiment at the end of main():
+# Differences from CleanRL's ppo_continuous_action.py:
+#  - M agents on one step budget, one env each (no vector env); an agent's update runs whenever
+#    its own buffer holds num_steps transitions, also mid-episode. Defaults: --anneal-lr off,
+#    three candidates (CleanRL's config, a KL-adaptive step size, lr 1e-4);
+#  - time-limit truncation bootstraps from V(final observation) (next_state_values);
+#  - on a CPU the update runs in ppo_fast.NumpyPPOLearner, the same step in numpy, and acting
+#    uses the actor in numpy. To run an edited loss, pass --no-numpy-update (TorchPPOLearner
+#    below), or edit both: tests/test_ppo_mujoco.py requires them to agree;
+#  - --shared-policy: one policy for all, the selector picks whose update rule trains it;
+#    --share-rollouts: agents also update on each other's rollouts (after main, below).
 #
-#     each round:  i = selector.sample()
-#                  agent i plays one whole episode in its own env (PPOBaseAgent.play_round)
-#                  selector.update(i, return normalised to [0, 1])
-#
-# Each base agent is CleanRL's ppo_continuous_action learner and behaves exactly like its solo
-# run, paused while it is not selected: it owns its environment (and the normalisation
-# statistics in its wrappers), network, Adam optimizer, rollout buffer and step counter. Its
-# update runs whenever its own buffer holds num_steps transitions, possibly mid-episode.
-#
-# Agents differ by --learning-rates (the paper's task) or by any per-agent flag via --agents.
-#
-# --share-rollouts (opt-in; the paper's future work and its appendix "Sharing data via importance
-# sampling"): when an agent's rollout is full and it has updated on it, every other agent also
-# updates on it, off-policy (SharedRollouts, PPOBaseAgent.learn_from).
-#
-# Why the code looks the way it does:
-#  - acting runs the actor's mean network in numpy on the single observation, and on CPU the
-#    update runs in NumpyPPOLearner, CleanRL's minibatch step with the backward pass written
-#    out: for 64-unit networks torch's per-op overhead dominates. TorchPPOLearner is the
-#    autograd version; it runs on CUDA or with --no-numpy-update, and the tests check that
-#    both give the same gradients and parameters under every loss flag;
-#  - the observation/reward normalisation wrappers are gymnasium's with their single-sample
-#    update written out (bit-identical; tested);
-#  - one BLAS and torch thread: the matrices are tiny and runs often share the cores.
-#  Measured speeds are in docs/results.md.
-#
-# Usage:  python ppo_mujoco_modsel.py --env-id HalfCheetah-v4 --total-timesteps 1000000
-#         python ppo_mujoco_modsel.py --learning-rates 3e-4            # plain PPO
-#         python ppo_mujoco_modsel.py --agents "ent_coef=0" "ent_coef=0.01"
-#         python ppo_mujoco_modsel.py --selector fixed --fixed-agent 1  # solo rate 1e-3
+#   python ppo_mujoco_modsel.py --env-id HalfCheetah-v4                     # the default candidates
+#   python ppo_mujoco_modsel.py --learning-rates 1e-2 1e-3 1e-4 1e-5 1e-6 --selector d3rb   # the paper's
+#   python ppo_mujoco_modsel.py --agents "ent_coef=0" "ent_coef=0.01"
 from __future__ import annotations
 
 import copy
-import ctypes.util
 import dataclasses
 import math
 import os
-import sys
 import warnings
 from dataclasses import dataclass
 from typing import Optional
@@ -48,30 +29,9 @@ from typing import Optional
 # One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
-# Videos without a display: MuJoCo's default GLFW needs one, EGL renders off-screen. It must be
-# chosen before mujoco is imported, and only where libEGL exists (else the import would fail).
-if not os.environ.get("DISPLAY") and "MUJOCO_GL" not in os.environ and ctypes.util.find_library("EGL"):
-    os.environ["MUJOCO_GL"] = "egl"
-
 import numpy as np
 
-# MuJoCo's compiler prints a deprecation warning every time an old (v4) model is
-# loaded; show each distinct MuJoCo warning once instead of once per agent.
-try:  # pragma: no cover - depends on the mujoco build
-    import mujoco
-
-    _seen_mujoco_warnings: set[str] = set()
-    _mujoco_quiet = [False]  # True while check_env probes the env: its warnings come again later
-
-    def _mujoco_warning_once(msg: str) -> None:
-        if not _mujoco_quiet[0] and msg not in _seen_mujoco_warnings:
-            _seen_mujoco_warnings.add(msg)
-            print(f"mujoco warning: {msg.strip()}", file=sys.stderr)
-
-    mujoco.set_mju_user_warning(_mujoco_warning_once)
-except Exception:  # noqa: BLE001 - a missing mujoco is reported when the env is made
-    _mujoco_quiet = [False]
-
+import ppo_fast  # noqa: F401  (before mujoco is imported: MuJoCo's off-screen rendering and warnings)
 import gymnasium as gym
 import torch
 import torch.nn as nn
@@ -79,15 +39,15 @@ import torch.optim as optim
 import tyro
 
 import checkpoints
+from ppo_fast import (LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
+                      _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            one_line, run_experiment)
+                            find_wrapper, one_line, run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
-
-LOG_2PI = math.log(2.0 * math.pi)
 
 
 @dataclass
@@ -204,67 +164,6 @@ def _mujoco_version() -> str:
         return "(unknown)"
 
 
-def _clip10(x):
-    # np.clip(x, -10, 10) without np.clip's Python-level dispatch (same values)
-    return np.minimum(np.maximum(x, -10.0), 10.0)
-
-
-class FastClipAction(gym.wrappers.ClipAction):
-    """gymnasium's ClipAction, clipping with two ufunc calls instead of np.clip (same values)."""
-
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        low, high = env.action_space.low, env.action_space.high
-        self.func = lambda action: np.minimum(np.maximum(action, low), high)
-
-
-def _update_running_mean_one(rms, x) -> None:
-    """RunningMeanStd.update(np.array([x])) for one sample: the batch mean is x and its
-    variance 0, so the parallel-variance update reduces to these lines, with the same
-    operations in the same order (bit-identical results)."""
-    delta = x - rms.mean
-    count = rms.count
-    tot_count = count + 1
-    rms.mean = rms.mean + delta * 1 / tot_count
-    rms.var = (rms.var * count + np.square(delta) * count * 1 / tot_count) / tot_count
-    rms.count = tot_count
-
-
-class FastNormalizeObservation(gym.wrappers.NormalizeObservation):
-    """gymnasium's NormalizeObservation with its single-sample update written out.
-
-    RunningMeanStd.update(np.array([obs])) takes np.mean/np.var of a batch of one, which
-    are exactly obs and 0; the parallel-variance update then reduces to the lines below,
-    with the same operations in the same order, so the statistics and the output are
-    bit-identical to gymnasium's (tests/test_ppo_mujoco.py checks it) at a fraction of
-    the cost per step.
-    """
-
-    raw = None  # the last observation before normalisation (--share-rollouts reads it)
-
-    def observation(self, observation):
-        self.raw = observation
-        rms = self.obs_rms
-        if self._update_running_mean:
-            _update_running_mean_one(rms, np.asarray(observation))
-        return np.float32((observation - rms.mean) / np.sqrt(rms.var + self.epsilon))
-
-
-class FastNormalizeReward(gym.wrappers.NormalizeReward):
-    """gymnasium's NormalizeReward with the same single-sample shortcut (bit-identical)."""
-
-    raw_reward = 0.0  # the last reward before scaling (--share-rollouts reads it)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.raw_reward = reward
-        self.discounted_reward = self.discounted_reward * self.gamma * (1 - terminated) + float(reward)
-        rms = self.return_rms
-        if self._update_running_mean:
-            _update_running_mean_one(rms, self.discounted_reward[0])
-        return obs, reward / np.sqrt(rms.var + self.epsilon), terminated, truncated, info
-
-
 def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None,
              video_every_episode: bool = False) -> gym.Env:
     """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment.
@@ -338,259 +237,7 @@ class Agent(nn.Module):
 
 
 # --------------------------------------------------------------------------------------
-# the PPO learners: the same update in numpy (fast on CPU) and in torch (CUDA, reference)
-#
-# Both do exactly CleanRL's minibatch step: clipped surrogate, clipped value loss,
-# entropy bonus, advantage normalisation per minibatch, global grad-norm clipping and
-# torch's Adam (eps 1e-5).  The numpy one writes the backward pass of the two tanh MLPs
-# out by hand: for 64-unit networks and 64-sample minibatches torch's per-op and
-# autograd overhead dominates, so the numpy step is much cheaper on a CPU.
-# tests/test_ppo_mujoco.py checks that both give the same gradients and parameters.
-
-
-KL_ADAPTIVE_MIN_LR, KL_ADAPTIVE_MAX_LR = 1e-5, 1e-2
-# At an update's first minibatch the policy is the one that collected the batch, and its KL is 0
-# in exact arithmetic; float32 products of other shapes leave a residue of order 1e-14, whose sign
-# and size depend on the CPU's kernels. Below this floor a KL is that residue, not a move.
-KL_ROUNDING_FLOOR = 1e-10
-
-
-def kl_adaptive_lr(lr: float, kl: float, desired_kl: float) -> float:
-    """rsl_rl's adaptive schedule: one minibatch's KL moves the step size by a factor of 1.5; a
-    KL under KL_ROUNDING_FLOOR counts as no move, and leaves the rate as it is."""
-    if kl > 2.0 * desired_kl:
-        return max(KL_ADAPTIVE_MIN_LR, lr / 1.5)
-    if KL_ROUNDING_FLOOR <= kl < desired_kl / 2.0:
-        return min(KL_ADAPTIVE_MAX_LR, lr * 1.5)
-    return lr
-
-
-def gaussian_kl(old_mu, old_logstd, mu, logstd) -> float:
-    """Mean over the samples of KL(old || new) between diagonal Gaussians, summed over actions."""
-    old_mu, mu = np.asarray(old_mu, np.float64), np.asarray(mu, np.float64)
-    old_logstd, logstd = np.asarray(old_logstd, np.float64), np.asarray(logstd, np.float64)
-    inv_var = np.exp(-2.0 * logstd)
-    per_dim = logstd - old_logstd + 0.5 * np.exp(2.0 * old_logstd) * inv_var - 0.5
-    return float(per_dim.sum() + 0.5 * (np.square(old_mu - mu) * inv_var).sum(1).mean())
-
-
-class NumpyPPOLearner:
-    """CleanRL's Agent and Adam in float32 numpy; all parameters live in one flat vector."""
-
-    # (name, torch state_dict key, transpose?) in CleanRL's Agent parameter order
-    _LAYOUT = [
-        ("V1", "critic.0.weight", True), ("c1", "critic.0.bias", False),
-        ("V2", "critic.2.weight", True), ("c2", "critic.2.bias", False),
-        ("V3", "critic.4.weight", True), ("c3", "critic.4.bias", False),
-        ("W1", "actor_mean.0.weight", True), ("b1", "actor_mean.0.bias", False),
-        ("W2", "actor_mean.2.weight", True), ("b2", "actor_mean.2.bias", False),
-        ("W3", "actor_mean.4.weight", True), ("b3", "actor_mean.4.bias", False),
-        ("logstd", "actor_logstd", False),
-    ]
-
-    def __init__(self, net: Agent, lr: float, args: Args):
-        self.args = args
-        sd = {k: v.detach().cpu().numpy() for k, v in net.state_dict().items()}
-        arrays = []
-        for name, key, transpose in self._LAYOUT:
-            a = sd[key].T if transpose else sd[key]
-            if name == "logstd":
-                a = a.reshape(-1)
-            arrays.append(np.ascontiguousarray(a, dtype=np.float32))
-        size = sum(a.size for a in arrays)
-        self.theta = np.zeros(size, dtype=np.float32)
-        self.grad = np.zeros(size, dtype=np.float32)
-        self.p, self.g = {}, {}
-        off = 0
-        for (name, _, _), a in zip(self._LAYOUT, arrays):
-            self.p[name] = self.theta[off : off + a.size].reshape(a.shape)
-            self.g[name] = self.grad[off : off + a.size].reshape(a.shape)
-            self.p[name][...] = a
-            off += a.size
-        # Adam state (torch.optim.Adam, no weight decay, no amsgrad)
-        self.lr = lr
-        self.beta1, self.beta2, self.eps = 0.9, 0.999, 1e-5
-        self.exp_avg = np.zeros_like(self.theta)
-        self.exp_avg_sq = np.zeros_like(self.theta)
-        self.adam_step = 0
-        self._tmp = np.zeros_like(self.theta)
-
-    # numpy views used for acting (they are the live parameters: no sync needed)
-    def actor_arrays(self):
-        p = self.p
-        return [p["W1"], p["W2"], p["W3"]], [p["b1"], p["b2"], p["b3"]], p["logstd"]
-
-    def set_lr(self, lr: float) -> None:
-        self.lr = lr
-
-    def parameters(self) -> list:
-        return [self.theta]
-
-    def value(self, x: np.ndarray) -> np.ndarray:
-        p = self.p
-        g1 = np.tanh(x @ p["V1"] + p["c1"])
-        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
-        return (g2 @ p["V3"])[:, 0] + p["c3"][0]
-
-    def actor_mean(self, x: np.ndarray) -> np.ndarray:
-        p = self.p
-        h1 = np.tanh(x @ p["W1"] + p["b1"])
-        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
-        return h2 @ p["W3"] + p["b3"]
-
-    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
-        p = self.p
-        z = (a - self.actor_mean(x)) * np.exp(-p["logstd"])
-        return (-0.5 * np.square(z) - p["logstd"] - np.float32(0.5 * LOG_2PI)).sum(1)
-
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
-                     dual_clip: float | None = None, desired_kl: float | None = None):
-        """One update's batch; `norm_adv` (default: the flag) normalises each minibatch's advantages;
-        `dual_clip` c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020);
-        `desired_kl` adapts the step size before every minibatch's step (kl_adaptive_lr)."""
-        self.b = (obs, actions, logprobs, advantages, returns, values)
-        self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
-        self.dual_clip = dual_clip
-        self.desired_kl = desired_kl
-        if desired_kl is not None:  # the batch was collected by the parameters as they are now
-            self.old_mu, self.old_logstd = self.actor_mean(obs), self.p["logstd"].copy()
-
-    def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
-        args, p, g = self.args, self.p, self.g
-        obs, actions, b_logp, b_adv, b_ret, b_val = self.b
-        x, a = obs[idx], actions[idx]
-        B = x.shape[0]
-        eps_c = args.clip_coef
-        # ---- forward (actor)
-        h1 = np.tanh(x @ p["W1"] + p["b1"])
-        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
-        mu = h2 @ p["W3"] + p["b3"]
-        logstd = p["logstd"]
-        inv_std = np.exp(-logstd)
-        z = (a - mu) * inv_std
-        newlogprob = (-0.5 * np.square(z) - logstd - np.float32(0.5 * LOG_2PI)).sum(1)
-        entropy = np.float32(0.5 + 0.5 * LOG_2PI) + logstd  # per dimension, same for every sample
-        # ---- forward (critic)
-        g1 = np.tanh(x @ p["V1"] + p["c1"])
-        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
-        newvalue = (g2 @ p["V3"])[:, 0] + p["c3"][0]
-        # ---- policy loss  (np.add.reduce instead of .mean(): numpy's mean has a Python-level
-        # overhead that adds up over the update's hundreds of minibatches)
-        inv_b = np.float32(1.0 / B)
-        logratio = newlogprob - b_logp[idx]
-        ratio = np.exp(logratio)
-        clipfrac = np.count_nonzero(np.abs(ratio - 1.0) > eps_c) / B
-        if self.desired_kl is not None:
-            kl = gaussian_kl(self.old_mu[idx], self.old_logstd, mu, logstd)
-            self.lr = kl_adaptive_lr(self.lr, kl, self.desired_kl)
-        if want_kl:
-            old_approx_kl = float(-np.add.reduce(logratio) * inv_b)
-            approx_kl = float(np.add.reduce((ratio - 1) - logratio) * inv_b)
-        else:
-            old_approx_kl = approx_kl = float("nan")
-        mb_adv = b_adv[idx]
-        if self.norm_adv:
-            centred = mb_adv - np.add.reduce(mb_adv) * inv_b
-            std = np.sqrt(np.dot(centred, centred) / np.float32(B - 1))  # torch's unbiased std
-            mb_adv = centred / (std + np.float32(1e-8))
-        lo, hi = np.float32(1 - eps_c), np.float32(1 + eps_c)
-        clipped = np.clip(ratio, lo, hi)
-        pg1, pg2 = -mb_adv * ratio, -mb_adv * clipped
-        pg = np.maximum(pg1, pg2)
-        # d/d ratio of mean(max(pg1, pg2)); torch's maximum splits ties evenly and
-        # clamp passes the gradient where lo <= ratio <= hi
-        w1 = (pg1 > pg2) + np.float32(0.5) * (pg1 == pg2)
-        inside = (ratio >= lo) & (ratio <= hi)
-        d_ratio = (-mb_adv) * (w1 + (1 - w1) * inside) * inv_b
-        if self.dual_clip is not None:
-            bound = np.float32(-self.dual_clip) * mb_adv
-            capped = (mb_adv < 0) & (pg > bound)
-            pg = np.where(capped, bound, pg)
-            d_ratio[capped] = 0.0
-        pg_loss = float(np.add.reduce(pg) * inv_b)
-        d_logp = d_ratio * ratio
-        # ---- value loss
-        mb_ret = b_ret[idx]
-        if args.clip_vloss:
-            mb_val = b_val[idx]
-            diff = newvalue - mb_val
-            v_clipped = mb_val + np.clip(diff, -eps_c, eps_c)
-            vu, vc = np.square(newvalue - mb_ret), np.square(v_clipped - mb_ret)
-            v_loss = 0.5 * float(np.add.reduce(np.maximum(vu, vc)) * inv_b)
-            wu = (vu > vc) + np.float32(0.5) * (vu == vc)
-            inside_v = (diff >= -eps_c) & (diff <= eps_c)
-            d_v = (wu * (newvalue - mb_ret) + (1 - wu) * inside_v * (v_clipped - mb_ret)) * np.float32(args.vf_coef / B)
-        else:
-            v_loss = 0.5 * float(np.add.reduce(np.square(newvalue - mb_ret)) * inv_b)
-            d_v = (newvalue - mb_ret) * np.float32(args.vf_coef / B)
-        # ---- backward (actor)
-        d_mu = (d_logp[:, None] * z) * inv_std
-        g["logstd"][...] = d_logp @ (np.square(z) - 1) - np.float32(args.ent_coef)
-        np.matmul(h2.T, d_mu, out=g["W3"])
-        np.add.reduce(d_mu, axis=0, out=g["b3"])
-        d = (d_mu @ p["W3"].T) * (1 - np.square(h2))
-        np.matmul(h1.T, d, out=g["W2"])
-        np.add.reduce(d, axis=0, out=g["b2"])
-        d = (d @ p["W2"].T) * (1 - np.square(h1))
-        np.matmul(x.T, d, out=g["W1"])
-        np.add.reduce(d, axis=0, out=g["b1"])
-        # ---- backward (critic)
-        d_v = d_v[:, None].astype(np.float32, copy=False)
-        np.matmul(g2.T, d_v, out=g["V3"])
-        g["c3"][0] = np.add.reduce(d_v[:, 0])
-        d = (d_v @ p["V3"].T) * (1 - np.square(g2))
-        np.matmul(g1.T, d, out=g["V2"])
-        np.add.reduce(d, axis=0, out=g["c2"])
-        d = (d @ p["V2"].T) * (1 - np.square(g1))
-        np.matmul(x.T, d, out=g["V1"])
-        np.add.reduce(d, axis=0, out=g["c1"])
-        # ---- clip_grad_norm_ then Adam, on the flat vectors
-        grad, tmp = self.grad, self._tmp
-        total_norm = float(np.sqrt(np.dot(grad, grad)))
-        coef = args.max_grad_norm / (total_norm + 1e-6)
-        if coef < 1.0:
-            grad *= np.float32(coef)
-        self.adam_step += 1
-        b1, b2 = self.beta1, self.beta2
-        m, v = self.exp_avg, self.exp_avg_sq
-        m += np.float32(1 - b1) * (grad - m)  # lerp, as torch
-        v *= np.float32(b2)
-        np.multiply(grad, grad, out=tmp)
-        tmp *= np.float32(1 - b2)
-        v += tmp
-        bias_correction1 = 1 - b1**self.adam_step
-        bias_correction2 = 1 - b2**self.adam_step
-        step_size = self.lr / bias_correction1
-        np.sqrt(v, out=tmp)
-        tmp *= np.float32(1.0 / math.sqrt(bias_correction2))
-        tmp += np.float32(self.eps)
-        np.divide(m, tmp, out=tmp)
-        tmp *= np.float32(step_size)
-        self.theta -= tmp
-        return {
-            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": float(entropy.sum()),
-            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
-        }
-
-    def torch_state_dict(self) -> dict:
-        out = {}
-        for name, key, transpose in self._LAYOUT:
-            a = self.p[name].T if transpose else self.p[name]
-            if name == "logstd":
-                a = a.reshape(1, -1)
-            out[key] = torch.from_numpy(np.ascontiguousarray(a).copy())
-        return out
-
-    def optimizer_state(self) -> dict:
-        return {"step": self.adam_step, "exp_avg": self.exp_avg.copy(), "exp_avg_sq": self.exp_avg_sq.copy(), "lr": self.lr}
-
-    def checkpoint_state(self) -> dict:
-        return {"theta": self.theta, **self.optimizer_state()}
-
-    def restore(self, state: dict) -> None:
-        self.theta[...] = state["theta"]  # in place: self.p holds views of it
-        self.exp_avg[...], self.exp_avg_sq[...] = state["exp_avg"], state["exp_avg_sq"]
-        self.adam_step, self.lr = int(state["step"]), float(state["lr"])
+# the loss and the update: CleanRL's minibatch step, with torch autograd
 
 
 class TorchPPOLearner:
@@ -756,25 +403,6 @@ class PPOBaseAgent:
         self.shared_updates = 0  # updates on other agents' rollouts
         self.learned_steps = 0  # the transitions that went into this agent's updates, its own and shared
 
-    def enable_sharing(self, share: SharedRollouts) -> None:
-        """Also keep the raw (unnormalised) observations and rewards, which other agents
-        re-normalise with their own statistics, and a generator for the shared updates' shuffles
-        (the own updates keep theirs, as in the solo run)."""
-        n, env = self.args.num_steps, self.env
-        self.share = share
-        self.raw_obs = np.zeros((n, self.obs_dim), dtype=np.float64)
-        self.raw_rewards = np.zeros(n, dtype=np.float64)
-        self.raw_final_obs = np.zeros((n, self.obs_dim), dtype=np.float64)
-        self.buffer_names = self._BUFFER + ("raw_obs", "raw_rewards", "raw_final_obs")
-        while isinstance(env, gym.Wrapper):
-            if isinstance(env, FastNormalizeObservation):
-                self._obs_norm = env
-            if isinstance(env, FastNormalizeReward):
-                self._reward_norm = env
-            env = env.env
-        seed = np.random.SeedSequence(entropy=self.args.seed, spawn_key=(self.index, 1)).generate_state(1)[0]
-        self.share_rng = np.random.default_rng(int(seed))
-
     def _act(self, obs: np.ndarray) -> np.ndarray:
         """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
         w, b, logstd = self.learner.actor_arrays()
@@ -927,72 +555,6 @@ class PPOBaseAgent:
             raise AgentFailure(f"non-finite loss in {what}: " + ", ".join(f"{k} {v}" for k, v in losses.items()))
         check_finite_arrays(f"parameters after {what}", self.learner.parameters())
 
-    def learn_from(self, rollout: tuple, behaviour_logprobs: np.ndarray, global_step: int, writer) -> None:
-        """One PPO update on another agent's full rollout (--share-rollouts; the paper's appendix
-        "Sharing data via importance sampling", arXiv 2512.02214).
-
-        - The raw observations and rewards are normalised with THIS agent's statistics, frozen:
-          they describe the states its own policy visits and its network was trained on.
-        - `--share-correction behaviour`: the surrogate's ratio is pi_self / pi_behaviour (the
-          collecting agent's policy, before its own update), clipped as PPO clips. `dual_clip`:
-          the same, with Ye et al. 2020's second clip ("Mastering complex control in MOBA games
-          with deep reinforcement learning"): a sample with A < 0 has loss min(PPO's, -c A), so
-          one whose ratio is past c stops pushing instead of pushing with weight ratio.
-          `decoupled` (Hilton et al. 2021, "Batch size-invariance for policy optimization"):
-          the ratio is pi_self / pi_proximal, pi_proximal being this agent's policy before this
-          update, clipped as PPO clips, so the trust region sits around this agent's policy;
-          each sample's loss is weighted by rho_t = min(1, pi_proximal / pi_behaviour), V-trace's
-          truncated policy-gradient weight. The advantages are normalised over the rollout
-          before the weighting (a per-minibatch normalisation would give the samples weighted
-          near 0 an advantage again).
-        - Advantages and value targets: V-trace (Espeholt et al. 2018) with rho_bar = c_bar = 1
-          and GAE's lambda in the traces, rho_t = c_t = min(1, ratio_t):
-              D_t = rho_t delta_t + gamma lambda c_t D_{t+1}   (0 past an episode's end)
-              value target_t = V(s_t) + D_t,   advantage_t = delta_t + gamma lambda D_{t+1}.
-          The advantage leaves out rho_t, because the surrogate's ratio (behaviour) or the
-          sample weight (decoupled) already weights step t. Where the data is this agent's own
-          (ratio 1) both are exactly its GAE.
-        - Episode ends and time-limit truncations are handled as in compute_gae.
-        """
-        raw_obs, actions, raw_rewards, terminated, truncated, raw_final_obs, raw_next_obs = rollout
-        args, learner = self.args, self.learner
-        obs_rms, obs_eps = self._obs_norm.obs_rms, self._obs_norm.epsilon
-        scale = np.sqrt(self._reward_norm.return_rms.var + self._reward_norm.epsilon)
-        what = f"shared update {self.shared_updates + 1}"
-        try:
-            with np.errstate(over="raise", invalid="raise", divide="raise"):
-                def normalise(x):
-                    return _clip10(np.float32((x - obs_rms.mean) / np.sqrt(obs_rms.var + obs_eps)))
-
-                obs = normalise(raw_obs)
-                rewards = _clip10(raw_rewards / scale).astype(np.float64)
-                trunc_idx = np.flatnonzero(truncated & ~terminated)
-                v = learner.value(obs).astype(np.float64)
-                boot_v = learner.value(np.concatenate([normalise(raw_final_obs[trunc_idx]),
-                                                       normalise(raw_next_obs)[None]])).astype(np.float64)
-                proximal = learner.logprob(obs, actions)  # this agent's policy before the update
-                truncated_ratio = np.minimum(1.0, np.exp(proximal.astype(np.float64) - behaviour_logprobs))
-                adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
-                                                 args.gamma, args.gae_lambda)
-                if args.share_correction == "decoupled":
-                    if args.norm_adv:
-                        adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
-                    stats, clipfracs = self._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
-                                                      self.share_rng, norm_adv=False, epochs=args.share_epochs)
-                else:
-                    dual_clip = args.share_dual_clip if args.share_correction == "dual_clip" else None
-                    stats, clipfracs = self._optimise(obs, actions, behaviour_logprobs, adv, targets, v,
-                                                      self.share_rng, epochs=args.share_epochs, dual_clip=dual_clip)
-        except ArithmeticError as e:
-            raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
-        self._check_update(stats, what)
-        self.shared_updates += 1
-        self.learned_steps += len(raw_obs)
-        i = self.index
-        writer.add_scalar(f"agents/{i}/shared/updates", self.shared_updates, global_step)
-        writer.add_scalar(f"agents/{i}/shared/mean_truncated_ratio", float(truncated_ratio.mean()), global_step)
-        writer.add_scalar(f"agents/{i}/shared/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
-
     def state_dict(self) -> dict:
         obs_rms = self.env.get_wrapper_attr("obs_rms")
         return {
@@ -1066,6 +628,229 @@ def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
     return next_v
 
 
+# --------------------------------------------------------------------------------------
+# main
+
+
+SCRIPT = os.path.basename(__file__)[: -len(".py")]
+PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
+# The default candidates: the single runs a PPO user would make instead (CleanRL's default config,
+# rsl_rl's KL-adaptive step size) and the paper's rate that is best alone on most benchmark envs.
+DEFAULT_AGENTS = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,desired_kl=0.01", "learning_rate=0.0001"]
+# The Args fields that belong to one base agent (what --agents may override).
+AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
+              "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "desired_kl",
+              "hidden_size")
+
+
+SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
+
+
+def check_agent_args(args: Args, label: str) -> None:
+    """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
+    where = "" if label is None else f"agent {label}: "
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        fail(f"{where}the learning rate must be positive and finite, got {args.learning_rate}")
+    if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
+        fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
+             f"({args.num_minibatches})")
+    for key in ("update_epochs", "hidden_size"):
+        if getattr(args, key) <= 0:
+            fail(f"{where}{key} must be positive, got {getattr(args, key)}")
+    if args.desired_kl is not None:
+        if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
+            fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
+        if args.anneal_lr:
+            fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
+    args.batch_size = args.num_steps
+    args.minibatch_size = args.num_steps // args.num_minibatches
+
+
+# what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
+SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
+
+
+def check_shared_policy(args: Args, agents: list) -> None:
+    """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
+    if args.share_rollouts:
+        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
+             "agent's rollout to share; choose one")
+    for key in SHARED_POLICY_FIXED:
+        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
+        if len(values) > 1:
+            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
+                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
+
+
+def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
+    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
+    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
+    if args.agents is None and args.learning_rates is None and args.resume is None:
+        args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
+    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
+    check_selection_args(args, len(agents))
+    if args.share_correction not in SHARE_CORRECTIONS:
+        fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
+    if args.share_epochs is not None and args.share_epochs <= 0:
+        fail(f"--share-epochs must be positive, got {args.share_epochs}")
+    check_agent_args(args, None)
+    if args.shared_policy:
+        check_shared_policy(args, agents)
+    for i, (label, _, agent_args) in enumerate(agents):
+        check_agent_args(agent_args, f"{i} ({label})")
+        if args.share_correction == "dual_clip" and not args.share_dual_clip > 1 + agent_args.clip_coef:
+            fail(f"--share-dual-clip must exceed 1 + agent {i}'s clip_coef ({1 + agent_args.clip_coef:g}), "
+                 f"got {args.share_dual_clip:g}")
+    return args, agents
+
+
+def train(argv: Optional[list[str]] = None) -> dict:
+    """One run from these command-line arguments; returns its summary. Raises the typed errors
+    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
+    args, agent_specs = parse_args(argv)
+    _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
+        except ImportError:
+            fail("--capture-video needs moviepy: pip install moviepy")
+
+    def summary_extra(agents, device):
+        extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
+        if args.share_rollouts:
+            extra["agent_shared_updates"] = [a.shared_updates for a in agents]
+        return extra
+
+    if args.shared_policy:
+        make_agent, link_agents = SharedPolicyCandidate, SharedPolicy
+    else:
+        make_agent, link_agents = PPOBaseAgent, SharedRollouts if args.share_rollouts else None
+    return run_experiment(args, agent_specs, max_episode_steps, make_agent, summary_extra, SCRIPT, link_agents,
+                          saved_policy=PPOPolicy)
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    with exit_on_error():
+        return train(argv)
+
+
+# ======================================================================================
+# What follows is not needed to read the algorithm: agents that learn from each other's
+# data, and a saved agent played outside training.
+
+
+# --------------------------------------------------------------------------------------
+# --share-rollouts: every full rollout also updates the other agents, off-policy
+
+
+class SharedRollouts(SharedLearning):
+    """--share-rollouts: after an agent's own update on its full rollout, every other live
+    agent updates on that rollout too (PPOBaseAgent.learn_from), as the paper's appendix
+    "Sharing data via importance sampling" (arXiv 2512.02214) proposes. Each agent still
+    collects and updates on its own rollouts exactly as without sharing; the extra updates
+    cost about M times the update work. An agent whose shared update fails is retired after
+    the round; the agent that plays goes on."""
+
+    def __init__(self, agents: list[PPOBaseAgent], is_live):
+        super().__init__()
+        self.agents, self.is_live = agents, is_live
+        for agent in agents:
+            enable_sharing(agent, self)
+
+    def after_update(self, source: PPOBaseAgent, rollout: tuple, behaviour_logprobs, global_step: int, writer) -> None:
+        behaviour = np.asarray(behaviour_logprobs, dtype=np.float64)
+        for agent in self.agents:
+            if agent is source or self.has_failed(agent.index) or not self.is_live(agent.index):
+                continue
+            try:
+                learn_from(agent, rollout, behaviour, global_step, writer)
+            except AgentFailure as e:  # retired after this round; the agent that plays goes on
+                self.record_failure(agent.index, f"on agent {source.index}'s rollout: {e.reason}")
+
+
+def enable_sharing(agent: PPOBaseAgent, share: SharedRollouts) -> None:
+    """Also keep the raw (unnormalised) observations and rewards, which other agents
+    re-normalise with their own statistics, and a generator for the shared updates' shuffles
+    (the own updates keep theirs, as in the solo run)."""
+    n, env = agent.args.num_steps, agent.env
+    agent.share = share
+    agent.raw_obs = np.zeros((n, agent.obs_dim), dtype=np.float64)
+    agent.raw_rewards = np.zeros(n, dtype=np.float64)
+    agent.raw_final_obs = np.zeros((n, agent.obs_dim), dtype=np.float64)
+    agent.buffer_names = agent._BUFFER + ("raw_obs", "raw_rewards", "raw_final_obs")
+    agent._obs_norm, agent._reward_norm = find_wrapper(env, FastNormalizeObservation), find_wrapper(env, FastNormalizeReward)
+    seed = np.random.SeedSequence(entropy=agent.args.seed, spawn_key=(agent.index, 1)).generate_state(1)[0]
+    agent.share_rng = np.random.default_rng(int(seed))
+
+
+def learn_from(agent: PPOBaseAgent, rollout: tuple, behaviour_logprobs: np.ndarray, global_step: int, writer) -> None:
+    """Agent `agent`'s PPO update on another agent's full rollout (--share-rollouts; the paper's appendix
+    "Sharing data via importance sampling", arXiv 2512.02214).
+
+    - The raw observations and rewards are normalised with THIS agent's statistics, frozen:
+      they describe the states its own policy visits and its network was trained on.
+    - `--share-correction behaviour`: the surrogate's ratio is pi_self / pi_behaviour (the
+      collecting agent's policy, before its own update), clipped as PPO clips. `dual_clip`:
+      the same, with Ye et al. 2020's second clip ("Mastering complex control in MOBA games
+      with deep reinforcement learning"): a sample with A < 0 has loss min(PPO's, -c A), so
+      one whose ratio is past c stops pushing instead of pushing with weight ratio.
+      `decoupled` (Hilton et al. 2021, "Batch size-invariance for policy optimization"):
+      the ratio is pi_self / pi_proximal, pi_proximal being this agent's policy before this
+      update, clipped as PPO clips, so the trust region sits around this agent's policy;
+      each sample's loss is weighted by rho_t = min(1, pi_proximal / pi_behaviour), V-trace's
+      truncated policy-gradient weight. The advantages are normalised over the rollout
+      before the weighting (a per-minibatch normalisation would give the samples weighted
+      near 0 an advantage again).
+    - Advantages and value targets: V-trace (Espeholt et al. 2018) with rho_bar = c_bar = 1
+      and GAE's lambda in the traces, rho_t = c_t = min(1, ratio_t):
+          D_t = rho_t delta_t + gamma lambda c_t D_{t+1}   (0 past an episode's end)
+          value target_t = V(s_t) + D_t,   advantage_t = delta_t + gamma lambda D_{t+1}.
+      The advantage leaves out rho_t, because the surrogate's ratio (behaviour) or the
+      sample weight (decoupled) already weights step t. Where the data is this agent's own
+      (ratio 1) both are exactly its GAE.
+    - Episode ends and time-limit truncations are handled as in compute_gae.
+    """
+    raw_obs, actions, raw_rewards, terminated, truncated, raw_final_obs, raw_next_obs = rollout
+    args, learner = agent.args, agent.learner
+    obs_rms, obs_eps = agent._obs_norm.obs_rms, agent._obs_norm.epsilon
+    scale = np.sqrt(agent._reward_norm.return_rms.var + agent._reward_norm.epsilon)
+    what = f"shared update {agent.shared_updates + 1}"
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            def normalise(x):
+                return _clip10(np.float32((x - obs_rms.mean) / np.sqrt(obs_rms.var + obs_eps)))
+
+            obs = normalise(raw_obs)
+            rewards = _clip10(raw_rewards / scale).astype(np.float64)
+            trunc_idx = np.flatnonzero(truncated & ~terminated)
+            v = learner.value(obs).astype(np.float64)
+            boot_v = learner.value(np.concatenate([normalise(raw_final_obs[trunc_idx]),
+                                                   normalise(raw_next_obs)[None]])).astype(np.float64)
+            proximal = learner.logprob(obs, actions)  # this agent's policy before the update
+            truncated_ratio = np.minimum(1.0, np.exp(proximal.astype(np.float64) - behaviour_logprobs))
+            adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
+                                             args.gamma, args.gae_lambda)
+            if args.share_correction == "decoupled":
+                if args.norm_adv:
+                    adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
+                stats, clipfracs = agent._optimise(obs, actions, proximal, truncated_ratio * adv, targets, v,
+                                                  agent.share_rng, norm_adv=False, epochs=args.share_epochs)
+            else:
+                dual_clip = args.share_dual_clip if args.share_correction == "dual_clip" else None
+                stats, clipfracs = agent._optimise(obs, actions, behaviour_logprobs, adv, targets, v,
+                                                  agent.share_rng, epochs=args.share_epochs, dual_clip=dual_clip)
+    except ArithmeticError as e:
+        raise AgentFailure(f"floating-point error in {what}: {one_line(e)}") from e
+    agent._check_update(stats, what)
+    agent.shared_updates += 1
+    agent.learned_steps += len(raw_obs)
+    i = agent.index
+    writer.add_scalar(f"agents/{i}/shared/updates", agent.shared_updates, global_step)
+    writer.add_scalar(f"agents/{i}/shared/mean_truncated_ratio", float(truncated_ratio.mean()), global_step)
+    writer.add_scalar(f"agents/{i}/shared/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
+
+
 def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, gamma: float, lam: float):
     """Advantages and value targets of a rollout collected by another policy (PPOBaseAgent.learn_from):
     V-trace's corrections with truncated weights c_t = rho_t = min(1, pi/pi_behaviour) and lambda
@@ -1082,31 +867,6 @@ def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, ga
         later = c[t] * deltas[t] + cont[t] * c[t] * later
         correction[t] = later
     return adv, values + correction
-
-
-class SharedRollouts(SharedLearning):
-    """--share-rollouts: after an agent's own update on its full rollout, every other live
-    agent updates on that rollout too (PPOBaseAgent.learn_from), as the paper's appendix
-    "Sharing data via importance sampling" (arXiv 2512.02214) proposes. Each agent still
-    collects and updates on its own rollouts exactly as without sharing; the extra updates
-    cost about M times the update work. An agent whose shared update fails is retired after
-    the round; the agent that plays goes on."""
-
-    def __init__(self, agents: list[PPOBaseAgent], is_live):
-        super().__init__()
-        self.agents, self.is_live = agents, is_live
-        for agent in agents:
-            agent.enable_sharing(self)
-
-    def after_update(self, source: PPOBaseAgent, rollout: tuple, behaviour_logprobs, global_step: int, writer) -> None:
-        behaviour = np.asarray(behaviour_logprobs, dtype=np.float64)
-        for agent in self.agents:
-            if agent is source or self.has_failed(agent.index) or not self.is_live(agent.index):
-                continue
-            try:
-                agent.learn_from(rollout, behaviour, global_step, writer)
-            except AgentFailure as e:  # retired after this round; the agent that plays goes on
-                self.record_failure(agent.index, f"on agent {source.index}'s rollout: {e.reason}")
 
 
 # --------------------------------------------------------------------------------------
@@ -1331,113 +1091,6 @@ class PPOPolicy:
 
     def describe(self) -> str:
         return "sampled actions" if self.stochastic else "the mean action"
-
-
-# --------------------------------------------------------------------------------------
-# main
-
-
-SCRIPT = os.path.basename(__file__)[: -len(".py")]
-PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
-# The default candidates: the single runs a PPO user would make instead (CleanRL's default config,
-# rsl_rl's KL-adaptive step size) and the paper's rate that is best alone on most benchmark envs.
-DEFAULT_AGENTS = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,desired_kl=0.01", "learning_rate=0.0001"]
-# The Args fields that belong to one base agent (what --agents may override).
-AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
-              "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "desired_kl",
-              "hidden_size")
-
-
-SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
-
-
-def check_agent_args(args: Args, label: str) -> None:
-    """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
-    where = "" if label is None else f"agent {label}: "
-    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
-        fail(f"{where}the learning rate must be positive and finite, got {args.learning_rate}")
-    if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
-        fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
-             f"({args.num_minibatches})")
-    for key in ("update_epochs", "hidden_size"):
-        if getattr(args, key) <= 0:
-            fail(f"{where}{key} must be positive, got {getattr(args, key)}")
-    if args.desired_kl is not None:
-        if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
-            fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
-        if args.anneal_lr:
-            fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
-    args.batch_size = args.num_steps
-    args.minibatch_size = args.num_steps // args.num_minibatches
-
-
-# what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
-SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
-
-
-def check_shared_policy(args: Args, agents: list) -> None:
-    """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
-    if args.share_rollouts:
-        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
-             "agent's rollout to share; choose one")
-    for key in SHARED_POLICY_FIXED:
-        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
-        if len(values) > 1:
-            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
-                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
-
-
-def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
-    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
-    if args.agents is None and args.learning_rates is None and args.resume is None:
-        args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
-    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
-    check_selection_args(args, len(agents))
-    if args.share_correction not in SHARE_CORRECTIONS:
-        fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
-    if args.share_epochs is not None and args.share_epochs <= 0:
-        fail(f"--share-epochs must be positive, got {args.share_epochs}")
-    check_agent_args(args, None)
-    if args.shared_policy:
-        check_shared_policy(args, agents)
-    for i, (label, _, agent_args) in enumerate(agents):
-        check_agent_args(agent_args, f"{i} ({label})")
-        if args.share_correction == "dual_clip" and not args.share_dual_clip > 1 + agent_args.clip_coef:
-            fail(f"--share-dual-clip must exceed 1 + agent {i}'s clip_coef ({1 + agent_args.clip_coef:g}), "
-                 f"got {args.share_dual_clip:g}")
-    return args, agents
-
-
-def train(argv: Optional[list[str]] = None) -> dict:
-    """One run from these command-line arguments; returns its summary. Raises the typed errors
-    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
-    args, agent_specs = parse_args(argv)
-    _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
-        except ImportError:
-            fail("--capture-video needs moviepy: pip install moviepy")
-
-    def summary_extra(agents, device):
-        extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
-        if args.share_rollouts:
-            extra["agent_shared_updates"] = [a.shared_updates for a in agents]
-        return extra
-
-    if args.shared_policy:
-        make_agent, link_agents = SharedPolicyCandidate, SharedPolicy
-    else:
-        make_agent, link_agents = PPOBaseAgent, SharedRollouts if args.share_rollouts else None
-    return run_experiment(args, agent_specs, max_episode_steps, make_agent, summary_extra, SCRIPT, link_agents,
-                          saved_policy=PPOPolicy)
-
-
-def main(argv: Optional[list[str]] = None) -> dict:
-    """The command line: `train`, with a typed error printed as one line and exited with its status."""
-    with exit_on_error():
-        return train(argv)
 
 
 if __name__ == "__main__":

@@ -445,6 +445,18 @@ def env_family(env_id: str) -> str | None:
     return "other"
 
 
+def find_wrapper(env, cls: type):
+    """The wrapper of type `cls` in `env`'s stack (the agents read their normalisation and
+    life-loss wrappers' state through it); LookupError if there is none."""
+    import gymnasium as gym
+
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, cls):
+            return env
+        env = env.env
+    raise LookupError(f"{cls.__name__} not found in the wrapper stack")
+
+
 def one_line(e: BaseException) -> str:
     """An exception's message on one line (its type name if the message is empty)."""
     return " ".join(str(e).split()) or type(e).__name__

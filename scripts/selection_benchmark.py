@@ -987,4 +987,7 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    from selection_loop import exit_on_error
+
+    with exit_on_error():  # a bad flag of the runs it builds: one line
+        main(tyro.cli(Args))

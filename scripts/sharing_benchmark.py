@@ -39,6 +39,7 @@ import tyro
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import selection_benchmark as grid  # noqa: E402
+from selection_loop import exit_on_error  # noqa: E402
 
 
 @dataclass
@@ -360,8 +361,9 @@ def main(args: Args) -> None:
         # the run script's own check (one line and exit status 2), so that a bad id stops here
         # rather than in every run it would start
         script = importlib.import_module("ppo_mujoco_modsel" if args.algo == "ppo" else "dqn_atari_modsel")
-        for env_id in args.envs:
-            script.check_env(env_id)
+        with exit_on_error():
+            for env_id in args.envs:
+                script.check_env(env_id)
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:

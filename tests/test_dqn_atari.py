@@ -43,7 +43,7 @@ def test_architectures_match_the_paper():
 def _play_and_check(capacity, chunk_size, steps, seed):
     """Random play; every `check_every` steps compare sampled stacks with the wrapper's."""
     env = dqn.make_env(ENV_ID, seed, max_num_frames_per_episode=700)  # truncations too
-    stats = dqn._find_wrapper(env, dqn.GameStats)
+    stats = dqn.find_wrapper(env, dqn.GameStats)
     rng = np.random.default_rng(seed)
     rb = dqn.FrameReplayBuffer(capacity, rng=np.random.default_rng(seed + 1), chunk_size=chunk_size)
     records = {}
@@ -447,8 +447,7 @@ def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
     proc.kill()
     proc.communicate()
     assert checkpoints.read_meta(str(path))["args"]["bf16"] is False  # the checkpoint records the precision
-    with pytest.raises(SystemExit) as stopped:
+    from selection_loop import ConfigurationError
+
+    with pytest.raises(ConfigurationError, match="--bf16 would change it"):  # the command line prints it in one line
         dqn.parse_args(["--resume", str(tmp_path / "fp32"), "--bf16"])
-    err = capsys.readouterr().err
-    assert stopped.value.code == 2 and len(err.strip().splitlines()) == 1
-    assert "--bf16 would change it" in err

@@ -15,6 +15,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+import ppo_fast  # noqa: E402
 import ppo_mujoco_modsel as ppo  # noqa: E402
 from test_checkpoints import kill_resume_and_compare, start, wait_for_checkpoint  # noqa: E402
 
@@ -37,10 +38,10 @@ def test_the_rate_stays_within_its_clamps():
     lr = 1e-3
     for _ in range(40):
         lr = ppo.kl_adaptive_lr(lr, 1.0, 0.01)
-    assert lr == ppo.KL_ADAPTIVE_MIN_LR == 1e-5
+    assert lr == ppo_fast.KL_ADAPTIVE_MIN_LR == 1e-5
     for _ in range(40):
         lr = ppo.kl_adaptive_lr(lr, 1e-6, 0.01)
-    assert lr == ppo.KL_ADAPTIVE_MAX_LR == 1e-2
+    assert lr == ppo_fast.KL_ADAPTIVE_MAX_LR == 1e-2
 
 
 def test_gaussian_kl_is_the_closed_form():
