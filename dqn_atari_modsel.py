@@ -1,44 +1,20 @@
-# DQN architecture selection on Atari (arXiv 2512.02214, the paper's first task), CleanRL style.
+# DQN with online model selection on Atari (arXiv 2512.02214's architecture task), CleanRL style.
+# Each round the selector picks a base agent, a whole CleanRL dqn_atari learner, and it plays
+# one whole game, all lives, and learns as it plays (selection_loop.run_selection, the paper's
+# Algorithm 2); the selector sees the game's unclipped score.
 #
-# M DQN base agents share one step budget. The selection loop is selection_loop.run_selection
-# (the paper's Algorithm 2), started by selection_loop.run_experiment at the end of main():
+# Differences from CleanRL's dqn_atari.py:
+#  - M agents on one step budget, one env each; epsilon, learning start, train frequency and
+#    target updates run on each agent's own step count, with the schedule of a solo run;
+#  - the DeepMind preprocessing as CleanRL's, for one gymnasium 1.x env (atari_wrappers.py),
+#    from ALE's own grayscale screen; life loss ends a learning episode, not the round;
+#  - the replay memory stores each 84x84 frame once, stacks rebuilt at sampling time
+#    (replay_memory.py), and a --buffer-size that cannot fit is refused before any agent;
+#  - --share-replay: one replay memory for all agents (after main, below); --bf16.
 #
-#     each round:  i = selector.sample()
-#                  agent i plays one whole GAME, all lives, in its own env (DQNBaseAgent.play_round)
-#                  selector.update(i, unclipped game score normalised to [0, 1])
-#
-# Agents differ by --architectures (the paper's task) or by any per-agent flag via --agents.
-#
-# Each base agent is CleanRL's dqn_atari learner with its defaults and behaves exactly
-# like its solo run, paused while it is not selected: it owns its environment, its Q and
-# target networks, its Adam optimizer, its replay memory and its step counter; epsilon,
-# learning start, train frequency and target updates all run on its own step count.
-# Epsilon's schedule is the one a solo run of the whole budget would have.
-#
-# Preprocessing is the DeepMind stack (CleanRL's, on gymnasium 1.x): NoFrameskip-v4 ids,
-# up to 30 no-ops on reset, max-and-skip 4, life loss as terminal for learning, FIRE on
-# reset where the game needs it, rewards clipped to their sign for learning, 84x84
-# grayscale (cv2 INTER_AREA), 4-frame stack.  The frames come from ALE's own grayscale
-# screen (the luminance DeepMind's DQN used) rather than RGB converted afterwards: it is
-# the same picture for a quarter of the copying.
-#
-# Life loss ends a *learning* episode (terminal in the replay memory, stack restarted
-# after the soft reset, as CleanRL's EpisodicLifeEnv does), not the selector's round:
-# the agent keeps playing until the real game over (or ALE's time limit, which is a
-# truncation and bootstraps, as in CleanRL).  charts/episodic_return is the game's
-# unclipped score; charts/episodic_length its number of agent steps.
-#
-# Replay memory: each 84x84 frame is stored once (about 7.1 KB per transition instead of
-# CleanRL's 28 KB 4x84x84 stacks); stacks are rebuilt from indices at sampling time.
-#
-# --share-replay (opt-in; the paper's future work) gives all agents ONE replay memory
-# (SharedReplay): every game any agent plays goes into it and every agent samples from it.
-# --train-agents acting: only the agent that plays learns, as without sharing; all: every
-# agent takes its gradient step every train_frequency steps of the run, whoever plays.
-#
-# Usage:  python dqn_atari_modsel.py --env-id BreakoutNoFrameskip-v4
-#         python dqn_atari_modsel.py --architectures nature              # plain DQN
-#         python dqn_atari_modsel.py --architectures nature nature nature  # self model selection
+#   python dqn_atari_modsel.py --env-id BreakoutNoFrameskip-v4
+#   python dqn_atari_modsel.py --architectures nature                   # plain DQN
+#   python dqn_atari_modsel.py --architectures nature nature nature     # self model selection
 from __future__ import annotations
 
 import copy
@@ -65,7 +41,7 @@ from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopR
 from replay_memory import FrameReplayBuffer, preflight_memory
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            find_wrapper, one_line, run_experiment)
+                            find_wrapper, one_line, require_positive, run_experiment)
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 
@@ -528,15 +504,12 @@ def check_agent_args(args: Args, where: str) -> None:
     """One line and exit on a bad per-agent hyperparameter."""
     if args.architecture not in ARCHITECTURES:
         fail(f"{where}unknown architecture {args.architecture!r}; valid: {', '.join(ARCHITECTURES)}")
-    for name in ("buffer_size", "batch_size", "target_network_frequency", "train_frequency"):
-        if getattr(args, name) <= 0:
-            fail(f"{where}{name} must be positive, got {getattr(args, name)}")
+    require_positive(args, ("buffer_size", "batch_size", "target_network_frequency", "train_frequency"), where)
     if args.learning_starts < 0:
         fail(f"{where}learning_starts must be >= 0, got {args.learning_starts}")
     if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
         fail(f"{where}learning_rate must be positive and finite, got {args.learning_rate}")
-    if not 0.0 < args.exploration_fraction:
-        fail(f"{where}exploration_fraction must be positive, got {args.exploration_fraction}")
+    require_positive(args, ("exploration_fraction",), where)
     if not 0.0 < args.tau <= 1.0:
         fail(f"{where}tau must be in (0, 1], got {args.tau}")
 

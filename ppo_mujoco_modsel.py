@@ -43,7 +43,7 @@ from ppo_fast import (LOG_2PI, FastClipAction, FastNormalizeObservation, FastNor
                       _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            find_wrapper, one_line, run_experiment)
+                            find_wrapper, one_line, require_positive, run_experiment)
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -654,9 +654,7 @@ def check_agent_args(args: Args, label: str) -> None:
     if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
         fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
              f"({args.num_minibatches})")
-    for key in ("update_epochs", "hidden_size"):
-        if getattr(args, key) <= 0:
-            fail(f"{where}{key} must be positive, got {getattr(args, key)}")
+    require_positive(args, ("update_epochs", "hidden_size"), where)
     if args.desired_kl is not None:
         if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
             fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
@@ -664,22 +662,6 @@ def check_agent_args(args: Args, label: str) -> None:
             fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
     args.batch_size = args.num_steps
     args.minibatch_size = args.num_steps // args.num_minibatches
-
-
-# what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
-SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
-
-
-def check_shared_policy(args: Args, agents: list) -> None:
-    """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
-    if args.share_rollouts:
-        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
-             "agent's rollout to share; choose one")
-    for key in SHARED_POLICY_FIXED:
-        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
-        if len(values) > 1:
-            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
-                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
 
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
@@ -871,6 +853,22 @@ def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, ga
 
 # --------------------------------------------------------------------------------------
 # --shared-policy: one policy, the update rule selected
+
+
+# what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
+SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
+
+
+def check_shared_policy(args: Args, agents: list) -> None:
+    """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
+    if args.share_rollouts:
+        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
+             "agent's rollout to share; choose one")
+    for key in SHARED_POLICY_FIXED:
+        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
+        if len(values) > 1:
+            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
+                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
 
 
 def _learner_snapshot(learner) -> object:

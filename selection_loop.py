@@ -457,6 +457,13 @@ def find_wrapper(env, cls: type):
     raise LookupError(f"{cls.__name__} not found in the wrapper stack")
 
 
+def require_positive(args, keys: tuple[str, ...], where: str = "") -> None:
+    """ConfigurationError naming the first of `keys` whose value in `args` is not positive."""
+    for key in keys:
+        if not getattr(args, key) > 0:
+            fail(f"{where}{key} must be positive, got {getattr(args, key)}")
+
+
 def one_line(e: BaseException) -> str:
     """An exception's message on one line (its type name if the message is empty)."""
     return " ".join(str(e).split()) or type(e).__name__
