@@ -100,17 +100,23 @@ def main(argv: list[str] | None = None) -> dict:
                     help="also time (b) with --no-numpy-update (torch autograd PPO update), for information")
     ap.add_argument("--with-sharing", action="store_true",
                     help="also time (a) with --share-rollouts, the cost of every agent learning from every rollout")
+    ap.add_argument("--with-shared-policy", action="store_true",
+                    help="also time the default candidates with and without --shared-policy beside CleanRL's config alone")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
     configs = {
-        "a": ("(a) 5 rates, d3rb", ["--selector", "d3rb"]),  # the paper's five rates are the default
+        "a": ("(a) 5 rates, d3rb", ["--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6", "--selector", "d3rb"]),
         "b": ("(b) 1 rate (plain PPO)", ["--learning-rates", "3e-4"]),
     }
     if args.with_torch_update:
         configs["b_torch"] = ("(b') 1 rate, torch autograd update", ["--learning-rates", "3e-4", "--no-numpy-update"])
     if args.with_sharing:
-        configs["s"] = ("(s) 5 rates, d3rb, --share-rollouts", ["--selector", "d3rb", "--share-rollouts"])
+        configs["s"] = ("(s) 5 rates, d3rb, --share-rollouts", [*configs["a"][1], "--share-rollouts"])
+    if args.with_shared_policy:
+        configs["p"] = ("(p) the default candidates, --shared-policy", ["--shared-policy"])
+        configs["d"] = ("(d) the default candidates, independent", [])
+        configs["c1"] = ("(c1) CleanRL's default config alone", ["--agents", "learning_rate=0.0003,anneal_lr=True"])
 
     print(f"PPO throughput, {args.env_id}, {args.steps:,} steps per run, {args.repeats} run(s) each, "
           f"{os.cpu_count()} CPU(s); load average at start {os.getloadavg()[0]:.2f}", flush=True)
@@ -166,6 +172,13 @@ def main(argv: list[str] | None = None) -> dict:
         out.update(s_sps=sh["sps"], s_cpu_sps=sh["steps"] / sh["cpu_s"], s_updates=sh["updates"],
                    s_cpu_ms_per_update=per_update_ms(sh))
 
+    if "p" in results:
+        p_, d_, c1 = best("p"), best("d"), best("c1")
+        out.update(p_sps=p_["sps"], d_sps=d_["sps"], c1_sps=c1["sps"], p_cpu_sps=p_["steps"] / p_["cpu_s"],
+                   c1_cpu_sps=c1["steps"] / c1["cpu_s"], p_wall_over_c1=c1["sps"] / p_["sps"],
+                   p_cpu_over_c1=(c1["steps"] / c1["cpu_s"]) / (p_["steps"] / p_["cpu_s"]),
+                   d_wall_over_c1=c1["sps"] / d_["sps"])
+
     ok = lambda cond: "ok" if cond else "MISSED"  # noqa: E731
     print()
     print(f"PPO, {args.env_id}, {args.steps:,} steps (best of {args.repeats}):")
@@ -177,6 +190,11 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  (s) (a) with --share-rollouts          : {out['s_sps']:7.0f} SPS  (CPU SPS {out['s_cpu_sps']:.0f}); "
               f"(s)/(a) = {out['s_sps'] / a['sps']:.2f}, by CPU time {out['s_cpu_sps'] / out['a_cpu_sps']:.2f}; "
               f"{out['s_updates']} updates (own and shared) against {a['updates']}")
+    if "p_sps" in out:
+        print(f"  (p) --shared-policy, default candidates : {out['p_sps']:7.0f} SPS; (d) independent: "
+              f"{out['d_sps']:7.0f} SPS; (c1) CleanRL's config alone: {out['c1_sps']:7.0f} SPS")
+        print(f"  wall time over (c1)'s: (p) {out['p_wall_over_c1']:.2f}x (target <= 1.5: "
+              f"{ok(out['p_wall_over_c1'] <= 1.5)}), by CPU time {out['p_cpu_over_c1']:.2f}x; (d) {out['d_wall_over_c1']:.2f}x")
     print(f"  (c) CleanRL ppo_continuous_action.py    : about {CLEANRL_REFERENCE_SPS[0]:,}-{CLEANRL_REFERENCE_SPS[1]:,} SPS "
           f"(reference figure for this machine); SB3 PPO about "
           f"{SB3_REFERENCE_SPS[0]:,}-{SB3_REFERENCE_SPS[1]:,}")
