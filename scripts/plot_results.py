@@ -412,7 +412,9 @@ def plot_run_and_solo(args: Args) -> str:
         top.plot(steps, moving_average(returns, args.smooth), color=colors(i % 10), linestyle="--",
                  linewidth=1.0, alpha=0.8, label=f"{labels[i]} alone for the whole budget")
     top.plot(rounds["global_step"], moving_average(rounds["episodic_return"], args.smooth), color="black",
-             linewidth=2.0, label=f"one {summary['selector']} run over all {len(labels)}")
+             linewidth=2.0, label=(f"one {summary['selector']} run: one policy, the update rules of all {len(labels)}"
+                                   if summary["args"].get("shared_policy") else
+                                   f"one {summary['selector']} run over all {len(labels)}"))
     env_id = summary.get("args", {}).get("env_id", "")
     seed = summary.get("args", {}).get("seed", "")
     top.set_title(f"{env_id} seed {seed}: return (mean of the last {args.smooth} episodes)", fontsize=10)
@@ -426,7 +428,7 @@ def plot_run_and_solo(args: Args) -> str:
     bottom.set_yticklabels([f"{label} (kept)" if i == recommended else label for i, label in enumerate(labels)],
                            fontsize=7)
     bottom.set_ylim(len(labels) - 0.5, -0.5)
-    bottom.set_ylabel("who played", fontsize=8)
+    bottom.set_ylabel("whose rule updated" if summary["args"].get("shared_policy") else "who played", fontsize=8)
     bottom.grid(alpha=0.3, axis="x")
     step_axis(bottom)
     fig.tight_layout()
