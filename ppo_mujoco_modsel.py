@@ -331,7 +331,7 @@ class TorchPPOLearner:
         nn.utils.clip_grad_norm_(self.params, args.max_grad_norm)
         self.optimizer.step()
         return {
-            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": entropy_loss,
+            "pg_loss": pg_loss.detach(), "v_loss": v_loss.detach(), "entropy": entropy_loss.detach(),
             "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
         }
 
