@@ -162,8 +162,8 @@ def summarise(cells: list[dict], reps: int) -> dict:
 
 def markdown(result: dict) -> str:
     setups = ["shared policy", *ROWS]
-    names = {"shared policy": "**`--shared-policy`** (the default candidates)", "the default command":
-             "the default command (independent agents)", "CleanRL default alone": "CleanRL's default config alone",
+    names = {"shared policy": "**`--shared-policy`** (the default candidates; real runs)", "the default command":
+             "the default command (independent agents; replayed)", "CleanRL default alone": "CleanRL's default config alone",
              "KL-adaptive alone": "KL-adaptive step size alone"}
     envs = list(result["raw_means"])
     seeds = {env: sorted(c["seed"] for c in result["cells"] if c["env"] == env) for env in envs}
@@ -172,6 +172,8 @@ def markdown(result: dict) -> str:
              "|---|" + "---:|" * len(envs)]
     for s in setups:
         lines.append(f"| {names[s]} | " + " | ".join(f"{result['raw_means'][e][s]:,.0f}" for e in envs) + " |")
+    lines.append("| CleanRL's published figure (its default config, 1M steps) | " + " | ".join(
+        f"{grid.CLEANRL_PUBLISHED[e]:,}" if e in grid.CLEANRL_PUBLISHED else "–" for e in envs) + " |")
     lines += ["", "Normalised (1 = the best of the paper's five rates alone, 0 = the worst), IQM [95% interval]:", "",
               "| run | " + " | ".join(envs) + " | " + " | ".join(f"IQM {g}" for g in result["iqm"]) + " |",
               "|---|" + "---:|" * (len(envs) + len(result["iqm"]))]
