@@ -292,22 +292,12 @@ class NumpyPPOLearner:
         g["logstd"][...] = d_logp @ (np.square(z) - 1) - np.float32(args.ent_coef)
         np.matmul(h2.T, d_mu, out=g["W3"])
         np.add.reduce(d_mu, axis=0, out=g["b3"])
-        d = (d_mu @ p["W3"].T) * (1 - np.square(h2))
-        np.matmul(h1.T, d, out=g["W2"])
-        np.add.reduce(d, axis=0, out=g["b2"])
-        d = (d @ p["W2"].T) * (1 - np.square(h1))
-        np.matmul(x.T, d, out=g["W1"])
-        np.add.reduce(d, axis=0, out=g["b1"])
+        self._hidden_backward(d_mu, x, h1, h2, ("W1", "b1", "W2", "b2", "W3"))
         # ---- backward (critic)
         d_v = d_v[:, None].astype(np.float32, copy=False)
         np.matmul(g2.T, d_v, out=g["V3"])
         g["c3"][0] = np.add.reduce(d_v[:, 0])
-        d = (d_v @ p["V3"].T) * (1 - np.square(g2))
-        np.matmul(g1.T, d, out=g["V2"])
-        np.add.reduce(d, axis=0, out=g["c2"])
-        d = (d @ p["V2"].T) * (1 - np.square(g1))
-        np.matmul(x.T, d, out=g["V1"])
-        np.add.reduce(d, axis=0, out=g["c1"])
+        self._hidden_backward(d_v, x, g1, g2, ("V1", "c1", "V2", "c2", "V3"))
         # ---- clip_grad_norm_ then Adam, on the flat vectors
         grad, tmp = self.grad, self._tmp
         total_norm = float(np.sqrt(np.dot(grad, grad)))
@@ -335,6 +325,17 @@ class NumpyPPOLearner:
             "pg_loss": pg_loss, "v_loss": v_loss, "entropy": float(entropy.sum()),
             "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
         }
+
+    def _hidden_backward(self, d_out, x, h1, h2, names) -> None:
+        """The gradients of one tanh MLP's two hidden layers, from d_out at its output layer."""
+        w1, b1, w2, b2, w3 = names
+        p, g = self.p, self.g
+        d = (d_out @ p[w3].T) * (1 - np.square(h2))
+        np.matmul(h1.T, d, out=g[w2])
+        np.add.reduce(d, axis=0, out=g[b2])
+        d = (d @ p[w2].T) * (1 - np.square(h1))
+        np.matmul(x.T, d, out=g[w1])
+        np.add.reduce(d, axis=0, out=g[b1])
 
     def torch_state_dict(self) -> dict:
         out = {}
