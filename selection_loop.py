@@ -30,6 +30,7 @@ import typing
 from dataclasses import dataclass
 from typing import NoReturn, Optional
 
+from checkpoints import RESUMABLE_EXIT
 from model_selectors import (
     NORMALIZATIONS,
     SELECTORS,
@@ -43,7 +44,6 @@ from model_selectors import (
 
 NO_AGENT_LEFT_EXIT = 3  # every agent the selector could play has failed (2: bad input, 75: resume me)
 CONFIGURATION_EXIT = 2
-RESUMABLE_EXIT = 75  # EX_TEMPFAIL: stopped cleanly, resume with --resume (checkpoints.RESUMABLE_EXIT)
 
 
 class ModselError(Exception):
@@ -68,7 +68,7 @@ class RunStopped(ModselError):
     """The run stopped cleanly on a preemption signal; the message says whether a checkpoint
     was written and how to resume."""
 
-    exit_status = RESUMABLE_EXIT
+    exit_status = RESUMABLE_EXIT  # checkpoints': stopped cleanly, resume with --resume
     prefix = ""
 
 
@@ -122,7 +122,8 @@ class BaseAgent(typing.Protocol):
         """Close the agent's envs."""
 
 
-BASE_AGENT_METHODS = ("play_round", "state_dict", "checkpoint_state", "restore", "close")
+BASE_AGENT_METHODS = tuple(name for name, member in vars(BaseAgent).items()
+                           if callable(member) and not name.startswith("_"))  # the Protocol's methods
 
 
 class AgentFailure(Exception):
@@ -415,9 +416,6 @@ def seed_and_device(args: SelectionArgs):
     if hasattr(args, "torch_threads"):  # a numpy learner's script has no such flag
         torch.set_num_threads(args.torch_threads)
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-
-
-SCRIPT_FOR_ENVS = {"atari": "dqn_atari_modsel.py", "minatar": "dqn_atari_modsel.py", "mujoco": "ppo_mujoco_modsel.py"}
 
 
 def env_family(env_id: str) -> str | None:
