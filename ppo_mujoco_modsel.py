@@ -128,10 +128,6 @@ class Args(SelectionArgs):
 
 def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
     """Make `env_id` once to validate it; raise ConfigurationError if this script cannot train on it."""
-    family = env_family(env_id)
-    if family in ("atari", "minatar"):
-        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
-             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
     _mujoco_quiet[0] = True
     try:
         env = gym.make(env_id)
@@ -143,16 +139,27 @@ def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
             )
         fail(f"cannot make environment {env_id!r}: {one_line(e)}")
     except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+        refuse_a_game(env_id)
         fail(f"cannot make environment {env_id!r}: {one_line(e)}")
     finally:
         _mujoco_quiet[0] = False
     try:
         if not isinstance(env.action_space, gym.spaces.Box):
+            refuse_a_game(env_id)
             fail(f"{env_id} has a {type(env.action_space).__name__} action space; PPO here needs a continuous (Box) one")
         max_steps = env.spec.max_episode_steps if env.spec is not None else None
         return env.action_space, max_steps
     finally:
         env.close()
+
+
+def refuse_a_game(env_id: str) -> None:
+    """An Atari or MinAtar id (registered or not: this script does not import their packages) is
+    refused naming the script that takes it."""
+    family = env_family(env_id)
+    if family in ("atari", "minatar"):
+        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
+             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
 
 
 def _mujoco_version() -> str:
@@ -911,8 +918,7 @@ class SharedPolicyLearner(PPOBaseAgent):
         finally:
             rule.take_back_optimizer(learner)
         rule.updates += 1
-        writer.add_scalar("charts/learned_share", self.updates * self.args.num_steps / max(global_step, 1),
-                          global_step)
+        writer.add_scalar("charts/learned_share", self.learned_steps / max(global_step, 1), global_step)
 
 
 class SharedPolicy(SharedLearning):

@@ -325,10 +325,9 @@ class RoundLogger:
         gone = {r["agent"] for r in self.retired}
         last = "-" if self.last_round is None else f"agent {self.last_round[0]} {self.last_round[1]:.1f}"
         mean = f"{np.mean(self.recent_returns):.1f}" if self.recent_returns else "-"
-        learned = ""
-        if self.learned_steps is not None and global_step > 0 and self.selector.recommend() >= 0:
-            share = self.learned_steps()[self.selector.recommend()] / global_step
-            learned = f"kept agent learned from {100 * share:.0f}% | "
+        learned, kept = "", self.selector.recommend()
+        if self.learned_steps is not None and global_step > 0 and kept >= 0:
+            learned = f"kept agent learned from {100 * self.learned_steps()[kept] / global_step:.0f}% | "
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
                 f"round {self.rounds} | last {last} | mean10 {mean} | {learned}"
                 f"fractions {' '.join(f'{label} {f:.2f}' + (' RETIRED' if i in gone else '') for i, (label, f) in enumerate(zip(self.agent_labels, fractions)))}")
