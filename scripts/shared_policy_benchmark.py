@@ -23,9 +23,7 @@ import csv
 import gzip
 import json
 import os
-import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,21 +93,15 @@ def read_trace(path: str) -> tuple[dict, list[dict]]:
     return figures, rounds
 
 
-def make_run(args: Args, env_id: str, seed: int) -> str:
+def run_job(args: Args, env_id: str, seed: int) -> tuple:
+    """selection_benchmark.run_jobs' job for one cell: a new run, or the stopped one resumed;
+    its trace is kept once it finishes."""
     folder = run_folder(args, env_id, seed)
-    os.makedirs(folder, exist_ok=True)
-    run = os.path.join(folder, "run")
-    if os.path.exists(os.path.join(run, "checkpoint.ckpt")):
-        cmd = [sys.executable, grid.PPO_SCRIPT, "--resume", run, "--torch-threads", "1", "--no-progress"]
-    else:
-        cmd = [sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed), "--total-timesteps",
-               str(args.total_timesteps), "--torch-threads", "1", "--runs-dir", folder, "--run-name", "run",
-               "--no-progress", *SETUP_FLAGS]
-    with open(os.path.join(folder, "log.txt"), "a") as log:
-        code = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=folder).returncode
-    if code == 0:
-        keep_trace(args, env_id, seed, run)
-    return f"{env_id} seed {seed}: exit {code}"
+    cmd = grid.start_or_resume([sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
+                                "--total-timesteps", str(args.total_timesteps), "--torch-threads", "1",
+                                "--runs-dir", folder, "--no-progress", *SETUP_FLAGS], folder, 1)
+    return (f"{env_id} seed {seed}", cmd, os.path.join(folder, "log.txt"),
+            lambda: keep_trace(args, env_id, seed, grid.finished_run(folder)))
 
 
 def score(args: Args) -> dict:
@@ -192,10 +184,8 @@ def main(args: Args) -> None:
     if held_out:
         sys.exit(f"error: {', '.join(held_out)} are held out for verification; choose from {', '.join(grid.BROAD_ENVS)}")
     if args.runs:
-        todo = [(e, s) for s in args.seeds for e in args.envs if not os.path.exists(trace_file(args, e, s))]
-        with ThreadPoolExecutor(args.jobs) as pool:
-            for line in pool.map(lambda cell: make_run(args, *cell), todo):
-                print(line, flush=True)
+        grid.run_jobs([run_job(args, e, s) for s in args.seeds for e in args.envs
+                       if not os.path.exists(trace_file(args, e, s))], args.jobs)
     result = score(args)
     if not result["cells"]:
         sys.exit("error: no traced cell to score yet; make the runs with --runs")

@@ -98,3 +98,19 @@ def test_a_diverging_rule_is_retired_the_policy_goes_on_and_a_killed_run_resumes
     assert summary["global_step"] == 20000 and summary["kept_agent_learned_share"] > 0.9
     # the rollout the diverged update was made on is the only one lost to the policy
     assert sum(summary["agent_updates"]) == 20000 // 256 - 1
+
+
+def test_the_benchmark_traces_a_real_run_once_and_scores_it_beside_the_single_runs(tmp_path, capsys):
+    import shared_policy_benchmark as bench
+
+    args = bench.Args(runs=True, envs=["Pusher-v5"], seeds=[1], total_timesteps=3000, runs_dir=str(tmp_path / "runs"),
+                      traces_dir=str(tmp_path / "traces"), out=str(tmp_path / "out.json"))
+    bench.main(args)
+    figures, rounds = bench.read_trace(bench.trace_file(args, "Pusher-v5", 1))
+    assert figures["flags"] == ["--shared-policy"] and rounds and rounds[-1]["global_step"] <= 3000
+    result = json.loads((tmp_path / "out.json").read_text())
+    (cell,) = result["cells"]
+    assert set(cell["raw"]) == {"shared policy", *bench.ROWS}
+    assert cell["learned_share"] == figures["kept_agent_learned_share"]
+    bench.main(args)  # traced already: scored again, not run again
+    assert capsys.readouterr().out.count("run(s), 2 at a time") == 1
