@@ -32,7 +32,9 @@ import tyro
 import selection_benchmark as grid
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone")
+ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone", "lr 1e-4 alone",
+        "the default command, round robin")
+LR_1E4 = 1e-4  # the third default candidate, traced alone in the step-size grid
 SETUP_FLAGS = ["--shared-policy"]  # over the default candidates, under the default selector
 
 
@@ -105,7 +107,9 @@ def run_job(args: Args, env_id: str, seed: int) -> tuple:
 
 
 def score(args: Args) -> dict:
-    others = {(c["env"], c["seed"]): c for c in json.load(open(args.compare_with))["cells"]}
+    compared = json.load(open(args.compare_with))
+    others = {(c["env"], c["seed"]): c for c in compared["cells"]}
+    comparison_rates = compared["args"]["learning_rates"]  # the order of each cell's solo_final
     cells = []
     for env_id in args.envs:
         for seed in args.seeds:
@@ -115,8 +119,9 @@ def score(args: Args) -> dict:
             figures, rounds = read_trace(path)
             other = others[(env_id, seed)]
             low, high = min(other["solo_final"]), max(other["solo_final"])
+            alone = other["solo_final"][comparison_rates.index(LR_1E4)]
             raw = {"shared policy": grid.final_return(rounds, args.total_timesteps),
-                   **{row: other["runs"][row]["final_return"] for row in ROWS}}
+                   **{row: alone if row == "lr 1e-4 alone" else other["runs"][row]["final_return"] for row in ROWS}}
             cells.append({"env": env_id, "seed": seed, "raw": raw,
                           "score": {k: (v - low) / (high - low) for k, v in raw.items()},
                           "learned_share": figures["kept_agent_learned_share"], "wall_time_s": figures["wall_time_s"],
@@ -156,7 +161,8 @@ def markdown(result: dict) -> str:
     setups = ["shared policy", *ROWS]
     names = {"shared policy": "**`--shared-policy`** (the default candidates; real runs)", "the default command":
              "the default command (independent agents; replayed)", "CleanRL default alone": "CleanRL's default config alone",
-             "KL-adaptive alone": "KL-adaptive step size alone"}
+             "KL-adaptive alone": "KL-adaptive step size alone", "lr 1e-4 alone": "lr 1e-4 alone",
+             "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
     envs = list(result["raw_means"])
     seeds = {env: sorted(c["seed"] for c in result["cells"] if c["env"] == env) for env in envs}
     lines = ["Mean raw final return (the episodes that end in the last 5% of 1M steps), per env over its seeds:", "",
