@@ -5,18 +5,22 @@
 # 2019, MinAtar/<Game>-v1) run too, on their own networks: 10x10 grids, no preprocessing.
 #
 # Differences from CleanRL's dqn_atari.py:
-#  - M agents on one step budget, one env each; epsilon, learning start, train frequency and
-#    target updates run on each agent's own step count, with the schedule of a solo run;
+#  - M agents on one step budget, one env each, and one replay memory that every agent's games
+#    go into and every live agent trains on, every train_frequency steps of the run, so each
+#    network learns from the whole budget while the selector picks who plays (after main,
+#    below); --no-share-replay gives the paper's independent agents, whose epsilon, learning
+#    start, train frequency and target updates run on their own steps, as in a solo run;
 #  - the DeepMind preprocessing as CleanRL's, for one gymnasium 1.x env (atari_wrappers.py),
 #    from ALE's own grayscale screen; life loss ends a learning episode, not the round;
 #  - the replay memory stores each 84x84 frame once, stacks rebuilt at sampling time
 #    (replay_memory.py), and a --buffer-size that cannot fit is refused before any agent;
-#  - --share-replay: one replay memory for all agents (after main, below); --bf16.
+#  - --bf16.
 #
 #   python dqn_atari_modsel.py --env-id BreakoutNoFrameskip-v4
 #   python dqn_atari_modsel.py --env-id MinAtar/Breakout-v1 --total-timesteps 500000
 #   python dqn_atari_modsel.py --architectures nature                   # plain DQN
-#   python dqn_atari_modsel.py --architectures nature nature nature     # self model selection
+#   python dqn_atari_modsel.py --no-share-replay                        # the paper's independent agents
+#   python dqn_atari_modsel.py --architectures nature nature nature --no-share-replay  # self model selection
 from __future__ import annotations
 
 import copy
@@ -98,10 +102,10 @@ class Args(SelectionArgs):
     """own steps between two gradient steps"""
     torch_threads: int = os.cpu_count() or 1
     """torch intra-op threads: all cores by default (the gradient step is compute-bound); 1 when several runs share the machine"""
-    share_replay: bool = False
-    """one replay memory for all agents (--buffer-size counted once): every agent's games go into it and every agent samples from it"""
-    train_agents: str = "acting"
-    """with --share-replay, which agents learn: acting (the agent that plays, on its own steps) or all (every agent, every train_frequency steps of the run)"""
+    share_replay: bool = True
+    """one replay memory for all agents (--buffer-size counted once) that every agent's games go into; --no-share-replay: the paper's independent agents, each with its own memory"""
+    train_agents: Optional[str] = None
+    """with --share-replay, which agents learn: all (every live agent, every train_frequency steps of the run) or acting (the agent that plays, on its own steps) (None: all)"""
     learner_threads: Optional[int] = None
     """with --train-agents all, threads that run the agents' gradient steps side by side, sharing --torch-threads (None: one per core, at most one per agent)"""
     shared_target: bool = False
@@ -652,14 +656,16 @@ SHARED_TARGET_ALIKE = ("target_network_frequency", "train_frequency", "learning_
 
 def check_sharing(args: Args, agents: list) -> None:
     """--share-replay, --train-agents and --shared-target: one line and exit on a combination
-    that cannot run."""
+    that cannot run. Fills --train-agents left at None: all with a shared memory."""
+    if args.train_agents is None:
+        args.train_agents = "all" if args.share_replay else "acting"
     if args.train_agents not in TRAIN_AGENTS:
         fail(f"unknown --train-agents {args.train_agents!r}; valid: {', '.join(TRAIN_AGENTS)}")
     if args.learner_threads is not None and args.learner_threads < 1:
         fail(f"--learner-threads must be >= 1, got {args.learner_threads}")
     if args.shared_target and not (args.share_replay and args.train_agents == "all"):
-        fail("--shared-target needs --share-replay --train-agents all: one target is chosen among agents that "
-             "all learn from one memory at every step")
+        fail("--shared-target needs the shared memory with --train-agents all (the default): one target is chosen "
+             "among agents that all learn from one memory at every step")
     if args.shared_target:
         for name in SHARED_TARGET_ALIKE:
             values = {getattr(agent_args, name) for _, _, agent_args in agents}
@@ -667,13 +673,13 @@ def check_sharing(args: Args, agents: list) -> None:
                 fail(f"--shared-target refreshes one target for all agents, but they differ in {name} "
                      f"({', '.join(str(v) for v in sorted(values))}); drop it from --agents")
     if args.train_agents != "acting" and not args.share_replay:
-        fail(f"--train-agents {args.train_agents} needs --share-replay (without it each agent learns "
-             f"only from its own memory)")
+        fail(f"--train-agents {args.train_agents} needs the shared memory: drop --no-share-replay (without it "
+             f"each agent learns only from its own memory)")
     if args.share_replay:
         sized = [f"agent {i} ({label})" for i, (label, overrides, _) in enumerate(agents) if "buffer_size" in overrides]
         if sized:
-            fail(f"--share-replay has one memory of --buffer-size transitions, but {sized[0]} sets its own "
-                 f"buffer_size; drop it from --agents")
+            fail(f"the shared replay memory holds --buffer-size transitions for all agents, but {sized[0]} sets "
+                 f"its own buffer_size; drop it from --agents, or give --no-share-replay for one memory per agent")
 
 
 def cpu_flags() -> set[str] | None:

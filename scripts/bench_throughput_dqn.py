@@ -2,7 +2,7 @@
 """Throughput of dqn_atari_modsel.py (the DQN part of scripts/bench_throughput.py).
 
 Runs, one after the other on this machine, each as its own process (as a user would):
-  (a) the three architectures under d3rb;
+  (a) the three architectures under d3rb, independent agents (--no-share-replay, the paper's);
   (b) `nature` alone (`--selector fixed`);
   (m) the equal-architecture-mix baseline: each architecture alone, for exactly the steps
       it got in (a), with the same epsilon schedule (exploration fraction rescaled so the
@@ -10,9 +10,9 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
       (the selector, M agents in one process, switching between them) at equal work;
   (a16), (b16) the same as (a) and (b) with --bf16 (bfloat16 autocast), unless --skip-bf16;
-  (sa), (sl) the same as (a) with --share-replay, --train-agents acting (sa) and all (sl): the
-      cost of one shared memory, and of every agent learning every train_frequency steps,
-      unless --skip-sharing;
+  (sa), (sl) the same as (a) with one shared memory, --train-agents acting (sa) and all (sl,
+      the script's default): the cost of one shared memory, and of every agent learning every
+      train_frequency steps, over (a) and over (b), unless --skip-sharing;
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
       a reference figure given with --cleanrl-sps (default 120).
@@ -29,9 +29,10 @@ CleanRL's step (float32 input, default memory layout, the per-parameter Adam).
     python scripts/bench_throughput_dqn.py --steps 10000 --learning-starts 2000 --buffer-size 10000
 
 --minatar runs, on a MinAtar game instead, the MinAtar networks' set-ups side by side: (r) the
-reference network `minatar` alone, (i) the independent default over the three, (sl) one shared
-memory that all three train on, their gradient steps side by side in the learner threads (and
-(sl1) in one thread), (q) AdaQN's rule on it (--shared-target); each one's wall time over (r)'s.
+reference network `minatar` alone, (i) independent agents over the three (--no-share-replay),
+(sl) the default, one shared memory that all three train on, their gradient steps side by side
+in the learner threads (and (sl1) in one thread), (q) AdaQN's rule on it (--shared-target);
+each one's wall time over (r)'s.
 
     python scripts/bench_throughput_dqn.py --minatar --steps 30000 --learning-starts 5000 --torch-threads 1
 
@@ -287,10 +288,10 @@ def bf16_pairs(opts) -> dict:
 
 
 MINATAR_SETUPS = (("(r) minatar alone", ["--selector", "fixed", "--architectures", "minatar"]),
-                  ("(i) independent default", []),
+                  ("(i) independent agents", ["--no-share-replay"]),
                   ("(sl1) shared memory, all train, 1 thread", ["--share-replay", "--train-agents", "all",
                                                                 "--learner-threads", "1"]),
-                  ("(sl) shared memory, all train", ["--share-replay", "--train-agents", "all"]),
+                  ("(sl) the default: shared memory, all train", ["--share-replay", "--train-agents", "all"]),
                   ("(q) AdaQN rule", ["--share-replay", "--train-agents", "all", "--shared-target"]))
 
 
@@ -353,8 +354,8 @@ def main(argv: list[str] | None = None) -> dict:
         return bf16_pairs(opts)
     out: dict = {"settings": vars(opts)}
     with tempfile.TemporaryDirectory(prefix="bench_dqn_") as tmp:
-        a = run_script("(a) d3rb shallow+nature+tiny", ["--total-timesteps", str(opts.steps), "--selector", "d3rb",
-                       "--architectures", *ARCHS], opts, tmp)
+        a = run_script("(a) d3rb shallow+nature+tiny, independent", ["--total-timesteps", str(opts.steps), "--selector",
+                       "d3rb", "--architectures", *ARCHS, "--no-share-replay"], opts, tmp)
         b = run_script("(b) nature alone", ["--total-timesteps", str(opts.steps), "--selector", "fixed",
                        "--architectures", "nature"], opts, tmp)
         keep = ("sps", "wall_time_s", "global_step", "rounds", "gradient_step_ms", "_load_before")
@@ -364,8 +365,8 @@ def main(argv: list[str] | None = None) -> dict:
         out["b"] = {k: b[k] for k in keep}
         out["a"]["agent_sps"] = [ag.get("sps") for ag in a["agents"]]
         if not opts.skip_bf16:
-            a16 = run_script("(a16) d3rb, the three, --bf16", ["--total-timesteps", str(opts.steps), "--selector",
-                             "d3rb", "--architectures", *ARCHS, "--bf16"], opts, tmp)
+            a16 = run_script("(a16) d3rb, the three, independent, --bf16", ["--total-timesteps", str(opts.steps),
+                             "--selector", "d3rb", "--architectures", *ARCHS, "--no-share-replay", "--bf16"], opts, tmp)
             b16 = run_script("(b16) nature alone, --bf16", ["--total-timesteps", str(opts.steps), "--selector",
                              "fixed", "--architectures", "nature", "--bf16"], opts, tmp)
             out["a16"] = {k: a16[k] for k in keep}
@@ -376,6 +377,7 @@ def main(argv: list[str] | None = None) -> dict:
                                  "--selector", "d3rb", "--architectures", *ARCHS, "--share-replay", "--train-agents",
                                  mode], opts, tmp)
                 out[key] = {k: run[k] for k in keep + ("agent_updates", "replay_bytes")}
+            out["default_wall_over_nature"] = out["sl"]["wall_time_s"] / b["wall_time_s"]
         if opts.cleanrl_script:
             cleanrl_dir = os.path.join(tmp, "cleanrl")
             os.makedirs(cleanrl_dir)
@@ -427,6 +429,8 @@ def main(argv: list[str] | None = None) -> dict:
                   f"{out[key]['sps'] / a['sps']:.2f}; gradient steps {sum(out[key]['agent_updates']):,} "
                   f"(a: {sum(a['agent_updates']):,}); replay {sum(out[key]['replay_bytes']) / 2**20:.0f} MiB "
                   f"(a: {sum(a['replay_bytes']) / 2**20:.0f} MiB)")
+    if "default_wall_over_nature" in out:
+        print(f"(sl), the default, over (b), nature alone: wall time {out['default_wall_over_nature']:.2f}x")
     measured = "cleanrl_sps" in out
     cleanrl = out["cleanrl_sps"] if measured else opts.cleanrl_sps
     rb_ = b["sps"] / cleanrl

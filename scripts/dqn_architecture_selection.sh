@@ -27,8 +27,9 @@ sweep_agent_flags architectures "" ARCHITECTURES
 for env_id in "${ENVS[@]}"; do
     for seed in "${SEEDS[@]}"; do
         for selector in "${SELECTORS[@]}"; do
+            # the paper's set-up: each architecture learns from its own games only
             sweep_add_job "$env_id-$selector-seed$seed" dqn_atari_modsel.py \
-                --env-id "$env_id" --seed "$seed" --selector "$selector" \
+                --env-id "$env_id" --seed "$seed" --selector "$selector" --no-share-replay \
                 "${AGENT_FLAGS[@]}" --exp-name archsel
         done
         ((NO_SOLO)) && continue

@@ -5,11 +5,12 @@ together on one replay memory, over MinAtar's five games.
 Rows, per cell (game x seed), all at the same step budget:
   - each network alone: `--selector fixed --fixed-agent i`, all three built so that agent i's
     episodes are exactly its episodes in any run of the three (real runs, traced);
-  - the independent default (the script's default selector) and round robin (the grid):
-    replayed exactly from those solo traces, as scripts/selection_benchmark.py replays PPO's;
-  - one shared memory that every network trains on (`--share-replay --train-agents all`), and
-    AdaQN's rule on it (`--shared-target`): real runs, since their networks learn from each
-    other's games and no solo trace can replay them.
+  - independent agents (`--no-share-replay`, the paper's set-up, with the script's selector)
+    and round robin over them (the grid): replayed exactly from those solo traces, as
+    scripts/selection_benchmark.py replays PPO's;
+  - one shared memory that every network trains on (`--share-replay --train-agents all`, the
+    script's default), and AdaQN's rule on it (`--shared-target`): real runs, since their
+    networks learn from each other's games and no solo trace can replay them.
 Scores are normalised per cell to the worst (0) and best (1) network alone; IQM with stratified
 bootstrap intervals and paired differences as the PPO benchmark computes them.
 
@@ -40,8 +41,12 @@ GAMES = ("MinAtar/Asterix-v1", "MinAtar/Breakout-v1", "MinAtar/Freeway-v1", "Min
          "MinAtar/SpaceInvaders-v1")
 NETWORKS = ("minatar", "minatar_deep", "minatar_tiny")  # the script's MinAtar candidates, in its order
 REFERENCE = "minatar"  # MinAtar's own DQN network: the run a MinAtar user makes instead
-SOLO = {f"{net} alone": ["--selector", "fixed", "--fixed-agent", str(i)] for i, net in enumerate(NETWORKS)}
-REPLAYED = {"independent default": [], "round robin": ["--selector", "round_robin"]}
+# independent agents (--no-share-replay): a solo run's episodes are then exactly what agent i
+# plays in any run of the three, which is what the replays need
+SOLO = {f"{net} alone": ["--no-share-replay", "--selector", "fixed", "--fixed-agent", str(i)]
+        for i, net in enumerate(NETWORKS)}
+REPLAYED = {"independent agents": ["--no-share-replay"], "round robin": ["--no-share-replay", "--selector", "round_robin"]}
+DEFAULT = "shared memory, all train"  # what dqn_atari_modsel.py runs with no flags
 SHARED = {"shared memory, all train": ["--share-replay", "--train-agents", "all"],
           "AdaQN rule": ["--share-replay", "--train-agents", "all", "--shared-target"]}
 RUN = {**SOLO, **SHARED}  # the set-ups that are real runs
@@ -154,13 +159,15 @@ def summarise(cells: list[dict], reps: int) -> dict:
     groups = {"seeds 1-3": [c for c in cells if c["seed"] <= 3], "seeds 4-5": [c for c in cells if c["seed"] >= 4]}
     iqm = grid.iqm_by_group(groups, setups(), reps)
     paired = {}
-    for s in [*REPLAYED, *SHARED]:
-        for against in (f"{REFERENCE} alone", "best alone"):
-            def diff(c, s=s, against=against):
-                other = max(c["score"][k] for k in SOLO) if against == "best alone" else c["score"][against]
-                return c["score"][s] - other
-            mean, ci, above, n = grid.paired_difference(grid.by_env(cells, diff), reps) if cells else (0, (0, 0), 0, 0)
-            paired[f"{s} minus {against}"] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
+    # the shared set-ups also against independent agents: the choice of default between them
+    comparisons = [(s, against) for s in [*REPLAYED, *SHARED] for against in (f"{REFERENCE} alone", "best alone")]
+    comparisons += [(s, "independent agents") for s in SHARED]
+    for s, against in comparisons:
+        def diff(c, s=s, against=against):
+            other = max(c["score"][k] for k in SOLO) if against == "best alone" else c["score"][against]
+            return c["score"][s] - other
+        mean, ci, above, n = grid.paired_difference(grid.by_env(cells, diff), reps) if cells else (0, (0, 0), 0, 0)
+        paired[f"{s} minus {against}"] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
     games = list(dict.fromkeys(c["game"] for c in cells))
     raw_means = {g: {s: float(np.mean([c["raw"][s] for c in cells if c["game"] == g])) for s in setups()}
                  for g in games}
@@ -180,11 +187,11 @@ def markdown(result: dict, args: Args) -> str:
              "| run | " + " | ".join(f"{g.split('/')[1][:-3]} ({len(seeds[g])})" for g in games) + " |",
              "|---|" + "---:|" * len(games)]
     for s in setups():
-        cells = []
+        cells = [f"{s} (the default)" if s == DEFAULT else s]
         for g in games:
             sem = result["raw_sems"][g][s]
             cells.append(f"{result['raw_means'][g][s]:.2f}" + (f" ± {sem:.2f}" if sem is not None else ""))
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Normalised (per cell, 0 = the worst network alone, 1 = the best), IQM [95% interval] (cells):", "",
               "| run | " + " | ".join(result["iqm"]) + " |", "|---|" + "---:|" * len(result["iqm"])]
     for s in setups():

@@ -31,9 +31,12 @@ sweep_positive_int --ppo-copies "$PPO_COPIES"
 
 for env_id in "${ENVS[@]}"; do
     if [[ $env_id == *NoFrameskip* ]]; then
+        # the paper's set-up: each copy learns from its own games only
         script=dqn_atari_modsel.py agent_flag=--architectures agent=$DQN_ARCHITECTURE copies=$DQN_COPIES
+        own_data=(--no-share-replay)
     else
         script=ppo_mujoco_modsel.py agent_flag=--learning-rates agent=$PPO_LEARNING_RATE copies=$PPO_COPIES
+        own_data=()
     fi
     tag=$agent
     [[ $script == ppo_* ]] && tag=lr$agent
@@ -42,7 +45,7 @@ for env_id in "${ENVS[@]}"; do
     for seed in "${SEEDS[@]}"; do
         for selector in "${SELECTORS[@]}"; do
             sweep_add_job "$env_id-$selector-${tag}-x$copies-seed$seed" "$script" \
-                --env-id "$env_id" --seed "$seed" --selector "$selector" \
+                --env-id "$env_id" --seed "$seed" --selector "$selector" "${own_data[@]}" \
                 "$agent_flag" "${copies_list[@]}" --exp-name "selfsel-${tag}-x$copies"
         done
         ((NO_SOLO)) && continue

@@ -13,7 +13,7 @@ agent's own return inside the shared run (its last 10 episodes) beside its solo 
 
     python scripts/sharing_benchmark.py --algo ppo --envs HalfCheetah-v4 Hopper-v4 --seeds 1 2 3
 
-DQN (--algo dqn): the independent default, --share-replay with --train-agents acting and all,
+DQN (--algo dqn): independent agents (--no-share-replay), --share-replay with --train-agents acting and all,
 and each architecture alone, all real runs: the last 10 / 50 games, the last 10 over the best
 architecture's solo last 10 on the same game and seed (1.0 or more: as good as the best alone;
 with a 95% bootstrap interval, each run's games resampled, and the same ratio over 50 games), the recommended
@@ -75,7 +75,7 @@ class Args:
     setups: Optional[list[str]] = None
     """the set-ups to run, by name (default: all of --algo's). PPO: 'default + --share-rollouts, dual clip',
     'default + --share-rollouts, behaviour', 'default + --share-rollouts, decoupled', 'default +
-    --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (default)', 'default + --share-replay,
+    --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (--no-share-replay)', 'default + --share-replay,
     acting', 'default + --share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
 
 
@@ -88,7 +88,7 @@ PPO_SETUPS = {"default + --share-rollouts, dual clip": ["--share-rollouts", "--s
               "default + --share-rollouts, decoupled, 1 epoch": ["--share-rollouts", "--share-correction", "decoupled",
                                                                  "--share-epochs", "1"]}
 DQN_SETUPS = {
-    "independent (default)": [],
+    "independent (--no-share-replay)": ["--no-share-replay"],
     "default + --share-replay, acting": ["--share-replay", "--train-agents", "acting"],
     "default + --share-replay, all": ["--share-replay", "--train-agents", "all"],
     "nature alone": ["--selector", "fixed", "--architectures", "nature"],

@@ -198,23 +198,24 @@ def kill_resume_and_compare(command: list[str], tmp_path, killed: subprocess.Pop
     assert_same_run(tmp_path / "killed", tmp_path / "reference")
 
 
-# DQN with one shared replay memory that every agent trains on (saved once in the checkpoint),
-# and PPO agents that also update on each other's rollouts
-DQN_SHARED = DQN + ["--share-replay", "--train-agents", "all"]
+# DQN's default shares one replay memory that every agent trains on (saved once in the
+# checkpoint); the paper's independent agents keep one each; PPO agents that also update on
+# each other's rollouts
+DQN_OWN = DQN + ["--no-share-replay"]
 PPO_SHARED = PPO + ["--share-rollouts"]
-# MinAtar: the default candidates (independent), and AdaQN's rule on one shared memory
+# MinAtar: the default candidates (one shared memory), and AdaQN's rule on it
 MINATAR = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "5000",
            "--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
            "150", "--torch-threads", "1"]
-MINATAR_ADAQN = MINATAR + ["--share-replay", "--train-agents", "all", "--shared-target"]
+MINATAR_ADAQN = MINATAR + ["--shared-target"]
 
 
 # Plain PPO after SIGKILL: test_a_killed_run_with_a_retired_agent_resumes_exactly below (and after
 # SIGTERM, test_a_sigterm_stopped_run_resumes_exactly).
-@pytest.mark.parametrize("algo", ["dqn", "dqn_shared", "ppo_shared", "minatar", "minatar_adaqn"])
+@pytest.mark.parametrize("algo", ["dqn", "dqn_own", "ppo_shared", "minatar", "minatar_adaqn"])
 def test_a_killed_run_resumes_exactly(tmp_path, algo):
     # DQN: past both agents' learning start
-    command, min_step = {"dqn": (DQN, 250), "dqn_shared": (DQN_SHARED, 250), "ppo_shared": (PPO_SHARED, 2000),
+    command, min_step = {"dqn": (DQN, 250), "dqn_own": (DQN_OWN, 250), "ppo_shared": (PPO_SHARED, 2000),
                          "minatar": (MINATAR, 1200), "minatar_adaqn": (MINATAR_ADAQN, 1200)}[algo]
     reference = start(command, tmp_path, "reference")
     killed = start(command, tmp_path, "killed")
@@ -225,7 +226,7 @@ def test_a_killed_run_resumes_exactly(tmp_path, algo):
     killed.kill()  # SIGKILL, from outside the process
     killed.communicate()
     meta = checkpoints.read_meta(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
-    if algo == "dqn_shared":  # the shared memory is saved once, not with every agent
+    if algo == "dqn":  # the shared memory is saved once, not with every agent
         state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
         assert state["sharing"]["replay"]["head"] == meta["global_step"]
         assert all("replay" not in agent and "replay_rng" in agent for agent in state["agents"])

@@ -284,7 +284,7 @@ def test_mixed_agent_set_two_architectures_by_two_target_periods(tmp_path):
               "architecture=shallow,target_network_frequency=60,buffer_size=150,learning_rate=2.5e-4"]
     proc = _run("--agents", *agents, "--total-timesteps", "1200", "--learning-starts", "50", "--buffer-size", "1000",
                 "--train-frequency", "8", "--selector", "round_robin", "--runs-dir", str(tmp_path), "--no-progress",
-                "--no-cuda", "--seed", "3", "--torch-threads", "1", "--batch-size", "8", timeout=300)
+                "--no-cuda", "--seed", "3", "--torch-threads", "1", "--batch-size", "8", "--no-share-replay", timeout=300)
     assert proc.returncode == 0, proc.stderr
     (run_name,) = os.listdir(tmp_path)
     summary = json.loads((tmp_path / run_name / "summary.json").read_text())

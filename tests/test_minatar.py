@@ -100,8 +100,9 @@ def _scalars(run_dir):
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
-def test_a_default_minatar_run(tmp_path):
-    proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(tmp_path))
+@pytest.mark.parametrize("independent", [False, True])
+def test_a_default_minatar_run(tmp_path, independent):
+    proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(tmp_path), *(["--no-share-replay"] if independent else []))
     assert proc.returncode == 0, proc.stderr[-3000:]
     (run_name,) = os.listdir(tmp_path)  # the id's "/" makes no folder of its own
     assert run_name.startswith("MinAtar-Breakout-v1__dqn_atari_modsel__")
@@ -110,18 +111,40 @@ def test_a_default_minatar_run(tmp_path):
     assert summary["args"]["learning_starts"] == 300 and summary["args"]["architecture"] == "minatar"
     assert summary["bytes_per_transition"] == 4 * 100 + dqn.FrameReplayBuffer.META_BYTES
     assert sum(a["steps"] for a in summary["agents"]) == summary["global_step"] == 3000
-    learned = [i for i, a in enumerate(summary["agents"]) if a["steps"] > 300 + 50]
-    assert learned and all(summary["agent_updates"][i] > 0 for i in learned)
-    # independent agents learn from their own steps only: the tax, in the summary
-    for i, agent in enumerate(summary["agents"]):
-        assert summary["agent_learned_steps"][i] <= agent["steps"]
     kept = summary["recommended_agent"]
-    assert summary["kept_agent_learned_share"] == summary["agent_learned_steps"][kept] / 3000 < 1
+    if independent:
+        assert summary["replay_memories"] == 3 and summary["train_agents"] == "acting"
+        learned = [i for i, a in enumerate(summary["agents"]) if a["steps"] > 300 + 50]
+        assert learned and all(summary["agent_updates"][i] > 0 for i in learned)
+        # independent agents learn from their own steps only: the tax, in the summary
+        for i, agent in enumerate(summary["agents"]):
+            assert summary["agent_learned_steps"][i] <= agent["steps"]
+        assert summary["kept_agent_learned_share"] == summary["agent_learned_steps"][kept] / 3000 < 1
+    else:
+        # one memory that every network trained on, every 4th run step past the start, the
+        # last at run step 2,996: each learned from the first 2,997 transitions, whoever played
+        assert summary["replay_memories"] == 1 and summary["train_agents"] == "all"
+        assert summary["agent_updates"] == [len(range(304, 3000, 4))] * 3
+        assert summary["agent_learned_steps"] == [2997] * 3
+        assert summary["kept_agent_learned_share"] == 2997 / 3000
     s = _scalars(tmp_path / run_name)
     returns = [v for _, v in s["charts/episodic_return"]]
     assert len(returns) == summary["rounds"] > 20
     # a MinAtar Breakout score is the number of bricks hit: whole numbers, unclipped
     assert all(float(r).is_integer() and r >= 0 for r in returns)
+
+
+def test_one_network_alone_is_the_same_run_with_or_without_the_shared_memory(tmp_path):
+    """With one agent the shared memory is its own: the default and --no-share-replay agree
+    on every scalar but the clock's."""
+    runs = {}
+    for name, flags in {"shared": [], "own": ["--no-share-replay"]}.items():
+        proc = _run("--env-id", ENV_ID, *TINY, "--architectures", "minatar_tiny", "--runs-dir", str(tmp_path),
+                    "--run-name", name, *flags)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs[name] = {tag: v for tag, v in _scalars(tmp_path / name).items() if tag != "charts/SPS"}
+    assert len(runs["own"]["agents/0/losses/td_loss"]) > 10
+    assert runs["shared"] == runs["own"]
 
 
 def test_defaults_follow_the_kind_of_game():
@@ -203,8 +226,9 @@ def _one_error_line(stderr: str) -> str:
     (["--env-id", ENV_ID, "--capture-video"], "--capture-video records Atari screens"),
     (["--env-id", "MinAtar/Pong-v1"], "the MinAtar games are MinAtar/<Asterix|Breakout|Freeway|Seaquest|SpaceInvaders>-v1"),
     (["--env-id", "CartPole-v1"], "CartPole-v1 is not an Atari or MinAtar game; this script trains DQN on Atari games"),
-    (["--env-id", ENV_ID, "--shared-target"], "--shared-target needs --share-replay --train-agents all"),
-    (["--env-id", ENV_ID, "--share-replay", "--train-agents", "all", "--shared-target", "--agents",
+    (["--env-id", ENV_ID, "--train-agents", "acting", "--shared-target"],
+     "--shared-target needs the shared memory with --train-agents all (the default)"),
+    (["--env-id", ENV_ID, "--shared-target", "--agents",
       "architecture=minatar", "architecture=minatar_tiny,train_frequency=2"],
      "they differ in train_frequency (2, 4)"),
 ])
@@ -219,7 +243,7 @@ def test_the_other_kind_of_game_is_refused_in_one_line(argv, needle, tmp_path, c
 
 def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     """scripts/minatar_benchmark.py on one tiny cell: its five real runs traced and scored, and
-    the independent default's replay from the solo traces equal to a real run of it."""
+    the replay of independent agents from the solo traces equal to a real run of them."""
     import minatar_benchmark as bench
 
     flags = ["--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
@@ -238,14 +262,14 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     assert os.path.exists(bench.trace_file(args, "AdaQN rule", "MinAtar/Breakout-v1", 2))
 
     real = _run("--env-id", "MinAtar/Breakout-v1", "--seed", "2", "--total-timesteps", "2500", *flags,
-                "--torch-threads", "1", "--no-progress", "--runs-dir", str(tmp_path / "real"))
+                "--torch-threads", "1", "--no-progress", "--runs-dir", str(tmp_path / "real"), "--no-share-replay")
     assert real.returncode == 0, real.stderr[-2000:]
     (name,) = os.listdir(tmp_path / "real")
     import csv
     with open(tmp_path / "real" / name / "rounds.csv") as f:
         real_rounds = [(int(r["agent"]), int(r["global_step"]), float(r["episodic_return"])) for r in csv.DictReader(f)]
     solo = [bench.grid.read_run_trace(bench.trace_file(args, s, "MinAtar/Breakout-v1", 2))[1] for s in bench.SOLO]
-    replayed, _, _ = bench.grid.replay([], solo, "MinAtar/Breakout-v1", 2, args, build=bench.build_dqn_selector)
+    replayed, _, _ = bench.grid.replay(bench.REPLAYED["independent agents"], solo, "MinAtar/Breakout-v1", 2, args, build=bench.build_dqn_selector)
     assert [(r["agent"], r["global_step"], r["episodic_return"]) for r in replayed] == real_rounds
     assert len({a for a, _, _ in real_rounds}) > 1  # the replay had to follow a real choice between networks
 

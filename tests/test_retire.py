@@ -164,12 +164,13 @@ def test_ppo_diverging_rate_is_retired_and_the_run_finishes(tmp_path):
     assert all(torch.isfinite(v).all() for v in saved["model"].values())
 
 
-def test_dqn_diverging_agent_is_retired_not_left_playing(tmp_path):
+@pytest.mark.parametrize("memory", [[], ["--no-share-replay"]])  # the default shared memory, and one per agent
+def test_dqn_diverging_agent_is_retired_not_left_playing(tmp_path, memory):
     budget = 1500
     proc = run("dqn_atari_modsel.py", ["--agents", "architecture=tiny,learning_rate=1e6", "architecture=tiny",
                                        "--total-timesteps", str(budget), "--learning-starts", "150",
                                        "--buffer-size", "1500", "--torch-threads", "1", "--batch-size", "8",
-                                       "--no-progress"], tmp_path)
+                                       "--no-progress", *memory], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary, rounds, scalars, texts = read_run(tmp_path)
     check_retired_run(summary, rounds, scalars, texts, proc.stderr, agent=0, budget=budget, num_agents=2)

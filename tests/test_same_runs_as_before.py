@@ -46,10 +46,16 @@ def goldens(name: str) -> list[dict]:
     return found
 
 
+# The flags that give today the set-up the goldens' source commit ran by default: DQN's agents
+# then kept a replay memory each (the paper's independent agents).
+SOURCE_DEFAULTS = {"dqn_atari_modsel.py": ["--no-share-replay"], "ppo_mujoco_modsel.py": []}
+
+
 def run_once(golden: dict, work) -> dict:
     """The golden's command with today's script; the scalars the golden holds."""
     os.makedirs(work)
-    argv = [*golden["argv"], "--return-normalization", "arrival", "--runs-dir", str(work / "runs")]
+    argv = [*golden["argv"], *SOURCE_DEFAULTS[golden["script"]], "--return-normalization", "arrival",
+            "--runs-dir", str(work / "runs")]
     proc = subprocess.run([sys.executable, os.path.join(ROOT, golden["script"]), *argv], capture_output=True,
                           text=True, timeout=300, cwd=work)
     assert proc.returncode == 0, proc.stderr

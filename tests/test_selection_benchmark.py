@@ -247,7 +247,7 @@ def test_dqn_table_gives_what_the_memories_hold_and_what_they_allocated(tmp_path
                "agent_updates": [10, 20], "eval": {"mean": 1.0, "std": 0.5}}
     with open(tmp_path / "summary.json", "w") as f:
         json.dump(summary, f)
-    cell = sharing_benchmark.dqn_cell(None, "Breakout", 1, "independent (default)", str(tmp_path))
+    cell = sharing_benchmark.dqn_cell(None, "Breakout", 1, "independent (--no-share-replay)", str(tmp_path))
     assert cell["replay_held_bytes"] == 132_460 * 7072
     table = sharing_benchmark.markdown([cell], {}, sharing_benchmark.Args(algo="dqn"))
     assert "| 893 / 1157 MiB (2) |" in table.splitlines()[-1]
@@ -261,7 +261,7 @@ def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_a
 
     cells = [cell("Breakout", 1, "default + --share-replay, all", 30.0), cell("Breakout", 1, "nature alone", 40.0),
              cell("Breakout", 1, "tiny alone", 2.0), cell("Breakout", 2, "default + --share-replay, all", 12.0),
-             cell("Pong", 1, "independent (default)", 5.0), cell("Pong", 1, "tiny alone", 0.0)]
+             cell("Pong", 1, "independent (--no-share-replay)", 5.0), cell("Pong", 1, "tiny alone", 0.0)]
     sharing_benchmark.against_best_solo(cells)
     assert [c["best_solo_last10"] for c in cells] == [40.0, 40.0, 40.0, None, 0.0, 0.0]
     assert cells[0]["vs_best_solo"] == pytest.approx(0.75) and cells[1]["vs_best_solo"] == 1.0

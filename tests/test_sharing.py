@@ -188,10 +188,10 @@ def test_a_shared_memory_holds_every_game_once(tmp_path, mode):
 
 
 def test_the_shared_memory_is_one_agents_worth(tmp_path):
-    """Independent agents keep a memory each; the shared one is counted once."""
+    """Independent agents (--no-share-replay) keep a memory each; the default shared one is counted once."""
     small = ["--total-timesteps", "600", "--architectures", "tiny", "tiny", "--buffer-size", "450", "--learning-starts",
              "100", "--batch-size", "8", "--torch-threads", "1", "--selector", "round_robin"]
-    for name, flags in {"own": [], "shared": ["--share-replay"]}.items():
+    for name, flags in {"own": ["--no-share-replay"], "shared": []}.items():
         proc = run("dqn_atari_modsel.py", [*small, *flags, "--run-name", name], tmp_path)
         assert proc.returncode == 0, proc.stderr[-3000:]
     own, _, _ = read_run(tmp_path, "own")
@@ -207,9 +207,9 @@ def test_the_shared_memory_is_one_agents_worth(tmp_path):
 
 @pytest.mark.parametrize("flags, message", [
     (["--train-agents", "everyone"], "unknown --train-agents 'everyone'; valid: acting, all"),
-    (["--train-agents", "all"], "--train-agents all needs --share-replay"),
-    (["--share-replay", "--agents", "architecture=tiny,buffer_size=500", "architecture=tiny"],
-     "agent 0 (tiny,buffer=500) sets its own buffer_size"),
+    (["--no-share-replay", "--train-agents", "all"], "--train-agents all needs the shared memory: drop --no-share-replay"),
+    (["--agents", "architecture=tiny,buffer_size=500", "architecture=tiny"],
+     "agent 0 (tiny,buffer=500) sets its own buffer_size; drop it from --agents, or give --no-share-replay"),
 ])
 def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, capsys, flags, message):
     import dqn_atari_modsel as dqn

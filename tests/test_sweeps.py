@@ -74,6 +74,8 @@ def test_dqn_sweep_is_the_paper_cross_product(tmp_path):
         assert cmd[0] == PYTHON
         assert flag(cmd, "--runs-dir") == [str(tmp_path / "runs" / "dqn_architecture_selection")]
         assert "--no-progress" in cmd and "--total-timesteps" not in cmd
+        # the paper's independent agents; a solo run has one agent, whose memory is its own
+        assert ("--no-share-replay" in cmd) == (flag(cmd, "--selector")[0] != "fixed")
     # Two runs started in the same second must not share a run folder.
     names = {(flag(c, "--env-id")[0], flag(c, "--exp-name")[0], flag(c, "--selector")[0], flag(c, "--seed")[0])
              for c in jobs}
@@ -112,6 +114,9 @@ def test_self_model_sweep_runs_identical_copies_through_both_scripts(tmp_path):
             expected.add(("ppo_mujoco_modsel.py", env_id, seed, "fixed", ("3e-4",)))
     assert len(jobs) == len(expected) == 42
     assert {run_config(cmd) for cmd in jobs} == expected
+    for cmd in jobs:  # the paper's independent copies: no DQN copy learns from another's games
+        dqn_selection = os.path.basename(cmd[1]) == "dqn_atari_modsel.py" and flag(cmd, "--selector")[0] != "fixed"
+        assert ("--no-share-replay" in cmd) == dqn_selection
 
 
 def test_overrides_and_pass_through(tmp_path):
