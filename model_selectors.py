@@ -157,6 +157,13 @@ class Selector:
         """Mask of the agents `sample` may still return (empty: the run cannot go on)."""
         return ~self.retired
 
+    def dropped(self) -> np.ndarray:
+        """Mask of the agents this selector has set aside for good (eliminated by a test, cut at
+        a rung, passed over by a commit): not retired, but `sample` returns them again only if
+        every agent it kept fails. Agents that learn from each other's data train only those
+        neither retired nor dropped (selection_loop.run_experiment's `is_live`)."""
+        return np.zeros(self.num_agents, dtype=bool)
+
     def resync(self, rewards) -> None:
         """Replace every reward seen so far by `rewards[i]` (agent i's rewards in play order, on
         the scale that holds now), keeping the choices already made and the selector's own
@@ -470,6 +477,13 @@ class BudgetedD3RB(D3RB):
             return self.committed
         return super().recommend()
 
+    def dropped(self) -> np.ndarray:
+        mask = np.zeros(self.num_agents, dtype=bool)
+        if self.committed >= 0 and not self.retired[self.committed]:
+            mask = ~self.retired
+            mask[self.committed] = False
+        return mask
+
     def _extra_stats(self) -> dict:
         return {**super()._extra_stats(), "recent_mean": self.recent_means.copy(),
                 "phase": float(("warmup", "balance", "commit").index(self.phase()))}
@@ -566,6 +580,9 @@ class SuccessiveHalving(Selector):
     def recommend(self) -> int:
         """The best survivor by its last `recommend_window` rewards."""
         return self._best_recent(self.active & ~self.retired)
+
+    def dropped(self) -> np.ndarray:
+        return ~self.active & ~self.retired
 
     def _extra_stats(self) -> dict:
         return {"active": self.active.astype(np.float64), "rung": float(self.rung)}
@@ -766,6 +783,9 @@ class ClassicBalancing(_ConfidenceSelector):
         self.active[agent] = False
         if not self.active.any():
             self.active = ~self.retired
+
+    def dropped(self) -> np.ndarray:
+        return ~self.active & ~self.retired
 
     def _extra_stats(self) -> dict:
         return {"active": self.active.astype(np.float64), "bound": self.bounds().astype(np.float64)}

@@ -684,7 +684,8 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     `link_agents(agents, is_live)`, where agents learn from each other's data, returns the object
     that connects them (or None): its `checkpoint_state()` / `restore(state)` keep what the agents
     share (saved once, not per agent), and its `failures()` gives [(agent, reason)] for agents
-    that failed while another one played; `is_live(j)` says whether agent j is still in play.
+    that failed while another one played; `is_live(j)` says whether agent j is still in play
+    (neither retired nor dropped by the selector, `Selector.dropped`).
 
     `saved_policy(payload, source)` plays one agent from what --save-model writes for it, as the
     script evaluates a saved agent (its PPOPolicy or DQNPolicy); --eval-episodes plays the
@@ -732,7 +733,10 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
-    sharing = link_agents(agents, lambda j: not selector.retired[j]) if link_agents is not None else None
+    # an agent the selector has dropped for good is not trained on the others' data: it would
+    # learn for nothing, as the selector samples it again only if every kept agent fails
+    sharing = (link_agents(agents, lambda j: not (selector.retired[j] or selector.dropped()[j]))
+               if link_agents is not None else None)
     try:
         for i, agent in enumerate(agents):
             missing = [name for name in BASE_AGENT_METHODS if not callable(getattr(agent, name, None))]

@@ -121,17 +121,33 @@ def test_a_default_minatar_run(tmp_path, independent):
             assert summary["agent_learned_steps"][i] <= agent["steps"]
         assert summary["kept_agent_learned_share"] == summary["agent_learned_steps"][kept] / 3000 < 1
     else:
-        # one memory that every network trained on, every 4th run step past the start, the
-        # last at run step 2,996: each learned from the first 2,997 transitions, whoever played
+        # one memory that the kept network trained on at every 4th run step past the start, the
+        # last at run step 2,996: it learned from the first 2,997 transitions, whoever played
         assert summary["replay_memories"] == 1 and summary["train_agents"] == "all"
-        assert summary["agent_updates"] == [len(range(304, 3000, 4))] * 3
-        assert summary["agent_learned_steps"] == [2997] * 3
+        assert summary["agent_updates"][kept] == len(range(304, 3000, 4))
+        assert summary["agent_learned_steps"][kept] == 2997
         assert summary["kept_agent_learned_share"] == 2997 / 3000
     s = _scalars(tmp_path / run_name)
     returns = [v for _, v in s["charts/episodic_return"]]
     assert len(returns) == summary["rounds"] > 20
     # a MinAtar Breakout score is the number of bricks hit: whole numbers, unclipped
     assert all(float(r).is_integer() and r >= 0 for r in returns)
+
+
+def test_a_network_the_selector_drops_stops_training(tmp_path):
+    """trend_halving keeps one network after its first rung: from then on only that one takes
+    gradient steps, the others' stop where they were dropped."""
+    proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(tmp_path), "--run-name", "r")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    s = _scalars(tmp_path / "r")
+    kept = summary["recommended_agent"]
+    assert summary["agent_updates"][kept] == len(range(304, 3000, 4))  # all the way
+    for j in set(range(3)) - {kept}:
+        dropped_at = min(step for step, active in s[f"selector/active/{j}"] if active == 0.0)
+        assert 300 < dropped_at < 3000
+        assert 0 < summary["agent_updates"][j] < summary["agent_updates"][kept]
+        assert max(step for step, _ in s[f"agents/{j}/losses/td_loss"]) <= dropped_at
 
 
 def test_one_network_alone_is_the_same_run_with_or_without_the_shared_memory(tmp_path):
@@ -159,8 +175,9 @@ def test_defaults_follow_the_kind_of_game():
 
 
 def test_the_adaqn_rule_makes_one_network_everyone_target(tmp_path):
+    # round robin drops no network, so every one trains to the end
     proc = _run("--env-id", "MinAtar/Asterix-v1", *TINY, "--share-replay", "--train-agents", "all",
-                "--shared-target", "--runs-dir", str(tmp_path))
+                "--shared-target", "--selector", "round_robin", "--runs-dir", str(tmp_path))
     assert proc.returncode == 0, proc.stderr[-3000:]
     (run_name,) = os.listdir(tmp_path)
     summary = json.loads((tmp_path / run_name / "summary.json").read_text())

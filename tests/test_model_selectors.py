@@ -441,6 +441,32 @@ def test_d3rb_budget_commits_once_to_the_best_recent_agent():
     assert sel.recommend() == 0  # the agent trained to the end, although its recent mean is now the lower
 
 
+@pytest.mark.parametrize("name", ["trend_halving", "successive_halving", "classic", "d3rb_budget", "d3rb", "fixed"])
+def test_dropped_agents_are_the_ones_sample_no_longer_returns(name):
+    """`dropped`: set aside for good and never sampled again while a kept agent is there; it
+    empties of an agent only if that one is sampled again, after every kept one has failed."""
+    sel = build(name, num_agents=3, **({"c": 0.1} if name in ("classic", "d3rb_budget") else {}))
+    quality = [0.2, 0.9, 0.5]
+    first_dropped = {}
+    for t in range(600):
+        sel.set_progress(t / 600)
+        i = sel.sample()
+        assert not sel.dropped()[i]
+        for j in np.flatnonzero(sel.dropped()):
+            first_dropped.setdefault(int(j), t)
+        sel.update(i, quality[i])
+    dropped = sel.dropped()
+    assert not (dropped & sel.retired).any()
+    if name in ("d3rb", "fixed"):  # neither sets an agent aside
+        assert not dropped.any() and not first_dropped
+        return
+    assert dropped.tolist() == [True, False, True] and sel.recommend() == 1
+    sel.retire(1)  # the kept agent fails: a dropped one plays again, and is no longer dropped
+    sel.set_progress(0.99)
+    back = sel.sample()
+    assert back in (0, 2) and not sel.dropped()[back] and not sel.dropped()[1]
+
+
 def test_d3rb_budget_rejects_schedules_without_a_balancing_phase():
     with pytest.raises(ValueError, match="warmup \\+ commit"):
         make_selector("d3rb_budget", 3, warmup=0.5, commit=0.5)

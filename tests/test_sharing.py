@@ -120,8 +120,10 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
 # PPO --share-rollouts
 
 
+# round robin drops no agent, so every rollout updates all three to the end
 PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps", "256",
-              "--num-minibatches", "4", "--update-epochs", "2", "--total-timesteps", "2000", "--share-rollouts"]
+              "--num-minibatches", "4", "--update-epochs", "2", "--total-timesteps", "2000", "--share-rollouts",
+              "--selector", "round_robin"]
 
 
 @pytest.mark.parametrize("flags", [["--share-correction", "behaviour"],
