@@ -76,6 +76,9 @@ class Args:
     """bootstrap resamples"""
     figure: Optional[str] = os.path.join(REPO, "docs", "figures", "minatar_curves.png")
     """the learning curves, one panel per game, each set-up's mean over the scored seeds (None: none)"""
+    skip: list[str] = field(default_factory=list)
+    """real set-ups that --runs leaves out (a cell is scored without them; the networks alone and
+    the default are always run)"""
 
 
 def slug(text: str) -> str:
@@ -123,17 +126,18 @@ def build_dqn_selector(flags: list[str], env_id: str, seed: int, args: Args):
 
 
 def score(args: Args) -> dict:
+    """Every cell whose networks alone and default are traced; the other real set-ups where they are."""
     cells = []
     for game in args.games:
         for seed in args.seeds:
             paths = {s: trace_file(args, s, game, seed) for s in RUN}
-            if not all(os.path.exists(p) for p in paths.values()):
+            if not all(os.path.exists(paths[s]) for s in [*SOLO, DEFAULT]):
                 continue
-            traces = {s: grid.read_run_trace(p) for s, p in paths.items()}
+            traces = {s: grid.read_run_trace(p) for s, p in paths.items() if os.path.exists(p)}
             # a solo run's rounds are agent i's episodes, in order: what any run of the three gives it
             solo_episodes = [traces[s][1] for s in SOLO]
-            raw = {s: grid.final_return(traces[s][1], args.total_timesteps) for s in RUN}
-            shares = {s: traces[s][0]["step_shares"] for s in RUN}
+            raw = {s: grid.final_return(traces[s][1], args.total_timesteps) for s in traces}
+            shares = {s: traces[s][0]["step_shares"] for s in traces}
             for name, flags in REPLAYED.items():
                 rounds, _, _ = grid.replay(flags, solo_episodes, game, seed, args, build=build_dqn_selector)
                 raw[name] = grid.final_return(rounds, args.total_timesteps)
@@ -143,8 +147,9 @@ def score(args: Args) -> dict:
             low, high = min(alone), max(alone)
             span = high - low if high > low else 1.0
             cells.append({"game": game, "seed": seed, "raw": raw, "score": {k: (v - low) / span for k, v in raw.items()},
-                          "step_shares": shares, "wall_time_s": {s: traces[s][0]["wall_time_s"] for s in RUN},
-                          "shared_target_choices": traces["AdaQN rule"][0]["shared_target_choices"]})
+                          "step_shares": shares, "wall_time_s": {s: traces[s][0]["wall_time_s"] for s in traces},
+                          "shared_target_choices": traces["AdaQN rule"][0]["shared_target_choices"]
+                          if "AdaQN rule" in traces else None})
     return {"args": {"total_timesteps": args.total_timesteps, "extra_flags": args.extra_flags},
             "cells": cells, **summarise(cells, args.reps)}
 
@@ -157,7 +162,10 @@ def summarise(cells: list[dict], reps: int) -> dict:
     for c in cells:
         c["env"] = c["game"]  # selection_benchmark's helpers group cells by "env"
     groups = {"seeds 1-3": [c for c in cells if c["seed"] <= 3], "seeds 4-5": [c for c in cells if c["seed"] >= 4]}
-    iqm = grid.iqm_by_group(groups, setups(), reps)
+    # a set-up is summarised over the cells it ran on
+    iqm = {name: {s: grid.iqm_by_group({name: [c for c in group if s in c["score"]]}, [s], reps)[name][s]
+                  for s in setups() if any(s in c["score"] for c in group)}
+           for name, group in groups.items() if group}
     paired = {}
     # the shared set-ups also against independent agents: the choice of default between them
     comparisons = [(s, against) for s in [*REPLAYED, *SHARED] for against in (f"{REFERENCE} alone", "best alone")]
@@ -166,17 +174,21 @@ def summarise(cells: list[dict], reps: int) -> dict:
         def diff(c, s=s, against=against):
             other = max(c["score"][k] for k in SOLO) if against == "best alone" else c["score"][against]
             return c["score"][s] - other
-        mean, ci, above, n = grid.paired_difference(grid.by_env(cells, diff), reps) if cells else (0, (0, 0), 0, 0)
+        both = [c for c in cells if s in c["score"] and against in [*c["score"], "best alone"]]
+        if not both:
+            continue
+        mean, ci, above, n = grid.paired_difference(grid.by_env(both, diff), reps)
         paired[f"{s} minus {against}"] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
     games = list(dict.fromkeys(c["game"] for c in cells))
-    raw_means = {g: {s: float(np.mean([c["raw"][s] for c in cells if c["game"] == g])) for s in setups()}
-                 for g in games}
-    raw_sems = {g: {s: float(np.std([c["raw"][s] for c in cells if c["game"] == g], ddof=1) /
-                           np.sqrt(sum(c["game"] == g for c in cells))) if sum(c["game"] == g for c in cells) > 1
-                    else None for s in setups()} for g in games}
+    raw = {g: {s: [c["raw"][s] for c in cells if c["game"] == g and s in c["raw"]] for s in setups()} for g in games}
+    raw_means = {g: {s: float(np.mean(v)) if v else None for s, v in by_setup.items()} for g, by_setup in raw.items()}
+    raw_sems = {g: {s: float(np.std(v, ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None for s, v in by_setup.items()}
+                for g, by_setup in raw.items()}
+    # like for like: a set-up against the reference on the same cells
+    at_least = {s: [g for g in games if raw[g][s] and np.mean(raw[g][s]) >= np.mean(
+        [c["raw"][f"{REFERENCE} alone"] for c in cells if c["game"] == g and s in c["raw"]])] for s in [*REPLAYED, *SHARED]}
     return {"iqm": iqm, "paired": paired, "raw_means": raw_means, "raw_sems": raw_sems,
-            "at_least_the_reference_alone": {s: [g for g in games if raw_means[g][s] >= raw_means[g][f"{REFERENCE} alone"]]
-                                             for s in [*REPLAYED, *SHARED]}}
+            "at_least_the_reference_alone": at_least}
 
 
 def markdown(result: dict, args: Args) -> str:
@@ -189,18 +201,22 @@ def markdown(result: dict, args: Args) -> str:
     for s in setups():
         cells = [f"{s} (the default)" if s == DEFAULT else s]
         for g in games:
-            sem = result["raw_sems"][g][s]
-            cells.append(f"{result['raw_means'][g][s]:.2f}" + (f" ± {sem:.2f}" if sem is not None else ""))
+            mean, sem, n = result["raw_means"][g][s], result["raw_sems"][g][s], sum(
+                s in c["raw"] for c in result["cells"] if c["game"] == g)
+            cells.append("–" if mean is None else f"{mean:.2f}" + (f" ± {sem:.2f}" if sem is not None else "")
+                         + (f" ({n})" if n != len(seeds[g]) else ""))
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Normalised (per cell, 0 = the worst network alone, 1 = the best), IQM [95% interval] (cells):", "",
               "| run | " + " | ".join(result["iqm"]) + " |", "|---|" + "---:|" * len(result["iqm"])]
     for s in setups():
         lines.append(f"| {s} | " + " | ".join(f"{v[s]['iqm']:.2f} [{v[s]['ci'][0]:.2f}, {v[s]['ci'][1]:.2f}] "
-                                               f"({v[s]['cells']})" for v in result["iqm"].values()) + " |")
+                                               f"({v[s]['cells']})" if s in v else "–"
+                                               for v in result["iqm"].values()) + " |")
     lines += ["", "Paired differences of normalised scores, mean [95% interval], higher on:", ""]
     lines += [f"- {name}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], {p['higher_on']} of {p['cells']} cells"
               for name, p in result["paired"].items()]
-    walls = {s: np.mean([c["wall_time_s"][s] for c in result["cells"]]) for s in RUN}
+    walls = {s: np.mean([c["wall_time_s"][s] for c in result["cells"] if s in c["wall_time_s"]]) for s in RUN
+             if any(s in c["wall_time_s"] for c in result["cells"])}
     lines += ["", "Mean wall time per run (s): " + ", ".join(f"{s} {w:.0f}" for s, w in walls.items())]
     return "\n".join(lines)
 
@@ -233,7 +249,7 @@ def plot_curves(args: Args, result: dict, path: str) -> None:
         seeds = [c["seed"] for c in result["cells"] if c["game"] == game]
         for setup in setups():
             curves = []
-            for seed in seeds:
+            for seed in (k for k in seeds if setup not in RUN or os.path.exists(trace_file(args, setup, game, k))):
                 if setup in RUN:
                     rounds = grid.read_run_trace(trace_file(args, setup, game, seed))[1]
                 else:
@@ -259,12 +275,16 @@ def main(args: Args) -> None:
     unknown = [g for g in args.games if g not in GAMES]
     if unknown:
         sys.exit(f"error: unknown MinAtar game(s) {', '.join(unknown)}; valid: {', '.join(GAMES)}")
+    not_real = [s for s in args.skip if s not in RUN or s in [*SOLO, DEFAULT]]
+    if not_real:
+        sys.exit(f"error: --skip takes {', '.join(repr(s) for s in RUN if s not in [*SOLO, DEFAULT])}, "
+                 f"not {', '.join(repr(s) for s in not_real)}")
     if args.runs:
         # seed by seed, so that cells fill one after the other; within a seed the costliest
         # runs first, so that two at a time end together
         order = ["AdaQN rule", "shared memory, all train", "minatar_deep alone"]
         todo = sorted(((k, s, g) for k in args.seeds for g in args.games for s in RUN
-                       if not os.path.exists(trace_file(args, s, g, k))),
+                       if s not in args.skip and not os.path.exists(trace_file(args, s, g, k))),
                       key=lambda job: (args.seeds.index(job[0]), order.index(job[1]) if job[1] in order else len(order)))
         grid.run_jobs([run_job(args, s, g, k) for k, s, g in todo], args.jobs)
     result = score(args)

@@ -277,6 +277,15 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     assert os.path.getsize(tmp_path / "curves.png") > 10_000
     # a run that is not repeated: its trace is there
     assert os.path.exists(bench.trace_file(args, "AdaQN rule", "MinAtar/Breakout-v1", 2))
+    # without AdaQN's run the cell is still scored, and AdaQN's rows say nothing of it
+    os.remove(bench.trace_file(args, "AdaQN rule", "MinAtar/Breakout-v1", 2))
+    partial = bench.score(args)
+    (cell,) = partial["cells"]
+    assert "AdaQN rule" not in cell["raw"] and cell["raw"] == {k: v for k, v in result["cells"][0]["raw"].items()
+                                                               if k != "AdaQN rule"}
+    assert "AdaQN rule" not in partial["iqm"]["seeds 1-3"] and partial["raw_means"]["MinAtar/Breakout-v1"]["AdaQN rule"] is None
+    assert not any(name.startswith("AdaQN rule") for name in partial["paired"])
+    assert "| AdaQN rule | – |" in bench.markdown(partial, args)
 
     real = _run("--env-id", "MinAtar/Breakout-v1", "--seed", "2", "--total-timesteps", "2500", *flags,
                 "--torch-threads", "1", "--no-progress", "--runs-dir", str(tmp_path / "real"), "--no-share-replay")
@@ -289,6 +298,16 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     replayed, _, _ = bench.grid.replay(bench.REPLAYED["independent agents"], solo, "MinAtar/Breakout-v1", 2, args, build=bench.build_dqn_selector)
     assert [(r["agent"], r["global_step"], r["episodic_return"]) for r in replayed] == real_rounds
     assert len({a for a, _, _ in real_rounds}) > 1  # the replay had to follow a real choice between networks
+
+
+@pytest.mark.parametrize("skip", [["minatar alone"], ["shared memory, all train"], ["AdaQN"]])
+def test_the_benchmark_refuses_to_skip_what_every_cell_needs(tmp_path, skip, capsys):
+    import minatar_benchmark as bench
+
+    with pytest.raises(SystemExit) as exc:
+        bench.main(bench.Args(skip=skip, runs=True, runs_dir=str(tmp_path / "runs"), traces_dir=str(tmp_path / "traces")))
+    assert "--skip takes 'AdaQN rule'" in str(exc.value) and repr(skip[0]) in str(exc.value)
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize("rule", [[], ["--shared-target"]])
