@@ -105,7 +105,7 @@ class Args(SelectionArgs):
     share_replay: bool = True
     """one replay memory for all agents (--buffer-size counted once) that every agent's games go into; --no-share-replay: the paper's independent agents, each with its own memory"""
     train_agents: Optional[str] = None
-    """with --share-replay, which agents learn: all (every live agent, every train_frequency steps of the run) or acting (the agent that plays, on its own steps) (None: all)"""
+    """with --share-replay, which agents learn: all (every agent the selector can still pick, every train_frequency steps of the run) or acting (the agent that plays, on its own steps) (None: all)"""
     learner_threads: Optional[int] = None
     """with --train-agents all, threads that run the agents' gradient steps side by side, sharing --torch-threads (None: one per core, at most one per agent)"""
     shared_target: bool = False

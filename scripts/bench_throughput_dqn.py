@@ -10,9 +10,10 @@ Runs, one after the other on this machine, each as its own process (as a user wo
       is the sum of the three solo times, so (a) / (m) is the cost of the mechanism itself
       (the selector, M agents in one process, switching between them) at equal work;
   (a16), (b16) the same as (a) and (b) with --bf16 (bfloat16 autocast), unless --skip-bf16;
-  (sa), (sl) the same as (a) with one shared memory, --train-agents acting (sa) and all (sl,
-      the script's default): the cost of one shared memory, and of every agent learning every
-      train_frequency steps, over (a) and over (b), unless --skip-sharing;
+  (sa), (sl) the three under the script's default selector with one shared memory,
+      --train-agents acting (sa) and all (sl, the script's default command): the cost of one
+      shared memory, and of every agent learning every train_frequency steps, over (a) and over
+      (b), unless --skip-sharing;
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
       a reference figure given with --cleanrl-sps (default 120).
@@ -216,7 +217,7 @@ def measure_grad_step_ms(threads: int, reps: int = 60) -> dict:
 
 ROWS = (("a", "(a) d3rb over shallow, nature, tiny, float32"), ("a16", "(a16) the same, --bf16"),
         ("b", "(b) nature alone, float32"), ("b16", "(b16) nature alone, --bf16"),
-        ("sa", "(sa) (a) with --share-replay acting"), ("sl", "(sl) (a) with --share-replay all"))
+        ("sa", "(sa) shared memory, acting trains"), ("sl", "(sl) the default: shared memory, all train"))
 
 
 def results_table(out: dict) -> str:
@@ -373,9 +374,8 @@ def main(argv: list[str] | None = None) -> dict:
             out["b16"] = {k: b16[k] for k in keep}
         if not opts.skip_sharing:
             for key, mode in (("sa", "acting"), ("sl", "all")):
-                run = run_script(f"({key}) d3rb, --share-replay {mode}", ["--total-timesteps", str(opts.steps),
-                                 "--selector", "d3rb", "--architectures", *ARCHS, "--share-replay", "--train-agents",
-                                 mode], opts, tmp)
+                run = run_script(f"({key}) shared memory, {mode}", ["--total-timesteps", str(opts.steps),
+                                 "--architectures", *ARCHS, "--share-replay", "--train-agents", mode], opts, tmp)
                 out[key] = {k: run[k] for k in keep + ("agent_updates", "replay_bytes")}
             out["default_wall_over_nature"] = out["sl"]["wall_time_s"] / b["wall_time_s"]
         if opts.cleanrl_script:
@@ -425,7 +425,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"{out['b16']['sps'] / b['sps']:.2f}")
     for key, mode in (("sa", "acting"), ("sl", "all")):
         if key in out:
-            print(f"({key}) d3rb, --share-replay {mode:<6}:   {out[key]['sps']:.1f} SPS   ({key}) / (a) = "
+            print(f"({key}) shared memory, {mode:<6} train: {out[key]['sps']:.1f} SPS   ({key}) / (a) = "
                   f"{out[key]['sps'] / a['sps']:.2f}; gradient steps {sum(out[key]['agent_updates']):,} "
                   f"(a: {sum(a['agent_updates']):,}); replay {sum(out[key]['replay_bytes']) / 2**20:.0f} MiB "
                   f"(a: {sum(a['replay_bytes']) / 2**20:.0f} MiB)")

@@ -166,19 +166,26 @@ def summarise(cells: list[dict], reps: int) -> dict:
     iqm = {name: {s: grid.iqm_by_group({name: [c for c in group if s in c["score"]]}, [s], reps)[name][s]
                   for s in setups() if any(s in c["score"] for c in group)}
            for name, group in groups.items() if group}
-    paired = {}
     # the shared set-ups also against independent agents: the choice of default between them
     comparisons = [(s, against) for s in [*REPLAYED, *SHARED] for against in (f"{REFERENCE} alone", "best alone")]
     comparisons += [(s, "independent agents") for s in SHARED]
-    for s, against in comparisons:
-        def diff(c, s=s, against=against):
-            other = max(c["score"][k] for k in SOLO) if against == "best alone" else c["score"][against]
-            return c["score"][s] - other
-        both = [c for c in cells if s in c["score"] and against in [*c["score"], "best alone"]]
-        if not both:
-            continue
-        mean, ci, above, n = grid.paired_difference(grid.by_env(both, diff), reps)
-        paired[f"{s} minus {against}"] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
+
+    def paired_over(some: list[dict], comparisons: list[tuple[str, str]]) -> dict:
+        out = {}
+        for s, against in comparisons:
+            def diff(c, s=s, against=against):
+                other = max(c["score"][k] for k in SOLO) if against == "best alone" else c["score"][against]
+                return c["score"][s] - other
+            both = [c for c in some if s in c["score"] and against in [*c["score"], "best alone"]]
+            if both:
+                mean, ci, above, n = grid.paired_difference(grid.by_env(both, diff), reps)
+                out[f"{s} minus {against}"] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
+        return out
+
+    paired = paired_over(cells, comparisons)
+    # the default's, seed group by seed group: a confirmation needs both
+    default_paired = {name: paired_over(group, [(a, b) for a, b in comparisons if a == DEFAULT])
+                      for name, group in groups.items() if group}
     games = list(dict.fromkeys(c["game"] for c in cells))
     raw = {g: {s: [c["raw"][s] for c in cells if c["game"] == g and s in c["raw"]] for s in setups()} for g in games}
     raw_means = {g: {s: float(np.mean(v)) if v else None for s, v in by_setup.items()} for g, by_setup in raw.items()}
@@ -187,7 +194,14 @@ def summarise(cells: list[dict], reps: int) -> dict:
     # like for like: a set-up against the reference on the same cells
     at_least = {s: [g for g in games if raw[g][s] and np.mean(raw[g][s]) >= np.mean(
         [c["raw"][f"{REFERENCE} alone"] for c in cells if c["game"] == g and s in c["raw"]])] for s in [*REPLAYED, *SHARED]}
-    return {"iqm": iqm, "paired": paired, "raw_means": raw_means, "raw_sems": raw_sems,
+    default_ahead = {}
+    for name, group in groups.items():
+        by_game = {g: [c for c in group if c["game"] == g] for g in games}
+        default_ahead[name] = {g: [float(np.mean([c["raw"][DEFAULT] for c in some])),
+                                   float(np.mean([c["raw"][f"{REFERENCE} alone"] for c in some]))]
+                               for g, some in by_game.items() if some}
+    return {"iqm": iqm, "paired": paired, "default_paired_by_group": default_paired,
+            "default_and_reference_raw_by_group": default_ahead, "raw_means": raw_means, "raw_sems": raw_sems,
             "at_least_the_reference_alone": at_least}
 
 
@@ -215,6 +229,15 @@ def markdown(result: dict, args: Args) -> str:
     lines += ["", "Paired differences of normalised scores, mean [95% interval], higher on:", ""]
     lines += [f"- {name}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], {p['higher_on']} of {p['cells']} cells"
               for name, p in result["paired"].items()]
+    lines += ["", f"The default's, by seed group (raw: the default against {REFERENCE} alone, mean final return):", ""]
+    for group, by_game in result["default_and_reference_raw_by_group"].items():
+        ahead = [g.split("/")[1][:-3] for g, (mine, ref) in by_game.items() if mine >= ref]
+        lines.append(f"- {group}, raw: " + ", ".join(f"{g.split('/')[1][:-3]} {mine:.2f} against {ref:.2f}"
+                                                     for g, (mine, ref) in by_game.items())
+                     + f"; at least it on {len(ahead)} of {len(by_game)} games")
+    lines += [f"- {group}, {name}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], {p['higher_on']} of "
+              f"{p['cells']} cells" for group, by_name in result["default_paired_by_group"].items()
+              for name, p in by_name.items()]
     walls = {s: np.mean([c["wall_time_s"][s] for c in result["cells"] if s in c["wall_time_s"]]) for s in RUN
              if any(s in c["wall_time_s"] for c in result["cells"])}
     lines += ["", "Mean wall time per run (s): " + ", ".join(f"{s} {w:.0f}" for s, w in walls.items())]

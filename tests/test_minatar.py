@@ -272,6 +272,12 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     result = json.loads((tmp_path / "scores.json").read_text())
     (cell,) = result["cells"]
     assert set(cell["raw"]) == set(bench.setups())
+    (group,) = result["default_paired_by_group"].values()
+    assert set(group) == {f"{bench.DEFAULT} minus {k}" for k in ("minatar alone", "best alone", "independent agents")}
+    expected = cell["score"][bench.DEFAULT] - cell["score"]["independent agents"]
+    assert group[f"{bench.DEFAULT} minus independent agents"]["mean"] == pytest.approx(expected)
+    ((mine, reference),) = result["default_and_reference_raw_by_group"]["seeds 1-3"].values()
+    assert (mine, reference) == (cell["raw"][bench.DEFAULT], cell["raw"]["minatar alone"])
     alone = [cell["score"][s] for s in bench.SOLO]
     assert min(alone) == 0.0 and (max(alone) == 1.0 or max(alone) == 0.0)
     assert os.path.getsize(tmp_path / "curves.png") > 10_000
