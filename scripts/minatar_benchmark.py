@@ -282,7 +282,8 @@ def plot_curves(args: Args, result: dict, path: str) -> None:
             with warnings.catch_warnings():  # before a set-up's first game ends its curve is empty
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean = np.nanmean(curves, axis=0)
-            ax.plot(grid_steps, mean, styles[setup], label=setup, linewidth=1.2)
+            ax.plot(grid_steps, mean, styles[setup], label=f"{setup} (the default)" if setup == DEFAULT else setup,
+                    linewidth=1.2)
         ax.set_title(f"{game.split('/')[1][:-3]} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})", fontsize=9)
         ax.set_xlabel("steps", fontsize=8)
         ax.tick_params(labelsize=7)

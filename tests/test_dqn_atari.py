@@ -234,8 +234,9 @@ def _check_one_error_line(stderr: str, needle: str) -> None:
                                          "BreakoutNoFrameskip-v4 and MinAtar games such as MinAtar/Breakout-v1: "
                                          "run ppo_mujoco_modsel.py --env-id HalfCheetah-v4"),
         (["--buffer-size", "100000000", "--total-timesteps", "100000000"], "largest --buffer-size that fits is"),
+        # independent agents: one memory each, so each agent's own buffer_size counts
         (["--agents", "architecture=nature", "architecture=nature,buffer_size=100000000", "--total-timesteps",
-          "100000000"], "min(1,000,000 + 100,000,000, 100,000,000)"),
+          "100000000", "--no-share-replay"], "min(1,000,000 + 100,000,000, 100,000,000)"),
         (["--agents", "architecture=resnet"], "agent 0 (resnet): unknown architecture 'resnet'"),
         (["--agents", "gamma=0.9,width=3"], "'width' is unknown; valid keys: architecture, learning_rate"),
         (["--agents", "env_id=PongNoFrameskip-v4"], "'env_id' is a run-level setting"),
