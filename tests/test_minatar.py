@@ -155,8 +155,8 @@ def test_one_network_alone_is_the_same_run_with_or_without_the_shared_memory(tmp
     on every scalar but the clock's."""
     runs = {}
     for name, flags in {"shared": [], "own": ["--no-share-replay"]}.items():
-        proc = _run("--env-id", ENV_ID, *TINY, "--architectures", "minatar_tiny", "--runs-dir", str(tmp_path),
-                    "--run-name", name, *flags)
+        proc = _run("--env-id", ENV_ID, *TINY, "--total-timesteps", "1500", "--architectures", "minatar_tiny",
+                    "--runs-dir", str(tmp_path), "--run-name", name, *flags)
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs[name] = {tag: v for tag, v in _scalars(tmp_path / name).items() if tag != "charts/SPS"}
     assert len(runs["own"]["agents/0/losses/td_loss"]) > 10
@@ -318,11 +318,13 @@ def test_the_benchmark_refuses_to_skip_what_every_cell_needs(tmp_path, skip, cap
 
 @pytest.mark.parametrize("rule", [[], ["--shared-target"]])
 def test_learner_threads_give_the_numbers_of_one(tmp_path, rule):
-    """--train-agents all with the agents' gradient steps in three threads: the run of one thread."""
+    """--train-agents all with the agents' gradient steps in three threads: the run of one thread.
+    Round robin drops no one, so all three train side by side to the end."""
     runs = {}
     for threads in ("1", "3"):
-        proc = _run("--env-id", "MinAtar/Breakout-v1", *TINY, "--share-replay", "--train-agents", "all", *rule,
-                    "--learner-threads", threads, "--runs-dir", str(tmp_path / threads))
+        proc = _run("--env-id", "MinAtar/Breakout-v1", *TINY, "--total-timesteps", "2000", "--selector", "round_robin",
+                    "--share-replay", "--train-agents", "all", *rule, "--learner-threads", threads,
+                    "--runs-dir", str(tmp_path / threads))
         assert proc.returncode == 0, proc.stderr[-2000:]
         (name,) = os.listdir(tmp_path / threads)
         run_dir = tmp_path / threads / name
