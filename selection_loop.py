@@ -418,18 +418,27 @@ def seed_and_device(args: SelectionArgs):
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
 
+MINATAR_GAMES = ("asterix", "breakout", "freeway", "seaquest", "space_invaders")
+
+
 def register_minatar() -> bool:
-    """Register MinAtar's gymnasium ids (MinAtar/<Game>-v0, -v1) once; gymnasium 1.x no longer
-    loads the entry point minatar declares for it. False where minatar is not installed."""
+    """Register MinAtar's gymnasium ids (MinAtar/<Game>-v0, -v1, as minatar.gym names them) once;
+    gymnasium 1.x no longer loads the entry point minatar declares for it. False where minatar is
+    not installed. The package itself is imported only when a game is made: it imports seaborn
+    and scipy, seconds that an Atari or MuJoCo run would pay for nothing."""
+    import importlib.util
+
     import gymnasium as gym
 
     if "MinAtar/Breakout-v1" in gym.envs.registry:
         return True
-    try:
-        import minatar.gym
-    except ImportError:
+    if importlib.util.find_spec("minatar") is None:
         return False
-    minatar.gym.register_envs()
+    for game in MINATAR_GAMES:
+        name = game.title().replace("_", "")
+        for version, minimal in (("v0", False), ("v1", True)):
+            gym.register(id=f"MinAtar/{name}-{version}", entry_point="minatar.gym:BaseEnv",
+                         kwargs=dict(game=game, use_minimal_action_set=minimal))
     return True
 
 

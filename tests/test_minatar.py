@@ -37,6 +37,27 @@ def test_minatar_networks_take_the_game_channels():
         assert net(torch.zeros((3, 6, 10, 10), dtype=torch.uint8)).shape == (3, 5)
 
 
+REGISTRY_CHECK = """
+import sys
+import gymnasium as gym
+import selection_loop
+assert selection_loop.env_family("BreakoutNoFrameskip-v4") == "atari"
+assert "minatar" not in sys.modules, "naming an Atari id imported minatar"
+ours = {k: (v.entry_point, v.kwargs) for k, v in gym.envs.registry.items() if k.startswith("MinAtar/")}
+for k in ours:
+    del gym.envs.registry[k]
+import minatar.gym
+minatar.gym.register_envs()
+theirs = {k: (v.entry_point, v.kwargs) for k, v in gym.envs.registry.items() if k.startswith("MinAtar/")}
+assert len(ours) == 10 and ours == theirs, (ours, theirs)
+"""
+
+
+def test_the_ids_are_minatars_own_and_an_atari_run_does_not_import_it():
+    proc = subprocess.run([sys.executable, "-c", REGISTRY_CHECK], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
 def test_the_observation_is_the_grid_channels_first_on_the_frames_scale():
     env = dqn.make_env("MinAtar/Seaquest-v1", seed=4)
     raw = env.unwrapped
@@ -100,13 +121,25 @@ def _scalars(run_dir):
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
+@pytest.fixture(scope="module")
+def minatar_runs(tmp_path_factory):
+    """The default command and the paper's independent agents on TINY, each run once for the
+    tests below: {"shared"|"independent": run folder}."""
+    folders = {}
+    for name, flags in {"shared": [], "independent": ["--no-share-replay"]}.items():
+        parent = tmp_path_factory.mktemp(name)
+        proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(parent), *flags)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        (run_name,) = os.listdir(parent)  # the id's "/" makes no folder of its own
+        assert run_name.startswith("MinAtar-Breakout-v1__dqn_atari_modsel__")
+        folders[name] = parent / run_name
+    return folders
+
+
 @pytest.mark.parametrize("independent", [False, True])
-def test_a_default_minatar_run(tmp_path, independent):
-    proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(tmp_path), *(["--no-share-replay"] if independent else []))
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    (run_name,) = os.listdir(tmp_path)  # the id's "/" makes no folder of its own
-    assert run_name.startswith("MinAtar-Breakout-v1__dqn_atari_modsel__")
-    summary = json.loads((tmp_path / run_name / "summary.json").read_text())
+def test_a_default_minatar_run(minatar_runs, independent):
+    run_dir = minatar_runs["independent" if independent else "shared"]
+    summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["architectures"] == ["minatar", "minatar_deep", "minatar_tiny"]
     assert summary["args"]["learning_starts"] == 300 and summary["args"]["architecture"] == "minatar"
     assert summary["bytes_per_transition"] == 4 * 100 + dqn.FrameReplayBuffer.META_BYTES
@@ -127,20 +160,18 @@ def test_a_default_minatar_run(tmp_path, independent):
         assert summary["agent_updates"][kept] == len(range(304, 3000, 4))
         assert summary["agent_learned_steps"][kept] == 2997
         assert summary["kept_agent_learned_share"] == 2997 / 3000
-    s = _scalars(tmp_path / run_name)
+    s = _scalars(run_dir)
     returns = [v for _, v in s["charts/episodic_return"]]
     assert len(returns) == summary["rounds"] > 20
     # a MinAtar Breakout score is the number of bricks hit: whole numbers, unclipped
     assert all(float(r).is_integer() and r >= 0 for r in returns)
 
 
-def test_a_network_the_selector_drops_stops_training(tmp_path):
+def test_a_network_the_selector_drops_stops_training(minatar_runs):
     """trend_halving keeps one network after its first rung: from then on only that one takes
     gradient steps, the others' stop where they were dropped."""
-    proc = _run("--env-id", ENV_ID, *TINY, "--runs-dir", str(tmp_path), "--run-name", "r")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    s = _scalars(tmp_path / "r")
+    summary = json.loads((minatar_runs["shared"] / "summary.json").read_text())
+    s = _scalars(minatar_runs["shared"])
     kept = summary["recommended_agent"]
     assert summary["agent_updates"][kept] == len(range(304, 3000, 4))  # all the way
     for j in set(range(3)) - {kept}:
