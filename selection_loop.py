@@ -30,6 +30,8 @@ import typing
 from dataclasses import dataclass
 from typing import NoReturn, Optional
 
+import numpy as np
+
 from checkpoints import RESUMABLE_EXIT
 from model_selectors import (
     NORMALIZATIONS,
@@ -168,8 +170,6 @@ class SharedLearning:
 
 def check_finite_arrays(what: str, arrays) -> None:
     """Raise AgentFailure naming `what` if any of the numpy arrays or torch tensors holds NaN/inf."""
-    import numpy as np
-
     for k, a in enumerate(arrays):
         if hasattr(a, "detach"):
             import torch
@@ -406,7 +406,6 @@ def seed_and_device(args: SelectionArgs):
     when asked for and present, else the CPU."""
     import random
 
-    import numpy as np
     import torch
 
     random.seed(args.seed)
@@ -676,6 +675,7 @@ class ExperimentRun:
     agents: list
     logger: typing.Any  # run_logging.RoundLogger
     sharing: typing.Any  # what link_agents returned, or None
+    live: np.ndarray  # the agents neither retired nor dropped, as of the round being played
 
 
 def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
@@ -694,7 +694,7 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
     that connects them (or None): its `checkpoint_state()` / `restore(state)` keep what the agents
     share (saved once, not per agent), and its `failures()` gives [(agent, reason)] for agents
     that failed while another one played; `is_live(j)` says whether agent j is still in play
-    (neither retired nor dropped by the selector, `Selector.dropped`).
+    (neither retired nor dropped by the selector, `Selector.dropped`) in the round being played.
 
     `saved_policy(payload, source)` plays one agent from what --save-model writes for it, as the
     script evaluates a saved agent (its PPOPolicy or DQNPolicy); --eval-episodes plays the
@@ -743,9 +743,11 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
     # an agent the selector has dropped for good is not trained on the others' data: it would
-    # learn for nothing, as the selector samples it again only if every kept agent fails
-    sharing = (link_agents(agents, lambda j: not (selector.retired[j] or selector.dropped()[j]))
-               if link_agents is not None else None)
+    # learn for nothing, as the selector samples it again only if every kept agent fails. The
+    # selector changes whom it keeps only between rounds, so `play_run` sets this mask before
+    # each round and the agents' per-step checks only read it.
+    live = ~(selector.retired | selector.dropped())
+    sharing = link_agents(agents, live.__getitem__) if link_agents is not None else None
     try:
         for i, agent in enumerate(agents):
             missing = [name for name in BASE_AGENT_METHODS if not callable(getattr(agent, name, None))]
@@ -768,7 +770,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         logger.learned_steps = lambda: [agent.learned_steps for agent in agents]
     run = ExperimentRun(args=args, script=script, selector=selector, normalizer=normalizer, preemption=preemption,
                         run_dir=run_dir, writer=writer, args_dict=args_dict, labels=labels, device=device,
-                        agents=agents, logger=logger, sharing=sharing)
+                        agents=agents, logger=logger, sharing=sharing, live=live)
     return run, resumed
 
 
@@ -880,6 +882,7 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
         preemption.check()
 
     def play(i: int, global_step: int, steps_left: int):
+        run.live[:] = ~(selector.retired | selector.dropped())
         steps_before = agents[i].steps
         try:
             return agents[i].play_round(global_step, steps_left, run.writer, tick)

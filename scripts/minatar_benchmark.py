@@ -162,10 +162,7 @@ def summarise(cells: list[dict], reps: int) -> dict:
     for c in cells:
         c["env"] = c["game"]  # selection_benchmark's helpers group cells by "env"
     groups = {"seeds 1-3": [c for c in cells if c["seed"] <= 3], "seeds 4-5": [c for c in cells if c["seed"] >= 4]}
-    # a set-up is summarised over the cells it ran on
-    iqm = {name: {s: grid.iqm_by_group({name: [c for c in group if s in c["score"]]}, [s], reps)[name][s]
-                  for s in setups() if any(s in c["score"] for c in group)}
-           for name, group in groups.items() if group}
+    iqm = grid.iqm_by_group(groups, setups(), reps)
     # the shared set-ups also against independent agents: the choice of default between them
     comparisons = [(s, against) for s in [*REPLAYED, *SHARED] for against in (f"{REFERENCE} alone", "best alone")]
     comparisons += [(s, "independent agents") for s in SHARED]
@@ -191,15 +188,16 @@ def summarise(cells: list[dict], reps: int) -> dict:
     raw_means = {g: {s: float(np.mean(v)) if v else None for s, v in by_setup.items()} for g, by_setup in raw.items()}
     raw_sems = {g: {s: float(np.std(v, ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None for s, v in by_setup.items()}
                 for g, by_setup in raw.items()}
-    # like for like: a set-up against the reference on the same cells
-    at_least = {s: [g for g in games if raw[g][s] and np.mean(raw[g][s]) >= np.mean(
-        [c["raw"][f"{REFERENCE} alone"] for c in cells if c["game"] == g and s in c["raw"]])] for s in [*REPLAYED, *SHARED]}
-    default_ahead = {}
-    for name, group in groups.items():
-        by_game = {g: [c for c in group if c["game"] == g] for g in games}
-        default_ahead[name] = {g: [float(np.mean([c["raw"][DEFAULT] for c in some])),
-                                   float(np.mean([c["raw"][f"{REFERENCE} alone"] for c in some]))]
-                               for g, some in by_game.items() if some}
+    def against_reference(some: list[dict], s: str) -> dict[str, list[float]]:
+        """Per game, like for like: set-up s's mean raw final return and the reference alone's
+        on the cells s ran on."""
+        ran = {g: [c for c in some if c["game"] == g and s in c["raw"]] for g in games}
+        return {g: [float(np.mean([c["raw"][s] for c in on])), float(np.mean([c["raw"][f"{REFERENCE} alone"] for c in on]))]
+                for g, on in ran.items() if on}
+
+    at_least = {s: [g for g, (mine, ref) in against_reference(cells, s).items() if mine >= ref]
+                for s in [*REPLAYED, *SHARED]}
+    default_ahead = {name: against_reference(group, DEFAULT) for name, group in groups.items() if group}
     return {"iqm": iqm, "paired": paired, "default_paired_by_group": default_paired,
             "default_and_reference_raw_by_group": default_ahead, "raw_means": raw_means, "raw_sems": raw_sems,
             "at_least_the_reference_alone": at_least}

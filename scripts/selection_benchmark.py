@@ -564,11 +564,19 @@ def by_env(cells: list[dict], value) -> dict[str, list[float]]:
 
 def iqm_by_group(groups: dict[str, list[dict]], setups: list[str], reps: int) -> dict:
     """Per group of cells (e.g. seeds 1-3 and 4-5) and set-up: IQM of the cells' normalised
-    scores (cell["score"][setup]), its stratified bootstrap interval, and the number of cells."""
-    return {name: {s: {"iqm": iqm([c["score"][s] for c in group]),
-                       "ci": bootstrap_interval(by_env(group, lambda c, s=s: c["score"][s]), iqm, reps),
-                       "cells": len(group)} for s in setups}
-            for name, group in groups.items() if group}
+    scores (cell["score"][setup]), its stratified bootstrap interval, and the number of cells.
+    A set-up is summarised over the cells it has a score on, and left out of a group where it
+    has none."""
+    out = {}
+    for name, group in groups.items():
+        out[name] = {}
+        for s in setups:
+            ran = [c for c in group if s in c["score"]]
+            if ran:
+                out[name][s] = {"iqm": iqm([c["score"][s] for c in ran]),
+                                "ci": bootstrap_interval(by_env(ran, lambda c, s=s: c["score"][s]), iqm, reps),
+                                "cells": len(ran)}
+    return {name: by_setup for name, by_setup in out.items() if by_setup}
 
 
 def paired_difference(per_env: dict[str, list[float]], reps: int) -> tuple[float, tuple[float, float], int, int]:

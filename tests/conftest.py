@@ -1,8 +1,6 @@
-import os
-import sys
-
-# The shared modules live at the repository root.
-# default of one thread per core makes the in-process tests' tiny networks wait on each other.
+# The in-process tests' networks are tiny: torch's default of one thread per core only makes
+# them wait on each other. (The repository's modules import through the editable install,
+# `-e .` in requirements.txt; the scripts' folders through pyproject.toml's pytest pythonpath.)
 try:
     import torch
 
