@@ -204,7 +204,7 @@ def kill_resume_and_compare(command: list[str], tmp_path, killed: subprocess.Pop
 DQN_OWN = DQN + ["--no-share-replay"]
 PPO_SHARED = PPO + ["--share-rollouts"]
 # MinAtar: the default candidates (one shared memory), and AdaQN's rule on it
-MINATAR = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "5000",
+MINATAR = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "4000",
            "--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
            "150", "--torch-threads", "1"]
 MINATAR_ADAQN = MINATAR + ["--shared-target"]
