@@ -161,8 +161,13 @@ class Selector:
         """Mask of the agents this selector has set aside for good (eliminated by a test, cut at
         a rung, passed over by a commit): not retired, but `sample` returns them again only if
         every agent it kept fails. Agents that learn from each other's data train only those
-        neither retired nor dropped (selection_loop.run_experiment's `is_live`)."""
+        `in_play` (selection_loop.run_experiment's `is_live`)."""
         return np.zeros(self.num_agents, dtype=bool)
+
+    def in_play(self) -> np.ndarray:
+        """Mask of the agents neither retired nor dropped: those `sample` may return while any
+        of them is left."""
+        return ~self.retired & ~self.dropped()
 
     def resync(self, rewards) -> None:
         """Replace every reward seen so far by `rewards[i]` (agent i's rewards in play order, on

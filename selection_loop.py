@@ -746,7 +746,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     # learn for nothing, as the selector samples it again only if every kept agent fails. The
     # selector changes whom it keeps only between rounds, so `play_run` sets this mask before
     # each round and the agents' per-step checks only read it.
-    live = ~(selector.retired | selector.dropped())
+    live = selector.in_play()
     sharing = link_agents(agents, live.__getitem__) if link_agents is not None else None
     try:
         for i, agent in enumerate(agents):
@@ -882,7 +882,7 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
         preemption.check()
 
     def play(i: int, global_step: int, steps_left: int):
-        run.live[:] = ~(selector.retired | selector.dropped())
+        run.live[:] = selector.in_play()
         steps_before = agents[i].steps
         try:
             return agents[i].play_round(global_step, steps_left, run.writer, tick)

@@ -451,7 +451,7 @@ def test_dropped_agents_are_the_ones_sample_no_longer_returns(name):
     for t in range(600):
         sel.set_progress(t / 600)
         i = sel.sample()
-        assert not sel.dropped()[i]
+        assert not sel.dropped()[i] and sel.in_play()[i]
         for j in np.flatnonzero(sel.dropped()):
             first_dropped.setdefault(int(j), t)
         sel.update(i, quality[i])
@@ -461,10 +461,12 @@ def test_dropped_agents_are_the_ones_sample_no_longer_returns(name):
         assert not dropped.any() and not first_dropped
         return
     assert dropped.tolist() == [True, False, True] and sel.recommend() == 1
+    assert sel.in_play().tolist() == [False, True, False]
     sel.retire(1)  # the kept agent fails: a dropped one plays again, and is no longer dropped
     sel.set_progress(0.99)
     back = sel.sample()
     assert back in (0, 2) and not sel.dropped()[back] and not sel.dropped()[1]
+    assert sel.in_play()[back] and not sel.in_play()[1]  # retired is not in play
 
 
 def test_d3rb_budget_rejects_schedules_without_a_balancing_phase():
