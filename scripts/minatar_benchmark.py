@@ -45,10 +45,13 @@ REFERENCE = "minatar"  # MinAtar's own DQN network: the run a MinAtar user makes
 # plays in any run of the three, which is what the replays need
 SOLO = {f"{net} alone": ["--no-share-replay", "--selector", "fixed", "--fixed-agent", str(i)]
         for i, net in enumerate(NETWORKS)}
-REPLAYED = {"independent agents": ["--no-share-replay"], "round robin": ["--no-share-replay", "--selector", "round_robin"]}
+REPLAYED = {"independent agents": ["--no-share-replay"], "round robin": ["--no-share-replay", "--selector", "round_robin"],
+            "independent agents, safe": ["--no-share-replay", "--selector-incumbent", "0"]}
 DEFAULT = "shared memory, all train"  # what dqn_atari_modsel.py runs with no flags
 SHARED = {"shared memory, all train": ["--share-replay", "--train-agents", "all"],
-          "AdaQN rule": ["--share-replay", "--train-agents", "all", "--shared-target"]}
+          "AdaQN rule": ["--share-replay", "--train-agents", "all", "--shared-target"],
+          # safe selection around MinAtar's network (agent 0): kept unless another is ahead with confidence
+          "shared memory, all train, safe": ["--share-replay", "--train-agents", "all", "--selector-incumbent", "0"]}
 RUN = {**SOLO, **SHARED}  # the set-ups that are real runs
 
 
