@@ -195,7 +195,8 @@ class Selector:
 
     def set_progress(self, fraction: float) -> None:
         """The fraction of the step budget used so far, told before each `sample`. Only the
-        budget-aware selectors (`BudgetedD3RB`) use it."""
+        budget-aware selectors use it: `BudgetedD3RB`, and the halving ones when their rungs are
+        counted in steps."""
 
     recommend_window = 10
 

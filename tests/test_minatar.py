@@ -58,6 +58,22 @@ def test_the_ids_are_minatars_own_and_an_atari_run_does_not_import_it():
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
+def test_a_minatar_install_that_cannot_be_imported_is_one_line_before_anything_is_written(tmp_path):
+    """The ids are registered by name, so a package that is found but fails on import (a missing
+    dependency) is first seen when the game is made: one line naming the cause, no run folder."""
+    fake = tmp_path / "site" / "minatar"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError('No module named seaborn_core')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), ROOT])}
+    runs = tmp_path / "runs"
+    proc = subprocess.run([sys.executable, SCRIPT, "--env-id", ENV_ID, *TINY, "--runs-dir", str(runs)],
+                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+    assert proc.returncode != 0
+    line = _one_error_line(proc.stderr)
+    assert line.startswith(f"error: cannot make environment '{ENV_ID}'") and "seaborn_core" in line, line
+    assert not runs.exists() or not os.listdir(runs)
+
+
 def test_the_observation_is_the_grid_channels_first_on_the_frames_scale():
     env = dqn.make_env("MinAtar/Seaquest-v1", seed=4)
     raw = env.unwrapped
