@@ -10,7 +10,10 @@ Rows, per cell (game x seed), all at the same step budget:
     scripts/selection_benchmark.py replays PPO's;
   - one shared memory that every network trains on (`--share-replay --train-agents all`, the
     script's default), and AdaQN's rule on it (`--shared-target`): real runs, since their
-    networks learn from each other's games and no solo trace can replay them.
+    networks learn from each other's games and no solo trace can replay them;
+  - two variants of the selector, on independent agents (replayed) and on one shared memory
+    (real runs): safe selection around MinAtar's network (`--selector-incumbent 0`) and a later
+    last cut (`--selector-eta 2`).
 Scores are normalised per cell to the worst (0) and best (1) network alone; IQM with stratified
 bootstrap intervals and paired differences as the PPO benchmark computes them.
 
@@ -46,12 +49,16 @@ REFERENCE = "minatar"  # MinAtar's own DQN network: the run a MinAtar user makes
 SOLO = {f"{net} alone": ["--no-share-replay", "--selector", "fixed", "--fixed-agent", str(i)]
         for i, net in enumerate(NETWORKS)}
 REPLAYED = {"independent agents": ["--no-share-replay"], "round robin": ["--no-share-replay", "--selector", "round_robin"],
-            "independent agents, safe": ["--no-share-replay", "--selector-incumbent", "0"]}
+            "independent agents, safe": ["--no-share-replay", "--selector-incumbent", "0"],
+            "independent agents, later cut": ["--no-share-replay", "--selector-eta", "2"]}
 DEFAULT = "shared memory, all train"  # what dqn_atari_modsel.py runs with no flags
 SHARED = {"shared memory, all train": ["--share-replay", "--train-agents", "all"],
           "AdaQN rule": ["--share-replay", "--train-agents", "all", "--shared-target"],
           # safe selection around MinAtar's network (agent 0): kept unless another is ahead with confidence
-          "shared memory, all train, safe": ["--share-replay", "--train-agents", "all", "--selector-incumbent", "0"]}
+          "shared memory, all train, safe": ["--share-replay", "--train-agents", "all", "--selector-incumbent", "0"],
+          # eta 2: the worst network dropped at 3/11 of the budget, the last choice at 7/11 instead of
+          # 1/2; where every live network trains on every transition, judging later costs little
+          "shared memory, all train, later cut": ["--share-replay", "--train-agents", "all", "--selector-eta", "2"]}
 RUN = {**SOLO, **SHARED}  # the set-ups that are real runs
 
 
