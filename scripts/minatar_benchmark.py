@@ -46,19 +46,23 @@ NETWORKS = ("minatar", "minatar_deep", "minatar_tiny")  # the script's MinAtar c
 REFERENCE = "minatar"  # MinAtar's own DQN network: the run a MinAtar user makes instead
 # independent agents (--no-share-replay): a solo run's episodes are then exactly what agent i
 # plays in any run of the three, which is what the replays need
-SOLO = {f"{net} alone": ["--no-share-replay", "--selector", "fixed", "--fixed-agent", str(i)]
+INDEPENDENT = ["--no-share-replay"]
+SOLO = {f"{net} alone": [*INDEPENDENT, "--selector", "fixed", "--fixed-agent", str(i)]
         for i, net in enumerate(NETWORKS)}
-REPLAYED = {"independent agents": ["--no-share-replay"], "round robin": ["--no-share-replay", "--selector", "round_robin"],
-            "independent agents, safe": ["--no-share-replay", "--selector-incumbent", "0"],
-            "independent agents, later cut": ["--no-share-replay", "--selector-eta", "2"]}
+# two variants of the script's selector, each tried on both kinds of memory
+VARIANTS = {
+    # safe selection around MinAtar's network (agent 0): kept unless another is ahead with confidence
+    "safe": ["--selector-incumbent", "0"],
+    # eta 2: the worst network dropped at 3/11 of the budget, the last choice at 7/11 instead of
+    # 1/2; where every live network trains on every transition, judging later costs little
+    "later cut": ["--selector-eta", "2"],
+}
+ALL_TRAIN = ["--share-replay", "--train-agents", "all"]
+REPLAYED = {"independent agents": INDEPENDENT, "round robin": [*INDEPENDENT, "--selector", "round_robin"],
+            **{f"independent agents, {v}": [*INDEPENDENT, *flags] for v, flags in VARIANTS.items()}}
 DEFAULT = "shared memory, all train"  # what dqn_atari_modsel.py runs with no flags
-SHARED = {"shared memory, all train": ["--share-replay", "--train-agents", "all"],
-          "AdaQN rule": ["--share-replay", "--train-agents", "all", "--shared-target"],
-          # safe selection around MinAtar's network (agent 0): kept unless another is ahead with confidence
-          "shared memory, all train, safe": ["--share-replay", "--train-agents", "all", "--selector-incumbent", "0"],
-          # eta 2: the worst network dropped at 3/11 of the budget, the last choice at 7/11 instead of
-          # 1/2; where every live network trains on every transition, judging later costs little
-          "shared memory, all train, later cut": ["--share-replay", "--train-agents", "all", "--selector-eta", "2"]}
+SHARED = {DEFAULT: ALL_TRAIN, "AdaQN rule": [*ALL_TRAIN, "--shared-target"],
+          **{f"{DEFAULT}, {v}": [*ALL_TRAIN, *flags] for v, flags in VARIANTS.items()}}
 RUN = {**SOLO, **SHARED}  # the set-ups that are real runs
 
 
