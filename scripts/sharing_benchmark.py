@@ -77,6 +77,10 @@ class Args:
     'default + --share-rollouts, behaviour', 'default + --share-rollouts, decoupled', 'default +
     --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (--no-share-replay)', 'default + --share-replay,
     acting', 'default + --share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
+    earlier: list[str] = field(default_factory=list)
+    """DQN: results.json files this script wrote before; their cells of --envs and --seeds stand in for
+    the runs --runs-dir lacks, so that set-ups run at different times are scored together (their
+    curves are not drawn: the files keep only each run's last 50 games)"""
 
 
 # --total-timesteps when not given: the solo grid's budget (PPO) and the Breakout set-up of docs/results.md (DQN).
@@ -165,6 +169,36 @@ def dqn_cell(args: Args, env_id: str, seed: int, name: str, path: str) -> dict:
             "replay_held_bytes": sum(summary["replay_transitions"]) * summary["bytes_per_transition"],
             "replay_memories": summary["replay_memories"], "sps": summary["sps"],
             "updates": summary["agent_updates"]}
+
+
+def read_earlier_cells(args: Args) -> list[dict]:
+    """DQN: the cells of --earlier's files on --envs and --seeds, without what against_best_solo
+    derives from the other cells (it is derived again with the cells there are now), or a
+    one-line exit that names a file that is missing or is not a DQN results.json of this script."""
+    cells = []
+    for path in args.earlier:
+        try:
+            with open(path) as f:
+                found = json.load(f)["cells"]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            sys.exit(f"error: --earlier {path}: cannot read it as a results.json ({error.__class__.__name__})")
+        for cell in found:
+            if not isinstance(cell, dict) or not {"env", "seed", "setup", "last10", "last_games"} <= set(cell):
+                sys.exit(f"error: --earlier {path} is not a DQN results.json of scripts/sharing_benchmark.py")
+            if cell["env"] in args.envs and cell["seed"] in args.seeds:
+                cells.append({k: v for k, v in cell.items() if not k.startswith(("best_solo", "vs_best_solo"))})
+    return cells
+
+
+def with_earlier_cells(cells: list[dict], earlier: list[dict]) -> list[dict]:
+    """`cells` and each earlier cell whose (env, seed, set-up) is not among them, in the order of
+    env, seed and DQN_SETUPS (set-ups this script no longer has last)."""
+    have = {(c["env"], c["seed"], c["setup"]) for c in cells}
+    merged = cells + [c for c in earlier if (c["env"], c["seed"], c["setup"]) not in have]
+    order = list(DQN_SETUPS)
+    envs = list(dict.fromkeys(c["env"] for c in merged))
+    return sorted(merged, key=lambda c: (envs.index(c["env"]), c["seed"],
+                                         order.index(c["setup"]) if c["setup"] in order else len(order)))
 
 
 def ratio_interval(games: list[float], solo_games: list[float], reps: int = 2000) -> list[float] | None:
@@ -364,6 +398,7 @@ def main(args: Args) -> None:
         with exit_on_error():
             for env_id in args.envs:
                 script.check_env(env_id)
+    earlier = read_earlier_cells(args) if args.algo == "dqn" else []
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:
@@ -377,6 +412,7 @@ def main(args: Args) -> None:
                     cells.append(cell)
         os.makedirs(args.out_dir, exist_ok=True)
         if args.algo == "dqn":
+            cells = with_earlier_cells(cells, earlier)
             against_best_solo(cells)
         summary = summarise(cells) if args.algo == "ppo" else {}
         with open(os.path.join(args.out_dir, "results.json"), "w") as f:

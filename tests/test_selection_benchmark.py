@@ -277,6 +277,47 @@ def test_dqn_cells_are_scored_against_the_best_solo_architecture_of_their_game_a
     assert "at or above 1.0 on 0 of 1 scored cell(s), with the 95% interval's lower end at or above 1.0 on 0" in table
 
 
+def test_dqn_cells_of_an_earlier_results_file_fill_in_the_runs_not_made_again(tmp_path):
+    import sharing_benchmark
+
+    def cell(seed, setup, games, env="Asterix"):
+        return {"env": env, "seed": seed, "setup": setup, "last10": float(np.mean(games[-10:])),
+                "last50": float(np.mean(games)), "last_games": games, "best_solo_last10": 99.0, "vs_best_solo": 9.0}
+
+    earlier = tmp_path / "earlier.json"
+    with open(earlier, "w") as f:
+        json.dump({"cells": [cell(1, "default + --share-replay, all", [20.0] * 10),
+                             cell(1, "nature alone", [40.0] * 10), cell(1, "tiny alone", [1.0] * 10),
+                             cell(3, "nature alone", [5.0] * 10), cell(1, "nature alone", [7.0] * 10, env="Pong")]}, f)
+    args = sharing_benchmark.Args(algo="dqn", envs=["Asterix"], seeds=[1, 2], earlier=[str(earlier)])
+    found = sharing_benchmark.read_earlier_cells(args)
+    assert [(c["seed"], c["setup"]) for c in found] == [(1, "default + --share-replay, all"), (1, "nature alone"),
+                                                        (1, "tiny alone")]  # seed 3 and Pong are not asked for
+    assert all("vs_best_solo" not in c and "best_solo_last10" not in c for c in found)
+    # a run made now stands before the earlier one of the same set-up; the order is the set-ups' own
+    now = [cell(1, "tiny alone", [60.0] * 10), cell(1, "shallow alone", [30.0] * 10)]
+    for c in now:
+        del c["best_solo_last10"], c["vs_best_solo"]
+    cells = sharing_benchmark.with_earlier_cells(now, found)
+    assert [c["setup"] for c in cells] == ["default + --share-replay, all", "nature alone", "shallow alone",
+                                           "tiny alone"]
+    assert cells[-1]["last10"] == 60.0
+    sharing_benchmark.against_best_solo(cells)
+    assert cells[0]["vs_best_solo"] == pytest.approx(20.0 / 60.0)  # the best alone is now the new tiny run
+
+
+@pytest.mark.parametrize("content", ["not json", '{"cells": [{"env": "Asterix", "seed": 1}]}'])
+def test_sharing_benchmark_refuses_an_earlier_file_it_did_not_write_in_one_line(tmp_path, content):
+    earlier = tmp_path / "earlier.json"
+    earlier.write_text(content)
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "sharing_benchmark.py"), "--algo", "dqn",
+                           "--envs", "AsterixNoFrameskip-v4", "--runs-dir", str(tmp_path / "runs"), "--earlier",
+                           str(earlier)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith(("A.L.E", "[Powered"))]
+    assert proc.returncode != 0 and len(lines) == 1 and lines[0].startswith("error: --earlier "), proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
 def test_dqn_score_interval_resamples_both_runs_games():
     import sharing_benchmark
 
