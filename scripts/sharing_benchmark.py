@@ -76,7 +76,8 @@ class Args:
     """the set-ups to run, by name (default: all of --algo's). PPO: 'default + --share-rollouts, dual clip',
     'default + --share-rollouts, behaviour', 'default + --share-rollouts, decoupled', 'default +
     --share-rollouts, decoupled, 1 epoch'. DQN: 'independent (--no-share-replay)', 'default + --share-replay,
-    acting', 'default + --share-replay, all', 'nature alone', 'shallow alone', 'tiny alone'"""
+    acting', 'default + --share-replay, all', 'default + --share-replay, all, safe', 'nature alone', 'shallow
+    alone', 'tiny alone'"""
     earlier: list[str] = field(default_factory=list)
     """DQN: results.json files this script wrote before; their cells of --envs and --seeds stand in for
     the runs --runs-dir lacks, so that set-ups run at different times are scored together (their
@@ -95,6 +96,9 @@ DQN_SETUPS = {
     "independent (--no-share-replay)": ["--no-share-replay"],
     "default + --share-replay, acting": ["--share-replay", "--train-agents", "acting"],
     "default + --share-replay, all": ["--share-replay", "--train-agents", "all"],
+    # safe selection around nature (agent 1 of shallow, nature, tiny): kept unless another is
+    # ahead with confidence
+    "default + --share-replay, all, safe": ["--share-replay", "--train-agents", "all", "--selector-incumbent", "1"],
     "nature alone": ["--selector", "fixed", "--architectures", "nature"],
     "shallow alone": ["--selector", "fixed", "--architectures", "shallow"],
     "tiny alone": ["--selector", "fixed", "--architectures", "tiny"],
