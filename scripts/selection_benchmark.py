@@ -688,15 +688,15 @@ def best_candidate(run: dict, cell: dict, args: Args) -> int | None:
     return candidates.index(best) if best in candidates else None
 
 
-def read_results(path: str, flag: str) -> dict:
-    """An earlier results.json of this benchmark, or a one-line exit that names the file."""
+def read_results(path: str, flag: str, script: str = "selection_benchmark.py") -> dict:
+    """An earlier results.json of `script`'s, or a one-line exit that names the file."""
     try:
         with open(path) as f:
             results = json.load(f)
     except (OSError, ValueError) as error:
         sys.exit(f"error: {flag} {path}: cannot read it as a results.json ({error.__class__.__name__})")
     if not isinstance(results, dict) or "cells" not in results or "args" not in results:
-        sys.exit(f"error: {flag} {path} is not a results.json of scripts/selection_benchmark.py")
+        sys.exit(f"error: {flag} {path} is not a results.json of scripts/{script}")
     return results
 
 

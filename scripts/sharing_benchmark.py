@@ -181,14 +181,12 @@ def read_earlier_cells(args: Args) -> list[dict]:
     one-line exit that names a file that is missing or is not a DQN results.json of this script."""
     cells = []
     for path in args.earlier:
-        try:
-            with open(path) as f:
-                found = json.load(f)["cells"]
-        except (OSError, ValueError, KeyError, TypeError) as error:
-            sys.exit(f"error: --earlier {path}: cannot read it as a results.json ({error.__class__.__name__})")
-        for cell in found:
-            if not isinstance(cell, dict) or not {"env", "seed", "setup", "last10", "last_games"} <= set(cell):
-                sys.exit(f"error: --earlier {path} is not a DQN results.json of scripts/sharing_benchmark.py")
+        found = grid.read_results(path, "--earlier", "sharing_benchmark.py")
+        wanted = {"env", "seed", "setup", "last10", "last_games"}
+        if (not isinstance(found["args"], dict) or found["args"].get("algo") != "dqn" or not isinstance(found["cells"], list)
+                or not all(isinstance(cell, dict) and wanted <= set(cell) for cell in found["cells"])):
+            sys.exit(f"error: --earlier {path} is not a DQN results.json of scripts/sharing_benchmark.py")
+        for cell in found["cells"]:
             if cell["env"] in args.envs and cell["seed"] in args.seeds:
                 cells.append({k: v for k, v in cell.items() if not k.startswith(("best_solo", "vs_best_solo"))})
     return cells
@@ -395,6 +393,9 @@ def main(args: Args) -> None:
         sys.exit(f"error: unknown --setups {unknown[0]!r} for --algo {args.algo}; valid: " + ", ".join(map(repr, setups)))
     if args.setups:
         setups = {name: setups[name] for name in args.setups}
+    if args.earlier and args.algo != "dqn":
+        sys.exit("error: --earlier takes DQN results.json files; with --algo ppo the grid's cells come from --traces-dir")
+    earlier = read_earlier_cells(args) if args.algo == "dqn" else []
     if not args.skip_runs:
         # the run script's own check (one line and exit status 2), so that a bad id stops here
         # rather than in every run it would start
@@ -402,7 +403,6 @@ def main(args: Args) -> None:
         with exit_on_error():
             for env_id in args.envs:
                 script.check_env(env_id)
-    earlier = read_earlier_cells(args) if args.algo == "dqn" else []
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:

@@ -288,7 +288,8 @@ def test_dqn_cells_of_an_earlier_results_file_fill_in_the_runs_not_made_again(tm
     with open(earlier, "w") as f:
         json.dump({"cells": [cell(1, "default + --share-replay, all", [20.0] * 10),
                              cell(1, "nature alone", [40.0] * 10), cell(1, "tiny alone", [1.0] * 10),
-                             cell(3, "nature alone", [5.0] * 10), cell(1, "nature alone", [7.0] * 10, env="Pong")]}, f)
+                             cell(3, "nature alone", [5.0] * 10), cell(1, "nature alone", [7.0] * 10, env="Pong")],
+                   "args": {"algo": "dqn"}}, f)
     args = sharing_benchmark.Args(algo="dqn", envs=["Asterix"], seeds=[1, 2], earlier=[str(earlier)])
     found = sharing_benchmark.read_earlier_cells(args)
     assert [(c["seed"], c["setup"]) for c in found] == [(1, "default + --share-replay, all"), (1, "nature alone"),
@@ -306,12 +307,19 @@ def test_dqn_cells_of_an_earlier_results_file_fill_in_the_runs_not_made_again(tm
     assert cells[0]["vs_best_solo"] == pytest.approx(20.0 / 60.0)  # the best alone is now the new tiny run
 
 
-@pytest.mark.parametrize("content", ["not json", '{"cells": [{"env": "Asterix", "seed": 1}]}'])
-def test_sharing_benchmark_refuses_an_earlier_file_it_did_not_write_in_one_line(tmp_path, content):
+@pytest.mark.parametrize("algo, content", [
+    ("dqn", "not json"),
+    ("dqn", '{"cells": [{"env": "Asterix", "seed": 1}]}'),  # no args: not this script's file
+    ("dqn", '{"cells": [{"env": "Asterix", "seed": 1}], "args": {"algo": "dqn"}}'),  # cells without their games
+    ("dqn", '{"cells": [], "args": {"algo": "ppo"}}'),  # a PPO file
+    ("ppo", '{"cells": [], "args": {"algo": "dqn"}}'),  # PPO's cells come from the traces
+])
+def test_sharing_benchmark_refuses_an_earlier_file_it_cannot_use_in_one_line(tmp_path, algo, content):
     earlier = tmp_path / "earlier.json"
     earlier.write_text(content)
-    proc = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "sharing_benchmark.py"), "--algo", "dqn",
-                           "--envs", "AsterixNoFrameskip-v4", "--runs-dir", str(tmp_path / "runs"), "--earlier",
+    env_id = "AsterixNoFrameskip-v4" if algo == "dqn" else "Hopper-v4"
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "sharing_benchmark.py"), "--algo", algo,
+                           "--envs", env_id, "--runs-dir", str(tmp_path / "runs"), "--earlier",
                            str(earlier)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     lines = [line for line in proc.stderr.splitlines() if not line.startswith(("A.L.E", "[Powered"))]
     assert proc.returncode != 0 and len(lines) == 1 and lines[0].startswith("error: --earlier "), proc.stderr
