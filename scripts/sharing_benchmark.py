@@ -395,7 +395,7 @@ def main(args: Args) -> None:
         setups = {name: setups[name] for name in args.setups}
     if args.earlier and args.algo != "dqn":
         sys.exit("error: --earlier takes DQN results.json files; with --algo ppo the grid's cells come from --traces-dir")
-    earlier = read_earlier_cells(args) if args.algo == "dqn" else []
+    earlier = read_earlier_cells(args)
     if not args.skip_runs:
         # the run script's own check (one line and exit status 2), so that a bad id stops here
         # rather than in every run it would start
