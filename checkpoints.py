@@ -426,6 +426,37 @@ class Preemption:
             signal.signal(number, handler)
 
 
+# Tests stop a run at a step they choose, not at a moment the clock chooses: with
+# MODSEL_SIGNAL_AT_STEP=SIGNAL@STEP (say SIGSTOP@2500) a run sends itself SIGNAL at its first
+# check at or past global step STEP (a round's start, or every 128 steps of an episode), so the
+# same command is stopped at the same point on a machine ten times faster or slower. SIGSTOP
+# freezes it there for the test to kill or signal from outside.
+SIGNAL_AT_STEP_VARIABLE = "MODSEL_SIGNAL_AT_STEP"
+
+
+class SignalAtStep:
+    """The MODSEL_SIGNAL_AT_STEP test hook; `check(step)` is called at every progress check."""
+
+    def __init__(self, spec: str | None):
+        self.signal_number, self.step = None, None
+        if not spec:
+            return
+        name, sep, step = spec.partition("@")
+        number = getattr(signal, name.strip().upper(), None)
+        if not sep or not isinstance(number, signal.Signals) or not step.strip().isdigit():
+            raise CheckpointError(f"{SIGNAL_AT_STEP_VARIABLE}={spec!r}: expected SIGNAL@STEP, e.g. SIGKILL@2500")
+        self.signal_number, self.step = number, int(step)
+
+    @classmethod
+    def from_environment(cls) -> "SignalAtStep":
+        return cls(os.environ.get(SIGNAL_AT_STEP_VARIABLE))
+
+    def check(self, step: int) -> None:
+        if self.step is not None and step >= self.step:
+            self.step = None  # once
+            os.kill(os.getpid(), self.signal_number)
+
+
 @functools.cache
 def git_commit() -> str:
     """The commit of the code that writes a checkpoint, for the message that refuses it later

@@ -877,11 +877,18 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
             message += f"; continue with --resume {run.run_dir}"
         raise RunStopped(f"{message} (exit status {RESUMABLE_EXIT})")
 
+    try:
+        signal_at_step = checkpoints.SignalAtStep.from_environment()
+    except checkpoints.CheckpointError as e:
+        fail(str(e))
+
     def tick(step: int) -> None:
         logger.tick(step)
+        signal_at_step.check(step)
         preemption.check()
 
     def play(i: int, global_step: int, steps_left: int):
+        signal_at_step.check(global_step)
         run.live[:] = selector.in_play()
         steps_before = agents[i].steps
         try:

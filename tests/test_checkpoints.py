@@ -128,9 +128,36 @@ def test_a_kill_while_writing_leaves_a_whole_checkpoint(tmp_path):
 # the scripts: exact continuation
 
 
-def start(command: list[str], runs_dir, run_name: str, *extra: str) -> subprocess.Popen:
+# A checkpoint at every round boundary (any round takes longer than this), so that a run frozen at
+# a chosen step has the checkpoint of the round before it, however fast the machine is.
+EVERY_ROUND = ("--checkpoint-every", "1e-9")
+
+
+def start(command: list[str], runs_dir, run_name: str, *extra: str, stop_at: int | None = None) -> subprocess.Popen:
+    """The command in a process of its own; with `stop_at`, it freezes itself (SIGSTOP) at the
+    first check at or past that global step and writes a checkpoint at every round boundary."""
+    env = dict(os.environ)
+    if stop_at is not None:
+        env[checkpoints.SIGNAL_AT_STEP_VARIABLE] = f"SIGSTOP@{stop_at}"
+        extra = (*EVERY_ROUND, *extra)
     return subprocess.Popen([sys.executable, *command, "--runs-dir", str(runs_dir), "--run-name", run_name, *QUIET,
-                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir))
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir),
+                            env=env)
+
+
+def wait_until_frozen(proc: subprocess.Popen) -> None:
+    """Until a run started with `stop_at` has stopped itself there; fails if it ended first."""
+    _, status = os.waitpid(proc.pid, os.WUNTRACED)  # reports the stop without reaping the process
+    if not os.WIFSTOPPED(status):
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        raise AssertionError(f"the run ended (exit {proc.returncode}) before the step it was to stop at: "
+                             f"{proc.stderr.read()[-2000:]}")
+
+
+def signal_frozen(proc: subprocess.Popen, number: int) -> None:
+    """`number` to a frozen run, which then goes on to handle it."""
+    proc.send_signal(number)
+    proc.send_signal(signal.SIGCONT)
 
 
 def resume(command: list[str], run_dir, *extra: str) -> subprocess.CompletedProcess:
@@ -189,7 +216,8 @@ def assert_same_run(resumed, reference) -> None:
 
 def kill_resume_and_compare(command: list[str], tmp_path, killed: subprocess.Popen,
                             reference: subprocess.Popen) -> None:
-    """SIGKILL the run in tmp_path/killed, resume it, and require the uninterrupted reference's run."""
+    """SIGKILL the frozen run in tmp_path/killed, resume it, and require the uninterrupted
+    reference's run."""
     killed.kill()  # SIGKILL, from outside the process
     killed.communicate()
     result = resume(command, tmp_path / "killed")
@@ -218,11 +246,8 @@ def test_a_killed_run_resumes_exactly(tmp_path, algo):
     command, min_step = {"dqn": (DQN, 250), "dqn_own": (DQN_OWN, 250), "ppo_shared": (PPO_SHARED, 2000),
                          "minatar": (MINATAR, 1200), "minatar_adaqn": (MINATAR_ADAQN, 1200)}[algo]
     reference = start(command, tmp_path, "reference")
-    killed = start(command, tmp_path, "killed")
-    wait_for_checkpoint(tmp_path / "killed", killed, min_step)
-    delay = random.uniform(0.0, 1.5)
-    time.sleep(delay)
-    assert killed.poll() is None, f"the run finished within {delay:.2f} s of its checkpoint, before the kill"
+    killed = start(command, tmp_path, "killed", stop_at=min_step)
+    wait_until_frozen(killed)
     killed.kill()  # SIGKILL, from outside the process
     killed.communicate()
     meta = checkpoints.read_meta(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
@@ -244,10 +269,9 @@ def stopped_ppo_run(tmp_path_factory):
     """A PPO run stopped by SIGTERM (exit 75), and the same command run through, side by side."""
     folder = tmp_path_factory.mktemp("sigterm")
     reference = start(PPO, folder, "reference")
-    stopped = start(PPO, folder, "stopped")
-    wait_for_checkpoint(folder / "stopped", stopped)
-    time.sleep(random.uniform(0.0, 1.0))
-    stopped.send_signal(signal.SIGTERM)
+    stopped = start(PPO, folder, "stopped", stop_at=7000)
+    wait_until_frozen(stopped)
+    signal_frozen(stopped, signal.SIGTERM)
     _, err = stopped.communicate(timeout=300)
     finished(reference)
     return folder, stopped.returncode, err
@@ -362,25 +386,18 @@ def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(
     """SIGUSR1 with --preempt-grace 0: the episode in progress stops at its next check, no
     checkpoint is written for it, and resuming from the last one gives the uninterrupted run.
 
-    A checkpoint is renamed into place at the end of a round, so the signal is sent 30 ms after a
-    checkpoint appears: past the rest of that round, early in the next 1000-step episode and well
-    before its last check at step 896. Signalled at a random time instead, it could land in a
-    checkpoint write or after that last check, and on a fast machine it did so three times running."""
+    The run freezes itself 384 steps into its sixth 1000-step episode (a check every 128 steps),
+    and the signal reaches it there, well before that episode's last check at step 896."""
     reference = start(CHEETAH, tmp_path, "reference")
-    for attempt in range(3):
-        name = f"dropped{attempt}"
-        proc = start(CHEETAH, tmp_path, name, "--preempt-grace", "0")
-        before = wait_for_checkpoint(tmp_path / name, proc, poll=0.002)
-        time.sleep(0.03)  # past the end of the round that wrote it
-        proc.send_signal(signal.SIGUSR1)
-        _, err = proc.communicate(timeout=300)
-        assert proc.returncode == checkpoints.RESUMABLE_EXIT, err[-2000:]
-        if "was dropped" in err:
-            break
-    else:
-        pytest.fail("three signals sent at an episode's start were not in time to drop it")
+    name = "dropped"
+    proc = start(CHEETAH, tmp_path, name, "--preempt-grace", "0", stop_at=5300)
+    wait_until_frozen(proc)
+    signal_frozen(proc, signal.SIGUSR1)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == checkpoints.RESUMABLE_EXIT, err[-2000:]
+    assert "was dropped" in err, err[-2000:]
     after = checkpoints.read_meta(str(tmp_path / name / checkpoints.CHECKPOINT_NAME))
-    assert after["round"] - before["round"] in (0, 1)  # a round may have ended while the signal was sent
+    assert (after["round"], after["global_step"]) == (5, 5000)  # the round before the signal
     assert "stopped by SIGUSR1" in err and f"the last checkpoint (round {after['round']}," in err
     result = resume(CHEETAH, tmp_path / name)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -398,8 +415,8 @@ PPO_RETIRING = PPO[:PPO.index("--learning-rates")] + ["--learning-rates", "50", 
 def test_a_killed_run_with_a_retired_agent_resumes_exactly(tmp_path):
     """Agent 0 (lr = 50) diverges at its first update; a checkpoint after that keeps it retired."""
     reference = start(PPO_RETIRING, tmp_path, "reference")
-    killed = start(PPO_RETIRING, tmp_path, "killed")
-    wait_for_checkpoint(tmp_path / "killed", killed, min_step=4000)
+    killed = start(PPO_RETIRING, tmp_path, "killed", stop_at=4000)
+    wait_until_frozen(killed)
     state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
     assert state["selector"]["retired"].tolist() == [True, False, False]
     assert state["logger"]["retired"][0]["agent"] == 0
@@ -433,7 +450,7 @@ def test_a_failed_checkpoint_write_warns_and_the_run_goes_on(tmp_path, monkeypat
     monkeypatch.setattr(checkpoints, "save_checkpoint", full_disk_once)
     monkeypatch.chdir(tmp_path)
     summary = ppo.main([*PPO[1:], "--runs-dir", str(tmp_path), "--run-name", "run", "--no-progress", "--no-cuda",
-                        "--checkpoint-every", "0.05", "--total-timesteps", "6000"])
+                        *EVERY_ROUND, "--total-timesteps", "6000"])
     err = capsys.readouterr().err
     warnings = [line for line in err.splitlines() if line.startswith("warning: checkpoint")]
     assert len(warnings) == 1 and "No space left on device" in warnings[0] and "the run goes on" in warnings[0]

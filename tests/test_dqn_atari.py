@@ -431,23 +431,19 @@ def test_bf16_without_bf16_units_warns_that_it_is_emulated(monkeypatch, capsys, 
 
 
 def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
-    import time
+    import signal
 
     import checkpoints
     import dqn_atari_modsel as dqn
 
-    proc = subprocess.Popen([sys.executable, SCRIPT, "--architectures", "tiny", "--total-timesteps", "50000",
-                             "--learning-starts", "100", "--buffer-size", "2000", "--runs-dir", str(tmp_path),
-                             "--run-name", "fp32", "--no-progress", "--no-cuda", "--torch-threads", "1",
-                             "--checkpoint-every", "0.2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=str(tmp_path))
+    # killed at a chosen step, with a checkpoint at every round boundary before it
+    proc = subprocess.run([sys.executable, SCRIPT, "--architectures", "tiny", "--total-timesteps", "50000",
+                           "--learning-starts", "100", "--buffer-size", "2000", "--runs-dir", str(tmp_path),
+                           "--run-name", "fp32", "--no-progress", "--no-cuda", "--torch-threads", "1",
+                           "--checkpoint-every", "1e-9"], capture_output=True, text=True, cwd=str(tmp_path),
+                          env={**os.environ, checkpoints.SIGNAL_AT_STEP_VARIABLE: "SIGKILL@1500"})
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     path = tmp_path / "fp32" / checkpoints.CHECKPOINT_NAME
-    deadline = time.monotonic() + 300
-    while not path.exists():
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[1][-2000:]
-        time.sleep(0.05)
-    proc.kill()
-    proc.communicate()
     assert checkpoints.read_meta(str(path))["args"]["bf16"] is False  # the checkpoint records the precision
     from selection_loop import ConfigurationError
 

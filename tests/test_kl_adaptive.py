@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import copy
 import os
-import random
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -17,7 +15,7 @@ torch = pytest.importorskip("torch")
 
 import ppo_fast  # noqa: E402
 import ppo_mujoco_modsel as ppo  # noqa: E402
-from test_checkpoints import kill_resume_and_compare, start, wait_for_checkpoint  # noqa: E402
+from test_checkpoints import kill_resume_and_compare, start, wait_until_frozen  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -85,10 +83,8 @@ KL_RUN = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "Pusher-v5", "
 
 def test_a_kl_adaptive_run_logs_its_rate_and_resumes_exactly_after_sigkill(tmp_path):
     reference = start(KL_RUN, tmp_path, "reference")
-    killed = start(KL_RUN, tmp_path, "killed")
-    wait_for_checkpoint(tmp_path / "killed", killed, 4000)
-    time.sleep(random.uniform(0.0, 1.0))
-    assert killed.poll() is None, "the run finished before the kill"
+    killed = start(KL_RUN, tmp_path, "killed", stop_at=4000)
+    wait_until_frozen(killed)
     kill_resume_and_compare(KL_RUN, tmp_path, killed, reference)
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -5,6 +5,7 @@ import gzip
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -106,14 +107,10 @@ def test_quick_benchmark_replays_exactly_and_scores(tmp_path, capsys, monkeypatc
     shutil.rmtree(parent)
     parent.mkdir()
     solo = bench.solo_command(bench.apply_quick(bench.Args(quick=True, runs_dir=str(runs))), "Pusher-v5", 1, 0)
-    killed = subprocess.Popen([*solo, "--checkpoint-every", "0.001"], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True, cwd=parent)
-    deadline = time.monotonic() + 300
-    while not list(parent.glob("*/checkpoint.ckpt")) and time.monotonic() < deadline:
-        assert killed.poll() is None, killed.communicate()[1][-2000:]
-        time.sleep(0.02)
-    killed.kill()
-    killed.wait()
+    # killed at a chosen step, with a checkpoint at every round boundary before it
+    killed = subprocess.run([*solo, "--checkpoint-every", "1e-9"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, cwd=parent, env={**os.environ, checkpoints.SIGNAL_AT_STEP_VARIABLE: "SIGKILL@600"})
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
     (stopped,) = list(parent.glob("*/checkpoint.ckpt"))
     assert not (stopped.parent / "summary.json").exists()
     # --status runs nothing and says where the grid stands (a run whose rounds.csv has not moved

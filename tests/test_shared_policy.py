@@ -8,8 +8,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import random
-import time
 
 import pytest
 
@@ -18,7 +16,7 @@ ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator
 
 import checkpoints  # noqa: E402
 import ppo_mujoco_modsel as ppo  # noqa: E402
-from test_checkpoints import kill_resume_and_compare, start, wait_for_checkpoint  # noqa: E402
+from test_checkpoints import kill_resume_and_compare, start, wait_until_frozen  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = ["--env-id", "Pusher-v5", "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2"]
@@ -85,10 +83,8 @@ def test_a_diverging_rule_is_retired_the_policy_goes_on_and_a_killed_run_resumes
     """lr = 50 diverges at its first update: it is retired, the policy goes back to its parameters
     before that update, and a SIGKILL after a later checkpoint resumes to the same run."""
     reference = start(SHARED_RETIRING, tmp_path, "reference")
-    killed = start(SHARED_RETIRING, tmp_path, "killed")
-    wait_for_checkpoint(tmp_path / "killed", killed, min_step=4000)
-    time.sleep(random.uniform(0.0, 0.5))
-    assert killed.poll() is None, "the run finished before the kill"
+    killed = start(SHARED_RETIRING, tmp_path, "killed", stop_at=4000)
+    wait_until_frozen(killed)
     state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
     assert state["selector"]["retired"].tolist() == [True, False, False]
     assert "learner" in state["sharing"] and all("adam" in agent for agent in state["agents"])

@@ -297,6 +297,18 @@ def wait_until(condition, what, timeout=180.0, alive=None):
         time.sleep(0.05)
 
 
+def frozen_in_group(group: int) -> bool:
+    """Whether a process of process group `group` is stopped (state T)."""
+    for stat in glob.glob("/proc/[0-9]*/stat"):
+        try:
+            fields = open(stat).read().rpartition(")")[2].split()
+        except OSError:  # ended meanwhile
+            continue
+        if fields[0] == "T" and int(fields[2]) == group:
+            return True
+    return False
+
+
 def checkpoints_log(run_dir):
     path = os.path.join(run_dir, "checkpoints.log")
     return open(path).read() if os.path.exists(path) else ""
@@ -314,10 +326,15 @@ def test_ctrl_c_checkpoints_the_local_runs_and_a_rerun_resumes_them(tmp_path):
             *STOPPABLE]
     # Ctrl-C as at a terminal, even when this test runs where SIGINT is ignored (a background job
     # of a non-interactive shell): bash cannot trap a signal that was ignored when it started.
-    first = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    wait_until(lambda: (run_dir / "checkpoint.ckpt").exists(), "a checkpoint", alive=first)
+    # The run freezes itself at step 3,000, after a checkpoint at every round before it, so that
+    # the Ctrl-C finds it there however fast the machine is.
+    first = subprocess.Popen([*args, "--checkpoint-every", "1e-9"], cwd=tmp_path, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True,
+                             env={**os.environ, "MODSEL_SIGNAL_AT_STEP": "SIGSTOP@3000"},
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    wait_until(lambda: frozen_in_group(first.pid), "the run to reach step 3,000", alive=first)
     os.killpg(first.pid, signal.SIGINT)  # as Ctrl-C does: to the sweep and every run
+    os.killpg(first.pid, signal.SIGCONT)
     out, err = first.communicate(timeout=120)
     assert first.returncode == 130, out + err
     assert "run the same command again to continue" in err

@@ -11,11 +11,9 @@ import csv
 import glob
 import json
 import os
-import signal
 import struct
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -137,16 +135,10 @@ def test_track_resume_continues_the_same_wandb_run(tmp_path):
     command = PPO + ["--total-timesteps", "12000", "--runs-dir", str(tmp_path), "--run-name", "r", "--no-progress",
                      "--no-cuda", "--checkpoint-every", "0.2", "--track"]
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
-    proc = subprocess.Popen([sys.executable, *command], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=str(tmp_path), env=env)
-    checkpoint = tmp_path / "r" / "checkpoint.ckpt"
-    deadline = time.monotonic() + 300
-    while not checkpoint.exists():
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[1][-2000:]
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 75, err[-2000:]
+    # SIGTERM at a chosen step, as a scheduler sends it
+    proc = subprocess.run([sys.executable, *command], capture_output=True, text=True, cwd=str(tmp_path),
+                          env={**env, "MODSEL_SIGNAL_AT_STEP": "SIGTERM@5000"}, timeout=300)
+    assert proc.returncode == 75, proc.stderr[-2000:]
     resumed = run([PPO[0], "--resume", str(tmp_path / "r"), "--no-progress"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     tracked = read_wandb(tmp_path / "r")

@@ -11,10 +11,8 @@ from __future__ import annotations
 import csv
 import json
 import os
-import random
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -22,7 +20,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import checkpoints  # noqa: E402
 from selection_loop import NO_AGENT_LEFT_EXIT, BaseAgent, ConfigurationError, base_agents, run_experiment  # noqa: E402
-from test_checkpoints import QUIET, assert_same_run, start, wait_for_checkpoint  # noqa: E402
+from test_checkpoints import QUIET, assert_same_run, start, wait_until_frozen  # noqa: E402
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 torch = pytest.importorskip("torch")
@@ -177,14 +175,12 @@ def test_bad_input_is_one_line_naming_what_is_valid(tmp_path, capsys, flags, mes
 
 
 def test_a_killed_run_resumes_exactly(tmp_path):
-    """SIGKILL at a random moment after a checkpoint, then --resume: the same run as one never
+    """SIGKILL at a chosen step after a checkpoint, then --resume: the same run as one never
     stopped (rounds.csv, every TensorBoard scalar, summary.json). Only the killed run needs a
     process of its own; the uninterrupted one and the resumption run here."""
     flags = ["--total-timesteps", "20000", "--learning-rates", "0.1", "0.01"]
-    killed = start([EXAMPLE, *flags], tmp_path, "killed")
-    wait_for_checkpoint(tmp_path / "killed", killed, min_step=3000)
-    time.sleep(random.uniform(0.0, 0.5))
-    assert killed.poll() is None, "the run finished before the kill; give it a larger budget"
+    killed = start([EXAMPLE, *flags], tmp_path, "killed", stop_at=3000)
+    wait_until_frozen(killed)
     killed.kill()  # SIGKILL, from outside the process
     killed.communicate()
     meta = checkpoints.read_meta(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
