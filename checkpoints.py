@@ -211,6 +211,21 @@ def describe_checkpoint(path: str) -> str:
     return f"round {meta['round']}, step {meta['global_step']:,}"
 
 
+def previous_hint(run_dir: str) -> str:
+    """For the refusal of run_dir's checkpoint: the way on from the checkpoint before it when
+    that one is whole (every CRC checked), else that the run cannot be resumed."""
+    path, previous = os.path.join(run_dir, CHECKPOINT_NAME), os.path.join(run_dir, PREVIOUS_NAME)
+    again = "start it again under a new --run-name (its logs so far stay where they are)"
+    if not os.path.exists(previous) or (os.path.exists(path) and os.path.samefile(previous, path)):
+        return f"; there is no earlier checkpoint to go back to, so the run cannot be resumed: {again}"
+    try:
+        load_checkpoint(previous)
+    except CheckpointError as e:
+        return f"; the checkpoint before it is damaged too ({e}), so the run cannot be resumed: {again}"
+    return (f"; the checkpoint before it ({describe_checkpoint(previous)}) is intact: to resume from it, "
+            f"mv {previous} {path}")
+
+
 # Tensors travel as numpy arrays (so that large ones go out of band too) and come back as
 # CPU tensors; `load_state_dict` moves them to the device.
 class _Tensor:
@@ -341,12 +356,7 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
     try:
         meta = read_meta(path)
     except CheckpointError as e:
-        hint = ""
-        if os.path.exists(previous) and previous != path:
-            described = describe_checkpoint(previous)
-            if described.startswith("round"):
-                hint = f"; the checkpoint before it ({described}) is intact: to resume from it, mv {previous} {path}"
-        fail(f"--resume: {e}{hint}; nothing was changed")
+        fail(f"--resume: {e}{previous_hint(run_dir)}; nothing was changed")
     if meta.get("script") != script:
         fail(f"--resume {run_dir}: that run was made by {meta.get('script')}.py, not {script}.py")
     recorded = meta["args"]

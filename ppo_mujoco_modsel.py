@@ -104,8 +104,8 @@ class Args(SelectionArgs):
     """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1
     """torch intra-op threads (1 is fastest for these tiny networks)"""
-    shared_policy: bool = False
-    """one policy for all candidates: each round the selector picks whose update rule (rate, schedule, KL rule, own Adam state) trains it next, so every step of the budget trains the kept policy"""
+    shared_policy: bool = True
+    """one policy for all candidates: each round the selector picks whose update rule (its flags, its Adam state) trains it next; --no-shared-policy: the paper's independent agents"""
     share_rollouts: bool = False
     """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
     share_epochs: Optional[int] = None
@@ -869,13 +869,14 @@ SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
 def check_shared_policy(args: Args, agents: list) -> None:
     """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
     if args.share_rollouts:
-        fail("--shared-policy and --share-rollouts exclude each other: with one policy there is no other "
-             "agent's rollout to share; choose one")
+        fail("--share-rollouts shares rollouts between independent agents, and the default --shared-policy trains "
+             "one policy; add --no-shared-policy")
     for key in SHARED_POLICY_FIXED:
-        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents})
+        values = sorted({getattr(agent_args, key) for _, _, agent_args in agents}, key=str)
         if len(values) > 1:
-            fail(f"--shared-policy: every candidate trains one policy, so {key} must be the same for all, got "
-                 f"{', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in --agents")
+            fail(f"--shared-policy (the default): every candidate trains one policy, so {key} must be the same for "
+                 f"all, got {', '.join(map(str, values))}; set it with --{key.replace('_', '-')} instead of in "
+                 f"--agents, or add --no-shared-policy for independent agents")
 
 
 def _learner_snapshot(learner) -> object:

@@ -40,6 +40,7 @@ def open_run(args, horizon: int, resume_step: int | None = None, agent_labels: l
     if resume_step is not None:
         start_tracking(args, args_dict, args.resume, agent_labels)
         # Everything up to and including the checkpoint's last round was logged at steps <= resume_step.
+        _wait_past_event_files(args.resume)
         return args.resume, SummaryWriter(args.resume, purge_step=resume_step + 1), args_dict
     # an id's namespace (MinAtar/Breakout-v1) would make a folder of its own
     env_name = args.env_id.replace("/", "-")
@@ -50,6 +51,20 @@ def open_run(args, horizon: int, resume_step: int | None = None, agent_labels: l
     writer = SummaryWriter(run_dir)
     write_hparams(writer, args_dict)
     return run_dir, writer, args_dict
+
+
+def _wait_past_event_files(run_dir: str) -> None:
+    """Until the second after the newest event file's. TensorBoard reads a folder's event files
+    in name order, and a name starts with the second its writer opened: a resumed run's file
+    must sort after the stopped run's (a stopped run resumed within the second it started in
+    would otherwise have its first part read last, after the purge meant for it)."""
+    stamps = []
+    for name in os.listdir(run_dir):
+        parts = name.split(".")
+        if name.startswith("events.out.tfevents.") and len(parts) > 3 and parts[3].isdigit():
+            stamps.append(int(parts[3]))
+    while stamps and time.time() < max(stamps) + 1:
+        time.sleep(0.05)
 
 
 WANDB_ID_FILE = "wandb_run_id"
@@ -154,6 +169,36 @@ def evaluate(policy, run_dir: str, episodes: int, seed: int, stochastic: bool = 
     return result
 
 
+ROUNDS_HEADER = "round,global_step,agent,episodic_return,episodic_length,normalized_return\n"
+
+
+class DamagedLog(Exception):
+    """A run's rounds.csv that does not hold the rounds its checkpoint describes."""
+
+
+def check_rounds_log(run_dir: str, rounds: int) -> None:
+    """Raise DamagedLog unless run_dir/rounds.csv starts with its header and `rounds` whole,
+    numbered lines (what a checkpoint taken after round `rounds` describes); lines after those
+    are the rounds a resumed run plays again."""
+    path = os.path.join(run_dir, "rounds.csv")
+    try:
+        with open(path, newline="") as f:
+            header = f.readline()
+            lines = [line for _, line in zip(range(rounds), f)]
+    except OSError as e:
+        raise DamagedLog(f"{path} cannot be read ({e.strerror or e})") from None
+    if header != ROUNDS_HEADER:
+        raise DamagedLog(f"{path} does not start with its header line")
+    whole = 0
+    for line in lines:
+        fields = line.split(",")
+        if not line.endswith("\n") or len(fields) != 6 or fields[0] != str(whole + 1):
+            break
+        whole += 1
+    if whole < rounds:
+        raise DamagedLog(f"{path} holds {whole} whole rounds where the checkpoint has {rounds}")
+
+
 def _keep_first_lines(path: str, count: int) -> None:
     """Cut a text file to its first `count` lines, atomically."""
     with open(path) as f:
@@ -229,7 +274,7 @@ class RoundLogger:
                 self.rounds_file = open(path, "a", buffering=1)
             else:
                 self.rounds_file = open(path, "w", buffering=1)
-                self.rounds_file.write("round,global_step,agent,episodic_return,episodic_length,normalized_return\n")
+                self.rounds_file.write(ROUNDS_HEADER)
 
     def state_dict(self) -> dict:
         """The counters a resumed run goes on from, and the wall time spent so far."""
@@ -276,6 +321,15 @@ class RoundLogger:
         self.writer.add_text("selector/retired", f"agent {agent} ({label}) at step {global_step}: {reason}",
                              global_step)
         self.writer.add_scalar(f"selector/retired/{agent}", 1.0, global_step)
+
+    def sync(self) -> None:
+        """Everything logged so far onto the disk (TensorBoard's events, rounds.csv), before a
+        checkpoint that describes it is written: a run killed after the checkpoint resumes
+        with the log its checkpoint describes."""
+        self.writer.flush()
+        if self.rounds_file is not None:
+            self.rounds_file.flush()
+            os.fsync(self.rounds_file.fileno())
 
     def close_rounds(self) -> None:
         if self.rounds_file is not None:

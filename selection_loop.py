@@ -729,7 +729,14 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         try:
             resumed, _ = checkpoints.load_checkpoint(path)
         except checkpoints.CheckpointError as e:
-            fail(f"--resume: {e}; nothing was changed")
+            fail(f"--resume: {e}{checkpoints.previous_hint(args.resume)}; nothing was changed")
+        from run_logging import DamagedLog, check_rounds_log
+
+        try:
+            check_rounds_log(args.resume, resumed["logger"]["rounds"])
+        except DamagedLog as e:
+            fail(f"--resume: {e}, so the run's log is not the one its checkpoint describes; nothing was changed. "
+                 f"The rounds it lacks cannot be rebuilt: start the run again under a new --run-name")
     labels = [label for label, _, _ in agent_specs]
     run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"],
                                           agent_labels=labels)
@@ -841,6 +848,7 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
                 "commit": checkpoints.git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
         last_checkpoint = time.monotonic()  # a failed write is tried again one interval later
         try:
+            logger.sync()
             size, seconds = checkpoints.save_checkpoint(run.run_dir, state, meta)
         except OSError as e:
             kept = "the previous checkpoint stays" if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)) \

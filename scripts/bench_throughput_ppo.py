@@ -105,18 +105,21 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
+    # (a) and (b): the paper's independent agents, one policy each, as these figures have always been
     configs = {
-        "a": ("(a) 5 rates, d3rb", ["--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6", "--selector", "d3rb"]),
-        "b": ("(b) 1 rate (plain PPO)", ["--learning-rates", "3e-4"]),
+        "a": ("(a) 5 rates, d3rb", ["--no-shared-policy", "--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6",
+                                    "--selector", "d3rb"]),
+        "b": ("(b) 1 rate (plain PPO)", ["--no-shared-policy", "--learning-rates", "3e-4"]),
     }
     if args.with_torch_update:
-        configs["b_torch"] = ("(b') 1 rate, torch autograd update", ["--learning-rates", "3e-4", "--no-numpy-update"])
+        configs["b_torch"] = ("(b') 1 rate, torch autograd update", [*configs["b"][1], "--no-numpy-update"])
     if args.with_sharing:
         configs["s"] = ("(s) 5 rates, d3rb, --share-rollouts", [*configs["a"][1], "--share-rollouts"])
     if args.with_shared_policy:
         configs["p"] = ("(p) the default candidates, --shared-policy", ["--shared-policy"])
-        configs["d"] = ("(d) the default candidates, independent", [])
-        configs["c1"] = ("(c1) CleanRL's default config alone", ["--agents", "learning_rate=0.0003,anneal_lr=True"])
+        configs["d"] = ("(d) the default candidates, independent", ["--no-shared-policy"])
+        configs["c1"] = ("(c1) CleanRL's default config alone", ["--no-shared-policy", "--agents",
+                                                                "learning_rate=0.0003,anneal_lr=True"])
 
     print(f"PPO throughput, {args.env_id}, {args.steps:,} steps per run, {args.repeats} run(s) each, "
           f"{os.cpu_count()} CPU(s); load average at start {os.getloadavg()[0]:.2f}", flush=True)

@@ -23,18 +23,19 @@ done
 
 sweep_agent_flags learning-rates lr LEARNING_RATES
 
+# The paper's Algorithm 2: independent agents, each with its own policy (--no-shared-policy).
 for env_id in "${ENVS[@]}"; do
     for seed in "${SEEDS[@]}"; do
         for selector in "${SELECTORS[@]}"; do
             sweep_add_job "$env_id-$selector-seed$seed" ppo_mujoco_modsel.py \
-                --env-id "$env_id" --seed "$seed" --selector "$selector" \
+                --env-id "$env_id" --seed "$seed" --selector "$selector" --no-shared-policy \
                 "${AGENT_FLAGS[@]}" --exp-name stepsel
         done
         ((NO_SOLO)) && continue
         for k in "${!SOLO_FLAGS[@]}"; do
             read -r -a solo <<<"${SOLO_FLAGS[$k]}"
             sweep_add_job "$env_id-solo-${SOLO_NAMES[$k]}-seed$seed" ppo_mujoco_modsel.py \
-                --env-id "$env_id" --seed "$seed" --selector fixed \
+                --env-id "$env_id" --seed "$seed" --selector fixed --no-shared-policy \
                 "${solo[@]}" --exp-name "stepsel-solo-${SOLO_NAMES[$k]}"
         done
     done

@@ -350,9 +350,12 @@ def ppo_command(args: Args, env_id: str, seed: int, runs_dir: str, extra: list[s
     """The run these flags give; a set-up's --candidates become the --agents they name."""
     names, extra = split_candidates(extra)
     candidates = candidate_flags(args) if names is None else agents_flags(args, names)
+    # Solo runs and the set-ups replayed from them are the paper's independent agents (Algorithm 2);
+    # a set-up that names --shared-policy is run as it is.
+    independent = [] if "--shared-policy" in extra else ["--no-shared-policy"]
     cmd = [args.python, PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
            "--total-timesteps", str(args.total_timesteps), "--torch-threads", str(args.torch_threads),
-           "--runs-dir", runs_dir, "--no-progress", *candidates]
+           "--runs-dir", runs_dir, "--no-progress", *independent, *candidates]
     if args.quick:
         cmd += ["--num-steps", "256"]
     return cmd + extra

@@ -31,12 +31,12 @@ sweep_positive_int --ppo-copies "$PPO_COPIES"
 
 for env_id in "${ENVS[@]}"; do
     if [[ $env_id == *NoFrameskip* ]]; then
-        # the paper's set-up: each copy learns from its own games only
+        # the paper's set-up: each copy learns from its own data only
         script=dqn_atari_modsel.py agent_flag=--architectures agent=$DQN_ARCHITECTURE copies=$DQN_COPIES
         own_data=(--no-share-replay)
     else
         script=ppo_mujoco_modsel.py agent_flag=--learning-rates agent=$PPO_LEARNING_RATE copies=$PPO_COPIES
-        own_data=()
+        own_data=(--no-shared-policy)
     fi
     tag=$agent
     [[ $script == ppo_* ]] && tag=lr$agent

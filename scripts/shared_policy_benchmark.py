@@ -137,8 +137,8 @@ def summarise(cells: list[dict], reps: int) -> dict:
 
 def markdown(result: dict) -> str:
     setups = ["shared policy", *ROWS]
-    names = {"shared policy": "**`--shared-policy`** (the default candidates; real runs)", "the default command":
-             "the default command (independent agents; replayed)", "CleanRL default alone": "CleanRL's default config alone",
+    names = {"shared policy": "**the default command, `--shared-policy`** (the default candidates; real runs)",
+             "the default command": "independent agents, `--no-shared-policy` (replayed)", "CleanRL default alone": "CleanRL's default config alone",
              "KL-adaptive alone": "KL-adaptive step size alone", "lr 1e-4 alone": "lr 1e-4 alone",
              "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
     envs = list(result["raw_means"])

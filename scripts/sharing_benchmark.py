@@ -115,8 +115,8 @@ def command(args: Args, env_id: str, seed: int, flags: list[str], parent: str) -
     script = "ppo_mujoco_modsel.py" if args.algo == "ppo" else "dqn_atari_modsel.py"
     cmd = [args.python, os.path.join(REPO, script), "--env-id", env_id, "--seed", str(seed), "--total-timesteps",
            str(args.total_timesteps), "--torch-threads", str(args.torch_threads), "--runs-dir", parent, "--no-progress"]
-    if args.algo == "ppo":
-        cmd += ["--learning-rates", *[repr(lr) for lr in grid.Args().learning_rates]]
+    if args.algo == "ppo":  # rollouts shared between the paper's independent agents
+        cmd += ["--no-shared-policy", "--learning-rates", *[repr(lr) for lr in grid.Args().learning_rates]]
     else:
         cmd += [*(word for flags in args.dqn_flags for word in flags.split()), "--save-model", "--eval-episodes", "10"]
     return cmd + flags

@@ -230,7 +230,7 @@ def kill_resume_and_compare(command: list[str], tmp_path, killed: subprocess.Pop
 # checkpoint); the paper's independent agents keep one each; PPO agents that also update on
 # each other's rollouts
 DQN_OWN = DQN + ["--no-share-replay"]
-PPO_SHARED = PPO + ["--share-rollouts"]
+PPO_SHARED = PPO + ["--no-shared-policy", "--share-rollouts"]
 # MinAtar: the default candidates (one shared memory), and AdaQN's rule on it
 MINATAR = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "4000",
            "--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
@@ -378,8 +378,9 @@ def test_resume_errors_name_the_problem(tmp_path, stopped_ppo_run):
     assert again.returncode == 2 and "already exists; continue it with --resume" in again.stderr
 
 
-CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-v4", "--total-timesteps", "16000",
-           "--learning-rates", "1e-3", "1e-4", "--num-steps", "512", "--num-minibatches", "4", "--update-epochs", "2"]
+CHEETAH = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), "--env-id", "HalfCheetah-v4", "--no-shared-policy",
+           "--total-timesteps", "16000", "--learning-rates", "1e-3", "1e-4", "--num-steps", "512", "--num-minibatches",
+           "4", "--update-epochs", "2"]
 
 
 def test_an_episode_past_the_grace_is_dropped_and_the_run_still_resumes_exactly(tmp_path):

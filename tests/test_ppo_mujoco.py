@@ -66,7 +66,7 @@ def three_rate_run(tmp_path_factory):
     """HalfCheetah-v4 (1000-step episodes), 3 rates, d3rb, 5,500 steps: 5 finished episodes
     and a 6th cut short by the budget."""
     runs = tmp_path_factory.mktemp("three_rates")
-    proc = run_script(["--env-id", "HalfCheetah-v4", "--learning-rates", "1e-3", "3e-4", "1e-4",
+    proc = run_script(["--env-id", "HalfCheetah-v4", "--no-shared-policy", "--learning-rates", "1e-3", "3e-4", "1e-4",
                        "--num-steps", "256", "--num-minibatches", "4", "--total-timesteps", "5500",
                        "--seed", "3"], runs)
     assert proc.returncode == 0, proc.stderr
@@ -142,7 +142,7 @@ def test_three_rate_run_summary_agrees_with_events(three_rate_run):
 def test_plain_fixed_and_repeatable_runs(tmp_path):
     """One rate (plain PPO), `fixed`, and two identical d3rb runs on Hopper (short,
     terminating episodes: many rounds), all at once."""
-    common = ["--num-steps", "128", "--num-minibatches", "4", "--update-epochs", "2"]
+    common = ["--num-steps", "128", "--num-minibatches", "4", "--update-epochs", "2", "--no-shared-policy"]
     dirs = {k: tmp_path / k for k in ("plain", "fixed", "rep1", "rep2")}
     for d in dirs.values():
         d.mkdir()
@@ -195,9 +195,10 @@ BAD_INPUTS = [
     (["--env-id", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
     (["--env-id", "BreakoutNoFrameskip-v4"], "is an Atari game with discrete actions; this script trains PPO on "
                                              "continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py"),
-    (["--shared-policy", "--share-rollouts"], "--shared-policy and --share-rollouts exclude each other"),
-    (["--shared-policy", "--agents", "num_steps=512", "num_steps=1024"],
-     "--shared-policy: every candidate trains one policy, so num_steps must be the same for all"),
+    (["--share-rollouts"], "--share-rollouts shares rollouts between independent agents, and the default "
+                           "--shared-policy trains one policy; add --no-shared-policy"),
+    (["--agents", "num_steps=512", "num_steps=1024"],
+     "--shared-policy (the default): every candidate trains one policy, so num_steps must be the same for all"),
     (["--selector", "ucb", "--selector-window", "5"], "--selector ucb does not take --selector-window"),
     (["--env-id", "CartPole-v1"], "Box"),
     (["--selector", "fixed", "--fixed-agent", "5"], "--fixed-agent"),
@@ -255,7 +256,8 @@ def test_bad_inputs_in_a_subprocess_print_no_traceback(tmp_path):
 
 @pytest.mark.parametrize("env_id, steps", [("Humanoid-v4", 300), ("Pusher-v5", 450)])
 def test_required_envs_run(tmp_path, env_id, steps):
-    summary = ppo.main(["--env-id", env_id, "--learning-rates", "1e-3", "1e-4", "--total-timesteps", str(steps),
+    summary = ppo.main(["--env-id", env_id, "--no-shared-policy", "--learning-rates", "1e-3", "1e-4",
+                        "--total-timesteps", str(steps),
                         "--num-steps", "64", "--num-minibatches", "2", "--update-epochs", "1",
                         "--runs-dir", str(tmp_path), "--no-progress", "--no-cuda"])
     assert summary["global_step"] == steps
@@ -414,7 +416,7 @@ def test_mixed_agent_set_runs_each_agent_with_its_own_values(tmp_path):
     """ent_coef x lr, a different rollout length and a narrower network, end to end."""
     agents = ["learning_rate=1e-3,ent_coef=0.01", "learning_rate=1e-4", "num_steps=128,hidden_size=32",
               "learning_rate=1e-4,ent_coef=0.01,anneal_lr=True"]
-    proc = run_script(["--env-id", "Pusher-v5", "--agents", *agents, "--learning-rate", "5e-4",
+    proc = run_script(["--env-id", "Pusher-v5", "--no-shared-policy", "--agents", *agents, "--learning-rate", "5e-4",
                        "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2",
                        "--total-timesteps", "4000", "--selector", "round_robin", "--seed", "2"], tmp_path)
     assert proc.returncode == 0, proc.stderr

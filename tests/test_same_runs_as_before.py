@@ -46,9 +46,9 @@ def goldens(name: str) -> list[dict]:
     return found
 
 
-# The flags that give today the set-up the goldens' source commit ran by default: DQN's agents
-# then kept a replay memory each (the paper's independent agents).
-SOURCE_DEFAULTS = {"dqn_atari_modsel.py": ["--no-share-replay"], "ppo_mujoco_modsel.py": []}
+# The flags that give today the set-up the goldens' source commit ran by default: the paper's
+# independent agents, DQN's with a replay memory each and PPO's with a policy each.
+SOURCE_DEFAULTS = {"dqn_atari_modsel.py": ["--no-share-replay"], "ppo_mujoco_modsel.py": ["--no-shared-policy"]}
 
 
 def run_once(golden: dict, work) -> dict:

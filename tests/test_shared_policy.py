@@ -29,7 +29,7 @@ def run(tmp_path, name: str, *flags: str) -> dict:
 
 def test_one_candidate_on_a_shared_policy_is_its_solo_run(tmp_path):
     flags = ["--total-timesteps", "3000", "--learning-rates", "3e-4", "--save-model"]
-    solo, shared = run(tmp_path, "solo", *flags), run(tmp_path, "shared", *flags, "--shared-policy")
+    solo, shared = run(tmp_path, "solo", *flags, "--no-shared-policy"), run(tmp_path, "shared", *flags)
     assert solo["global_step"] == shared["global_step"] == 3000
     assert solo["agent_updates"] == shared["agent_updates"] == [3000 // 256]
     a = torch.load(str(tmp_path / "solo" / "recommended_agent.cleanrl_model"), weights_only=True)
@@ -67,7 +67,7 @@ def test_every_candidate_trains_the_one_policy_on_every_rollout(tmp_path):
 
 
 def test_independent_agents_report_the_share_the_kept_one_learned_from(tmp_path):
-    summary = run(tmp_path, "run", "--total-timesteps", "6000", "--learning-rates", "1e-3", "1e-4")
+    summary = run(tmp_path, "run", "--total-timesteps", "6000", "--learning-rates", "1e-3", "1e-4", "--no-shared-policy")
     kept = summary["recommended_agent"]
     steps = summary["agents"][kept]["steps"]
     assert summary["agent_learned_steps"][kept] == summary["agent_updates"][kept] * 256 <= steps

@@ -122,7 +122,8 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
 
 # round robin drops no agent, so every rollout updates all three to the end
 PPO_SHARED = ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps", "256",
-              "--num-minibatches", "4", "--update-epochs", "2", "--total-timesteps", "2000", "--share-rollouts",
+              "--num-minibatches", "4", "--update-epochs", "2", "--total-timesteps", "2000", "--no-shared-policy",
+              "--share-rollouts",
               "--selector", "round_robin"]
 
 
@@ -150,7 +151,7 @@ def test_an_agent_that_diverges_on_anothers_rollout_is_retired(tmp_path):
     """Agent 1 (lr = 50) never plays; it diverges on agent 0's first rollout and is retired then."""
     proc = run("ppo_mujoco_modsel.py", ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "50", "--num-steps",
                                         "256", "--num-minibatches", "4", "--total-timesteps", "3000",
-                                        "--share-rollouts", "--selector", "fixed", "--fixed-agent", "0",
+                                        "--no-shared-policy", "--share-rollouts", "--selector", "fixed", "--fixed-agent", "0",
                                         "--run-name", "r"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary, rounds, _ = read_run(tmp_path, "r")
@@ -235,7 +236,7 @@ def test_bad_sharing_flags_give_one_line(tmp_path, capsys, flags, message):
     import ppo_mujoco_modsel as ppo
 
     with pytest.raises(SystemExit) as exc:
-        ppo.main(["--share-rollouts", "--runs-dir", str(tmp_path), "--no-progress", *flags])
+        ppo.main(["--no-shared-policy", "--share-rollouts", "--runs-dir", str(tmp_path), "--no-progress", *flags])
     assert exc.value.code == 2
     assert [line for line in capsys.readouterr().err.splitlines() if line.strip()] == [message]
     assert not os.listdir(tmp_path)

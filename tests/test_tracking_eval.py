@@ -287,7 +287,8 @@ def _mujoco_can_render() -> bool:
 def test_capture_video_writes_playable_mp4(tmp_path, algo):
     # PPO: one agent and one 100-step Pusher game, the least that makes a video (rendering and
     # writing each recorded game is what costs the time here)
-    ppo_one_game = [PPO[0], "--env-id", "Pusher-v5", "--learning-rates", "1e-3", "--total-timesteps", "100"]
+    ppo_one_game = [PPO[0], "--env-id", "Pusher-v5", "--learning-rates", "1e-3", "--total-timesteps", "100",
+                    "--no-shared-policy"]
     command = ppo_one_game if algo == "ppo" else DQN + ["--total-timesteps", "600"]
     proc = run(command + ["--capture-video", "--runs-dir", str(tmp_path), "--run-name", "v", "--no-progress",
                           "--no-cuda"], tmp_path)
