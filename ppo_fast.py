@@ -2,7 +2,7 @@
 
 - `NumpyPPOLearner`: CleanRL's minibatch step (clipped surrogate, clipped value loss, entropy
   bonus, per-minibatch advantage normalisation, global grad-norm clipping, torch's Adam with eps
-  1e-5) in float32 numpy, the backward pass of the two tanh MLPs written out. For 64-unit
+  1e-5) in float32 numpy, the backward pass of the two MLPs (tanh or ReLU) written out. For 64-unit
   networks and 64-sample minibatches torch's per-op and autograd overhead dominates, so this is
   what runs on a CPU by default; the script's `TorchPPOLearner` is the reference, and runs on
   CUDA or with --no-numpy-update. tests/test_ppo_mujoco.py checks that both give the same
@@ -137,6 +137,15 @@ def gaussian_kl(old_mu, old_logstd, mu, logstd) -> float:
     return float(per_dim.sum() + 0.5 * (np.square(old_mu - mu) * inv_var).sum(1).mean())
 
 
+def relu(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, np.float32(0.0))
+
+
+# each hidden activation, and its derivative written in terms of its output h
+HIDDEN_ACTIVATIONS = {"tanh": np.tanh, "relu": relu}
+_DERIVATIVES = {"tanh": lambda h: 1 - np.square(h), "relu": lambda h: h > 0}
+
+
 class NumpyPPOLearner:
     """CleanRL's Agent and Adam in float32 numpy; all parameters live in one flat vector."""
 
@@ -154,6 +163,7 @@ class NumpyPPOLearner:
     def __init__(self, net: torch.nn.Module, lr: float, args):
         """`net`: the script's Agent, whose parameters are copied; `args`: the agent's own flags."""
         self.args = args
+        self._f, self._df = HIDDEN_ACTIVATIONS[args.activation], _DERIVATIVES[args.activation]
         sd = {k: v.detach().cpu().numpy() for k, v in net.state_dict().items()}
         arrays = []
         for name, key, transpose in self._LAYOUT:
@@ -191,15 +201,15 @@ class NumpyPPOLearner:
         return [self.theta]
 
     def value(self, x: np.ndarray) -> np.ndarray:
-        p = self.p
-        g1 = np.tanh(x @ p["V1"] + p["c1"])
-        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
+        p, f = self.p, self._f
+        g1 = f(x @ p["V1"] + p["c1"])
+        g2 = f(g1 @ p["V2"] + p["c2"])
         return (g2 @ p["V3"])[:, 0] + p["c3"][0]
 
     def actor_mean(self, x: np.ndarray) -> np.ndarray:
-        p = self.p
-        h1 = np.tanh(x @ p["W1"] + p["b1"])
-        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
+        p, f = self.p, self._f
+        h1 = f(x @ p["W1"] + p["b1"])
+        h2 = f(h1 @ p["W2"] + p["b2"])
         return h2 @ p["W3"] + p["b3"]
 
     def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -225,9 +235,10 @@ class NumpyPPOLearner:
         x, a = obs[idx], actions[idx]
         B = x.shape[0]
         eps_c = args.clip_coef
+        f = self._f
         # ---- forward (actor)
-        h1 = np.tanh(x @ p["W1"] + p["b1"])
-        h2 = np.tanh(h1 @ p["W2"] + p["b2"])
+        h1 = f(x @ p["W1"] + p["b1"])
+        h2 = f(h1 @ p["W2"] + p["b2"])
         mu = h2 @ p["W3"] + p["b3"]
         logstd = p["logstd"]
         inv_std = np.exp(-logstd)
@@ -235,8 +246,8 @@ class NumpyPPOLearner:
         newlogprob = (-0.5 * np.square(z) - logstd - np.float32(0.5 * LOG_2PI)).sum(1)
         entropy = np.float32(0.5 + 0.5 * LOG_2PI) + logstd  # per dimension, same for every sample
         # ---- forward (critic)
-        g1 = np.tanh(x @ p["V1"] + p["c1"])
-        g2 = np.tanh(g1 @ p["V2"] + p["c2"])
+        g1 = f(x @ p["V1"] + p["c1"])
+        g2 = f(g1 @ p["V2"] + p["c2"])
         newvalue = (g2 @ p["V3"])[:, 0] + p["c3"][0]
         # ---- policy loss  (np.add.reduce instead of .mean(): numpy's mean has a Python-level
         # overhead that adds up over the update's hundreds of minibatches)
@@ -327,13 +338,13 @@ class NumpyPPOLearner:
         }
 
     def _hidden_backward(self, d_out, x, h1, h2, names) -> None:
-        """The gradients of one tanh MLP's two hidden layers, from d_out at its output layer."""
+        """The gradients of one MLP's two hidden layers, from d_out at its output layer."""
         w1, b1, w2, b2, w3 = names
-        p, g = self.p, self.g
-        d = (d_out @ p[w3].T) * (1 - np.square(h2))
+        p, g, df = self.p, self.g, self._df
+        d = (d_out @ p[w3].T) * df(h2)
         np.matmul(h1.T, d, out=g[w2])
         np.add.reduce(d, axis=0, out=g[b2])
-        d = (d @ p[w2].T) * (1 - np.square(h1))
+        d = (d @ p[w2].T) * df(h1)
         np.matmul(x.T, d, out=g[w1])
         np.add.reduce(d, axis=0, out=g[b1])
 

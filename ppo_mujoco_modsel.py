@@ -39,7 +39,8 @@ import torch.optim as optim
 import tyro
 
 import checkpoints
-from ppo_fast import (LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
+import ppo_presets
+from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
                       _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
 from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
@@ -100,6 +101,12 @@ class Args(SelectionArgs):
     """KL-adaptive step size (rsl_rl's adaptive schedule): each minibatch, the rate moves by 1.5x toward a KL of desired_kl, within [1e-5, 1e-2], from --learning-rate (None: off)"""
     hidden_size: int = 64
     """the width of the actor's and the critic's two hidden layers"""
+    activation: str = "tanh"
+    """the hidden layers' activation: tanh (CleanRL's) or relu (rl-zoo3's tuned MuJoCo configs)"""
+    ortho_init: bool = True
+    """CleanRL's orthogonal initialisation; --no-ortho-init keeps PyTorch's default one (SB3's ortho_init=False)"""
+    log_std_init: float = 0.0
+    """the policy's initial log standard deviation"""
     numpy_update: bool = True
     """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1
@@ -207,24 +214,34 @@ def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.
     return layer
 
 
+def default_init(layer: nn.Linear, std: float = 0.0) -> nn.Linear:
+    """PyTorch's own initialisation, as nn.Linear made it (SB3 with ortho_init=False)."""
+    return layer
+
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
 class Agent(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64, activation: str = "tanh",
+                 ortho_init: bool = True, log_std_init: float = 0.0):
         super().__init__()
+        act, init = ACTIVATIONS[activation], layer_init if ortho_init else default_init
         self.critic = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, hidden)),
-            nn.Tanh(),
-            layer_init(nn.Linear(hidden, hidden)),
-            nn.Tanh(),
-            layer_init(nn.Linear(hidden, 1), std=1.0),
+            init(nn.Linear(obs_dim, hidden)),
+            act(),
+            init(nn.Linear(hidden, hidden)),
+            act(),
+            init(nn.Linear(hidden, 1), std=1.0),
         )
         self.actor_mean = nn.Sequential(
-            layer_init(nn.Linear(obs_dim, hidden)),
-            nn.Tanh(),
-            layer_init(nn.Linear(hidden, hidden)),
-            nn.Tanh(),
-            layer_init(nn.Linear(hidden, act_dim), std=0.01),
+            init(nn.Linear(obs_dim, hidden)),
+            act(),
+            init(nn.Linear(hidden, hidden)),
+            act(),
+            init(nn.Linear(hidden, act_dim), std=0.01),
         )
-        self.actor_logstd = nn.Parameter(torch.zeros(1, act_dim))
+        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), float(log_std_init)))
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x)
@@ -383,7 +400,10 @@ class PPOBaseAgent:
 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(net_seed))
-            net = Agent(self.obs_dim, self.act_dim, args.hidden_size)  # CleanRL's init, whichever learner runs it
+            # one init, whichever learner runs it
+            net = Agent(self.obs_dim, self.act_dim, args.hidden_size, args.activation, args.ortho_init,
+                        args.log_std_init)
+        self._hidden = HIDDEN_ACTIVATIONS[args.activation]
         if device.type == "cpu" and args.numpy_update:
             self.learner = NumpyPPOLearner(net, lr, args)
         else:
@@ -413,8 +433,8 @@ class PPOBaseAgent:
     def _act(self, obs: np.ndarray) -> np.ndarray:
         """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
         w, b, logstd = self.learner.actor_arrays()
-        h = np.tanh(obs @ w[0] + b[0])
-        h = np.tanh(h @ w[1] + b[1])
+        h = self._hidden(obs @ w[0] + b[0])
+        h = self._hidden(h @ w[1] + b[1])
         mean = h @ w[2] + b[2]
         return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
 
@@ -647,7 +667,7 @@ DEFAULT_AGENTS = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,de
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
               "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "desired_kl",
-              "hidden_size")
+              "hidden_size", "activation", "ortho_init", "log_std_init")
 
 
 SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
@@ -662,6 +682,10 @@ def check_agent_args(args: Args, label: str) -> None:
         fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
              f"({args.num_minibatches})")
     require_positive(args, ("update_epochs", "hidden_size"), where)
+    if args.activation not in ACTIVATIONS:
+        fail(f"{where}unknown activation {args.activation!r}; valid: {', '.join(ACTIVATIONS)}")
+    if not math.isfinite(args.log_std_init):
+        fail(f"{where}log_std_init must be finite, got {args.log_std_init}")
     if args.desired_kl is not None:
         if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
             fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
@@ -676,7 +700,8 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
     if args.agents is None and args.learning_rates is None and args.resume is None:
         args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
-    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES)
+    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES,
+                         presets=ppo_presets.PRESETS, find_preset=ppo_presets.preset_name)
     check_selection_args(args, len(agents))
     if args.share_correction not in SHARE_CORRECTIONS:
         fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
@@ -863,7 +888,7 @@ def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, ga
 
 
 # what one shared policy fixes for all its update rules: the buffer, the network, the env's reward filter
-SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "gamma")
+SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "activation", "ortho_init", "log_std_init", "gamma")
 
 
 def check_shared_policy(args: Args, agents: list) -> None:
@@ -1047,7 +1072,8 @@ class PPOPolicy:
         model = payload["model"]
         obs_dim = model["actor_mean.0.weight"].shape[1]
         act_dim = model["actor_mean.4.weight"].shape[0]
-        self.net = Agent(obs_dim, act_dim, self.own["hidden_size"])
+        # a model saved before the activation was a flag is CleanRL's tanh network
+        self.net = Agent(obs_dim, act_dim, self.own["hidden_size"], self.own.get("activation", "tanh"))
         self.net.load_state_dict(model)
         self.net.eval()
         self.rng = np.random.default_rng(0)

@@ -7,10 +7,10 @@ Source of the zoo's values: DLR-RM/rl-baselines3-zoo, hyperparams/ppo.yml at com
 (Optuna-tuned for 1M steps of one env, except Humanoid's, tuned for 10M). Each is written here
 in this script's keys: SB3's `n_steps` is `num_steps`, its `batch_size` (samples per minibatch)
 is `num_steps // num_minibatches`, `n_epochs` is `update_epochs`, `clip_range` is `clip_coef`,
+`vf_coef` is twice SB3's (its value loss is the mean squared error, this script's half of it),
 and `policy_kwargs` are `activation`, `hidden_size`, `ortho_init` and `log_std_init`. SB3 clips
-no value loss by default (`clip_vloss=False`) and keeps its step size constant. Where SB3's
-defaults differ from CleanRL's (they do in `clip_vloss` and nothing else a preset leaves out),
-the preset states them, so that a preset is the zoo's config whatever this script's defaults.
+no value loss by default (`clip_vloss=False`) and keeps its step size constant. Every preset
+gives every per-agent key, so that it is the published config whatever this script's defaults.
 
 The zoo's Walker2d and Ant configs are left out on purpose: those envs are held out of every
 tuning and selection decision here. docs/agents.md says where this PPO still differs from SB3's.
@@ -23,8 +23,8 @@ from __future__ import annotations
 _SB3_DEFAULTS = {
     "learning_rate": 3e-4, "anneal_lr": False, "num_steps": 2048, "num_minibatches": 32, "update_epochs": 10,
     "gamma": 0.99, "gae_lambda": 0.95, "clip_coef": 0.2, "clip_vloss": False, "norm_adv": True, "ent_coef": 0.0,
-    "vf_coef": 0.5, "max_grad_norm": 0.5, "hidden_size": 64, "activation": "tanh", "ortho_init": True,
-    "log_std_init": 0.0,
+    "max_grad_norm": 0.5, "target_kl": None, "desired_kl": None, "hidden_size": 64, "activation": "tanh",
+    "ortho_init": True, "log_std_init": 0.0,
 }
 
 # policy_kwargs of the zoo's tuned MuJoCo entries: dict(log_std_init=-2, ortho_init=False,
@@ -32,18 +32,19 @@ _SB3_DEFAULTS = {
 _ZOO_NETWORK = {"hidden_size": 256, "activation": "relu", "ortho_init": False, "log_std_init": -2.0}
 
 
-def _zoo(n_steps: int, batch_size: int, **values) -> dict:
+def _zoo(n_steps: int, batch_size: int, vf_coef: float = 0.5, **values) -> dict:
     # SB3 cuts a rollout into minibatches of batch_size; one larger than the rollout is the rollout
     minibatches = max(1, n_steps // batch_size)
-    return {**_SB3_DEFAULTS, "num_steps": n_steps, "num_minibatches": minibatches, **values}
+    # SB3's value loss is the mean squared error, CleanRL's half of it: the same weight is twice the coefficient
+    return {**_SB3_DEFAULTS, "num_steps": n_steps, "num_minibatches": minibatches, "vf_coef": 2 * vf_coef, **values}
 
 
 PRESETS: dict[str, dict] = {
     # CleanRL's ppo_continuous_action.py as published (it anneals its step size)
     "cleanrl": {"learning_rate": 3e-4, "anneal_lr": True, "num_steps": 2048, "num_minibatches": 32,
                 "update_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95, "clip_coef": 0.2, "clip_vloss": True,
-                "norm_adv": True, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5, "hidden_size": 64,
-                "activation": "tanh", "ortho_init": True, "log_std_init": 0.0},
+                "norm_adv": True, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5, "target_kl": None,
+                "desired_kl": None, "hidden_size": 64, "activation": "tanh", "ortho_init": True, "log_std_init": 0.0},
     # zoo key HalfCheetah-v4
     "zoo:HalfCheetah": _zoo(512, 64, gamma=0.98, learning_rate=2.0633e-05, ent_coef=0.000401762, clip_coef=0.1,
                             update_epochs=20, gae_lambda=0.92, max_grad_norm=0.8, vf_coef=0.58096, **_ZOO_NETWORK),

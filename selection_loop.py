@@ -317,7 +317,8 @@ LABEL_NAMES = {
     "num_minibatches": "minibatches", "update_epochs": "epochs", "gae_lambda": "lambda", "max_grad_norm": "grad_norm",
     "target_kl": "kl", "hidden_size": "width", "target_network_frequency": "target_freq",
     "exploration_fraction": "explore", "learning_starts": "starts", "train_frequency": "train_freq",
-    "buffer_size": "buffer", "batch_size": "batch", "architecture": "",
+    "buffer_size": "buffer", "batch_size": "batch", "architecture": "", "activation": "", "log_std_init": "log_std",
+    "ortho_init": "ortho",
 }
 
 
@@ -356,13 +357,16 @@ def agent_label(overrides: dict) -> str:
     return ",".join(parts) or "defaults"
 
 
-def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: str, paper_default: list) -> list:
+def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: str, paper_default: list, *,
+                presets: dict[str, dict] | None = None, find_preset=None) -> list:
     """Each base agent's (label, overrides, args), from `--agents` or the `shortcut` list flag.
 
     `--agents` entries are "key=value,key=value" over `agent_keys` (the fields of `args` that
-    belong to one base agent), each value parsed with its field's type. Without either flag the
-    agents are `paper_default` through the shortcut. An agent's args are `args` with its
-    overrides. Exits with one line naming the agent, the key and the valid keys on bad input.
+    belong to one base agent), each value parsed with its field's type; an entry may start with
+    the name of one of `presets` (found by `find_preset(text)`, which returns its key or None),
+    whose values the key=value items after it override. Without either flag the agents are
+    `paper_default` through the shortcut. An agent's args are `args` with its overrides. Exits
+    with one line naming the agent, the key and the valid keys on bad input.
     """
     shortcut_values = getattr(args, shortcut)
     if args.agents is not None and shortcut_values is not None:
@@ -377,15 +381,20 @@ def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: 
         if len(args.agents) == 0:
             fail("--agents needs at least one agent, e.g. --agents learning_rate=3e-4")
         hints = typing.get_type_hints(type(args))
-        specs = []
+        specs, labels = [], []
+        known = f"; presets: {', '.join(presets)}" if presets else ""
         for index, entry in enumerate(args.agents):
-            overrides = {}
-            for item in filter(None, (part.strip() for part in entry.split(","))):
+            overrides, preset = {}, None
+            for position, item in enumerate(filter(None, (part.strip() for part in entry.split(",")))):
                 key, sep, text = item.partition("=")
                 key = key.strip().replace("-", "_")
                 where = f"--agents entry {index} ({entry!r})"
+                if not sep and presets and position == 0 and find_preset(item) is not None:
+                    preset = find_preset(item)
+                    continue
                 if not sep or not key:
-                    fail(f"{where}: {item!r} is not key=value; valid keys: {', '.join(agent_keys)}")
+                    kind = "neither key=value nor a preset" if presets else "not key=value"
+                    fail(f"{where}: {item!r} is {kind}; valid keys: {', '.join(agent_keys)}{known}")
                 if key not in agent_keys:
                     kind = "a run-level setting, the same for every agent" if hasattr(args, key) else "unknown"
                     fail(f"{where}: {key!r} is {kind}; valid keys: {', '.join(agent_keys)}")
@@ -395,9 +404,11 @@ def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: 
                     overrides[key] = _parse_value(text.strip(), hints[key], f"{where}: {key}")
                 except ValueError as e:
                     fail(str(e))
-            specs.append(overrides)
-    return [(agent_label(o) if args.agents is not None else agent_label({shortcut_key: o[shortcut_key]}), o,
-             dataclasses.replace(args, **o)) for o in specs]
+            labels.append(agent_label(overrides) if preset is None else
+                          ",".join([preset, *([agent_label(overrides)] if overrides else [])]))
+            specs.append(overrides if preset is None else {**presets[preset], **overrides})
+        return [(label, o, dataclasses.replace(args, **o)) for label, o in zip(labels, specs)]
+    return [(agent_label({shortcut_key: o[shortcut_key]}), o, dataclasses.replace(args, **o)) for o in specs]
 
 
 def seed_and_device(args: SelectionArgs):

@@ -213,12 +213,18 @@ BAD_INPUTS += [
     (["--agents", "ent_coef=lots"], "ent_coef takes a number"),
     (["--agents", "num_steps=2.5"], "num_steps takes an integer"),
     (["--agents", "norm_adv=maybe"], "norm_adv takes True or False"),
-    (["--agents", "learning_rate"], "is not key=value"),
+    (["--agents", "learning_rate"], "is neither key=value nor a preset"),
     (["--agents", "learning_rate=1e-3,learning_rate=1e-4"], "given twice"),
     (["--agents", "num_steps=100"], "agent 0 (steps=100)"),
     (["--agents", "learning_rate=-1"], "learning rate must be positive"),
     (["--agents", "learning_rate=1e-3", "--learning-rates", "1e-3"], "either --agents or --learning-rates"),
     (["--return-normalization", "zscore"], "minmax, quantile, arrival"),
+    # presets: an unknown one names the known ones; one with another network asks for independent agents
+    (["--agents", "zoo:Walker2d"], "presets: cleanrl, zoo:HalfCheetah, zoo:Hopper"),
+    (["--agents", "learning_rate=1e-4,zoo:Hopper"], "'zoo:Hopper' is neither key=value nor a preset"),
+    (["--agents", "zoo:HalfCheetah", "cleanrl"], "add --no-shared-policy for independent agents"),
+    (["--agents", "activation=gelu"], "unknown activation 'gelu'; valid: tanh, relu"),
+    (["--log-std-init", "inf"], "log_std_init must be finite"),
 ]
 
 
@@ -280,12 +286,17 @@ def _toy_args(**kw) -> "ppo.Args":
 @pytest.mark.parametrize("norm_adv", [True, False])
 @pytest.mark.parametrize("max_grad_norm", [0.5, 1e9], ids=["grad-clip", "no-grad-clip"])
 @pytest.mark.parametrize("dual_clip", [None, 1.15], ids=["one-clip", "dual-clip"])
-def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm, dual_clip):
-    """Every combination of the loss flags, so that neither learner can drift from the other."""
+# CleanRL's network, and rl-zoo3's (256 wide, ReLU, PyTorch's init, log-std from -2)
+@pytest.mark.parametrize("network", [dict(hidden_size=64, activation="tanh", ortho_init=True, log_std_init=0.0),
+                                     dict(hidden_size=256, activation="relu", ortho_init=False, log_std_init=-2.0)],
+                         ids=["tanh", "relu"])
+def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm, dual_clip, network):
+    """Every combination of the loss flags and networks, so that neither learner can drift from the other."""
     args = _toy_args(num_steps=256, num_minibatches=4, ent_coef=ent_coef, clip_vloss=clip_vloss, norm_adv=norm_adv,
-                     max_grad_norm=max_grad_norm)
+                     max_grad_norm=max_grad_norm, **network)
     torch.manual_seed(0)
-    net = ppo.Agent(11, 3)
+    net = ppo.Agent(11, 3, network["hidden_size"], network["activation"], network["ortho_init"],
+                    network["log_std_init"])
     with torch.no_grad():
         net.actor_logstd.add_(0.3 * torch.randn(1, 3))
     nl = ppo.NumpyPPOLearner(copy.deepcopy(net), 3e-4, args)
@@ -293,7 +304,8 @@ def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, ma
     rng = np.random.default_rng(0)
     n = 256
     f32 = lambda *s: rng.standard_normal(s).astype(np.float32)  # noqa: E731
-    obs, act = f32(n, 11), f32(n, 3)
+    obs = f32(n, 11)
+    act = f32(n, 3) * np.float32(np.exp(network["log_std_init"]))  # about as far from the mean as the policy acts
     np.testing.assert_allclose(nl.logprob(obs, act), tl.logprob(obs, act), atol=2e-5)
     np.testing.assert_allclose(nl.value(obs), tl.value(obs), atol=2e-6)
     # old log-probs and values off the current ones, so that both clips are active
@@ -314,6 +326,24 @@ def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, ma
     for name, key, transpose in ppo.NumpyPPOLearner._LAYOUT:
         ref = grads[key].T if transpose else grads[key].reshape(nl.g[name].shape)
         np.testing.assert_allclose(nl.g[name], ref, rtol=1e-4, atol=1e-7, err_msg=name)
+    if network["activation"] == "relu":
+        # Two float paths through ReLUs part where a unit's input comes within rounding of 0 (a
+        # few times per hundred steps at this width), so the optimiser's path, which does not
+        # depend on the activation, is compared on tanh; here the gradients again, 30 steps on.
+        for _ in range(30):
+            nl.train_minibatch(rng.permutation(n)[:64])
+        net.load_state_dict(nl.torch_state_dict())
+        tl = ppo.TorchPPOLearner(copy.deepcopy(net), 3e-4, args, torch.device("cpu"))
+        tl.begin_update(obs, act, old_lp, adv, ret, old_v, dual_clip=dual_clip)
+        idx = rng.permutation(n)[:64]
+        nl.train_minibatch(idx)
+        tl.train_minibatch(idx)
+        grads = {k: p.grad.numpy() for k, p in tl.net.named_parameters()}
+        for name, key, transpose in ppo.NumpyPPOLearner._LAYOUT:
+            ref = grads[key].T if transpose else grads[key].reshape(nl.g[name].shape)
+            # a sum over the minibatch that nearly cancels: its rounding is relative to the layer's scale
+            np.testing.assert_allclose(nl.g[name], ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max() + 1e-7, err_msg=name)
+        return
     for _ in range(100):
         idx = rng.permutation(n)[:64]
         nl.train_minibatch(idx)
@@ -410,6 +440,51 @@ def test_agent_seeds_differ_by_index_and_repeat():
 
 # ----------------------------------------------------------------------------------
 # --agents: any per-agent hyperparameter
+
+
+def test_a_preset_is_the_published_config_and_overrides_follow_it():
+    import ppo_presets
+
+    args, agents = ppo.parse_args(["--no-shared-policy", "--agents", "zoo:HalfCheetah-v4", "cleanrl",
+                                   "zoo:Hopper,learning_rate=3e-4"])
+    (cheetah_label, _, cheetah), (cleanrl_label, _, cleanrl), (hopper_label, _, hopper) = agents
+    assert (cheetah_label, cleanrl_label, hopper_label) == ("zoo:HalfCheetah", "cleanrl", "zoo:Hopper,lr=0.0003")
+    # rl-zoo3's HalfCheetah-v4 entry in this script's terms (SB3's batch_size 64 of n_steps 512; its
+    # value loss is twice this script's, so its vf_coef is doubled)
+    assert (cheetah.num_steps, cheetah.num_minibatches, cheetah.update_epochs) == (512, 8, 20)
+    assert (cheetah.learning_rate, cheetah.gamma, cheetah.gae_lambda, cheetah.clip_coef) == (2.0633e-05, 0.98, 0.92, 0.1)
+    assert (cheetah.ent_coef, cheetah.max_grad_norm, cheetah.vf_coef) == (0.000401762, 0.8, 2 * 0.58096)
+    assert (cheetah.hidden_size, cheetah.activation, cheetah.ortho_init, cheetah.log_std_init) == (256, "relu", False, -2.0)
+    assert (cheetah.clip_vloss, cheetah.anneal_lr, cheetah.norm_adv) == (False, False, True)
+    assert (hopper.learning_rate, hopper.num_steps, hopper.num_minibatches) == (3e-4, 512, 16)
+    # CleanRL's preset is this script's defaults as they stand (with its annealed step size)
+    plain = ppo.Args()
+    assert all(getattr(cleanrl, key) == getattr(plain, key) for key in ppo.AGENT_KEYS if key != "anneal_lr")
+    assert cleanrl.anneal_lr
+    # every preset sets every per-agent key, and none is a held-out env's
+    assert all(set(values) == set(ppo.AGENT_KEYS) for values in ppo_presets.PRESETS.values())
+    assert not any(name.lower().startswith(("zoo:walker", "zoo:ant")) for name in ppo_presets.PRESETS)
+
+
+def test_a_zoo_preset_runs_with_its_network_and_its_saved_policy_plays(tmp_path):
+    """zoo:Hopper beside CleanRL's default, end to end: a 256-wide ReLU actor with log-std -2
+    (numpy learner), and the saved agent played back by evaluation with the same network."""
+    summary = ppo.main(["--env-id", "Hopper-v4", "--no-shared-policy", "--agents", "zoo:Hopper,num_steps=256",
+                        "cleanrl,num_steps=256,num_minibatches=4", "--total-timesteps", "1500", "--selector",
+                        "round_robin", "--save-model", "--eval-episodes", "2", "--runs-dir", str(tmp_path),
+                        "--no-progress", "--no-cuda"])
+    assert summary["agent_labels"] == ["zoo:Hopper,steps=256", "cleanrl,steps=256,minibatches=4"]
+    assert summary["agent_updates"][0] >= 1 and summary["eval"]["episodes"] == 2
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    saved = torch.load(str(run_dir / f"{summary['args']['exp_name']}.cleanrl_model"), weights_only=True)
+    model = saved["agents"][0]["model"]
+    assert model["actor_mean.0.weight"].shape == (256, 11)
+    assert torch.all(model["actor_logstd"] < -1.9)  # from -2, after a few updates
+    from evaluation import load_agent
+
+    policy = load_agent(str(run_dir / f"{summary['args']['exp_name']}.cleanrl_model"), agent=0)
+    assert isinstance(policy.net.actor_mean[1], torch.nn.ReLU)
+    assert len(policy.play(1, seed=3)) == 1
 
 
 def test_mixed_agent_set_runs_each_agent_with_its_own_values(tmp_path):

@@ -1,0 +1,175 @@
+"""What tuning finds: rl-zoo3's tuned PPO config of each env, run here alone, beside CleanRL's
+default alone and the default command.
+
+Each benchmark env with a zoo config (every one but Pusher) gets a real 1M-step run of its own
+preset (`--agents zoo:<Env>`, ppo_presets.py), with `--eval-episodes 10` (the mean action, as the
+zoo reports its figures). The other rows come from committed traces: CleanRL's default alone
+(docs/alternatives_benchmark.json) and the default command (docs/shared_policy_benchmark.json).
+Walker2d and Ant are held out: refused here, and their zoo configs are not presets.
+
+    python scripts/zoo_benchmark.py --runs --jobs 2 --seeds 1 2 3     # real runs, hours of CPU
+    python scripts/zoo_benchmark.py                                    # score what is traced
+
+A finished run's rounds (and its summary's figures) are kept in benchmark_traces/zoo/, which is
+committed. A run stopped part-way resumes from its checkpoint; a finished one is not run again.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import tyro
+
+import selection_benchmark as grid
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+import ppo_presets  # noqa: E402
+
+# rl-zoo3's published figures for these configs at 1M steps (its benchmark.md: the mean action
+# over its evaluation episodes, mean ± std); None where it publishes none for the env.
+ZOO_PUBLISHED = {"HalfCheetah-v4": (5819.0, 664.0), "Hopper-v4": (2410.0, 10.0), "Swimmer-v4": (282.0, 10.0)}
+
+
+def zoo_envs() -> list[str]:
+    return [env for env in grid.BROAD_ENVS if ppo_presets.preset_name(f"zoo:{env}") is not None]
+
+
+@dataclass
+class Args:
+    envs: list[str] = field(default_factory=zoo_envs)
+    """environment ids with a zoo config (Walker2d and Ant are held out and refused)"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
+    """seeds"""
+    runs: bool = False
+    """make the missing real runs first (otherwise only score the traces there are)"""
+    jobs: int = 2
+    """runs at a time, each with one torch thread"""
+    total_timesteps: int = 1_000_000
+    """the budget of every run (the traces it is compared with are of 1M steps)"""
+    eval_episodes: int = 10
+    """episodes of the mean action played at the end of each run, as the zoo evaluates"""
+    runs_dir: str = "runs/zoo_benchmark"
+    """where the real runs go"""
+    traces_dir: str = os.path.join(REPO, "benchmark_traces", "zoo")
+    """where each finished run's rounds are kept (committed)"""
+    alternatives: str = os.path.join(REPO, "docs", "alternatives_benchmark.json")
+    """CleanRL's default alone, per cell (scripts/selection_benchmark.py --task alternatives)"""
+    shared_policy: str = os.path.join(REPO, "docs", "shared_policy_benchmark.json")
+    """the default command, per cell (scripts/shared_policy_benchmark.py)"""
+    out: str = os.path.join(REPO, "docs", "zoo_benchmark.json")
+    """the scores, per cell and summarised"""
+
+
+def preset(env_id: str) -> str:
+    return ppo_presets.preset_name(f"zoo:{env_id}")
+
+
+def trace_file(args: Args, env_id: str, seed: int) -> str:
+    return os.path.join(args.traces_dir, env_id, f"seed{seed}.csv.gz")
+
+
+def run_folder(args: Args, env_id: str, seed: int) -> str:
+    return os.path.join(args.runs_dir, env_id, f"seed{seed}")
+
+
+def keep_trace(args: Args, env_id: str, seed: int, folder: str) -> None:
+    """A finished run's rounds.csv, with its summary's figures (and its evaluation) on the first line."""
+    summary = json.load(open(os.path.join(folder, "summary.json")))
+    figures = {"preset": preset(env_id), "total_timesteps": args.total_timesteps,
+               "wall_time_s": summary["wall_time_s"], "eval": summary.get("eval")}
+    grid.keep_run_trace(trace_file(args, env_id, seed), folder, figures)
+
+
+def run_job(args: Args, env_id: str, seed: int) -> tuple:
+    folder = run_folder(args, env_id, seed)
+    cmd = grid.start_or_resume([sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
+                                "--total-timesteps", str(args.total_timesteps), "--torch-threads", "1",
+                                "--runs-dir", folder, "--no-progress", "--agents", preset(env_id),
+                                "--eval-episodes", str(args.eval_episodes)], folder, 1)
+    return (f"{env_id} seed {seed}", cmd, os.path.join(folder, "log.txt"),
+            lambda: keep_trace(args, env_id, seed, grid.finished_run(folder)))
+
+
+def score(args: Args) -> dict:
+    alternatives = {(c["env"], c["seed"]): c for c in json.load(open(args.alternatives))["cells"]}
+    shared = {(c["env"], c["seed"]): c for c in json.load(open(args.shared_policy))["cells"]}
+    cells = []
+    for env_id in args.envs:
+        for seed in args.seeds:
+            path = trace_file(args, env_id, seed)
+            if not os.path.exists(path):
+                continue
+            figures, rounds = grid.read_run_trace(path)
+            cell = {"env": env_id, "seed": seed, "zoo alone": grid.final_return(rounds, args.total_timesteps),
+                    "zoo alone, eval": (figures.get("eval") or {}).get("mean"), "wall_time_s": figures["wall_time_s"]}
+            if (env_id, seed) in alternatives:
+                cell["CleanRL default alone"] = alternatives[(env_id, seed)]["runs"]["CleanRL default alone"][
+                    "final_return"]
+            if (env_id, seed) in shared:
+                cell["the default command"] = shared[(env_id, seed)]["raw"]["shared policy"]
+            cells.append(cell)
+    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command")
+    means = {}
+    for env_id in dict.fromkeys(c["env"] for c in cells):
+        mine = [c for c in cells if c["env"] == env_id]
+        means[env_id] = {row: summary_of([c[row] for c in mine if c.get(row) is not None]) for row in rows}
+        means[env_id]["seeds"] = [c["seed"] for c in mine]
+        means[env_id]["zoo published"] = ZOO_PUBLISHED.get(env_id)
+    return {"cells": cells, "means": means}
+
+
+def summary_of(values: list[float]) -> dict | None:
+    if not values:
+        return None
+    spread = float(np.std(values, ddof=1)) / math.sqrt(len(values)) if len(values) > 1 else None
+    return {"mean": float(np.mean(values)), "stderr": spread, "n": len(values)}
+
+
+def markdown(result: dict) -> str:
+    def show(entry):
+        if entry is None:
+            return "–"
+        text = f"{entry['mean']:,.0f}" if abs(entry["mean"]) >= 100 else f"{entry['mean']:.1f}"
+        return text if entry["stderr"] is None else f"{text} ± {entry['stderr']:,.0f}" if abs(entry["mean"]) >= 100 \
+            else f"{text} ± {entry['stderr']:.1f}"
+
+    lines = ["| env (seeds) | zoo config alone | its evaluation (mean action) | rl-zoo3 published | "
+             "CleanRL's default alone | the default command |", "|---|---:|---:|---:|---:|---:|"]
+    for env_id, m in result["means"].items():
+        published = m["zoo published"]
+        lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['zoo alone'])} | "
+                     f"{show(m['zoo alone, eval'])} | "
+                     f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
+                     f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.cli(Args, args=argv)
+    held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
+    if held_out:
+        sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
+    missing = [e for e in args.envs if preset(e) is None]
+    if missing:
+        sys.exit(f"error: {missing[0]} has no zoo preset; envs with one: {', '.join(zoo_envs())}")
+    if args.runs:
+        jobs = [run_job(args, env_id, seed) for seed in args.seeds for env_id in args.envs
+                if not os.path.exists(trace_file(args, env_id, seed))]
+        grid.run_jobs(jobs, args.jobs)
+    result = score(args)
+    if not result["cells"]:
+        sys.exit("error: no traced cell to score yet; make the runs with --runs")
+    with open(args.out, "w") as f:
+        json.dump({"args": vars(args), **result}, f, indent=1)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
