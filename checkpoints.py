@@ -366,6 +366,14 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
         fail(f"--resume {run_dir}: the checkpoint has no value for {', '.join(missing)}; resume it with the "
              f"code that wrote it (commit {meta.get('commit', 'unknown')})")
     given = _given_flags(sys.argv[1:] if argv is None else argv, fields)
+    # the run goes on in its own folder: a --runs-dir or --run-name naming another is refused
+    here = os.path.realpath(run_dir)
+    if "runs_dir" in given and os.path.realpath(args.runs_dir) != os.path.dirname(here):
+        fail(f"--resume continues the run in {run_dir}, and --runs-dir {args.runs_dir} names another folder; "
+             f"drop --runs-dir")
+    if "run_name" in given and args.run_name != os.path.basename(here):
+        fail(f"--resume continues the run in {run_dir}, and --run-name {args.run_name} names another folder; "
+             f"drop --run-name")
     for name in sorted(given):
         if name in HARMLESS_ON_RESUME:
             continue

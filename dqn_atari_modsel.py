@@ -46,7 +46,7 @@ from torch.utils.tensorboard import SummaryWriter
 import checkpoints
 from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
 from replay_memory import FrameReplayBuffer, preflight_memory
-from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
+from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents, parse_command_line,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
                             find_wrapper, one_line, register_minatar, require_positive, run_experiment)
 
@@ -81,13 +81,13 @@ class Args(SelectionArgs):
     learning_rate: float = 1e-4
     """the learning rate of the optimizer"""
     buffer_size: Optional[int] = None
-    """each agent's replay memory capacity in transitions, allocated as it fills (None: 1000000; on MinAtar 100000)"""
+    """replay memory capacity in transitions, of the shared memory or of each agent's own with --no-share-replay, allocated as it fills (None: 1000000; on MinAtar 100000)"""
     gamma: float = 0.99
     """the discount factor gamma"""
     tau: float = 1.0
     """the target network update rate"""
     target_network_frequency: int = 1000
-    """the timesteps it takes to update the target network (own steps)"""
+    """steps between target network updates: the run's steps with the shared memory and --train-agents all, else the agent's own"""
     batch_size: int = 32
     """the batch size of sample from the replay memory"""
     start_e: float = 1.0
@@ -95,11 +95,11 @@ class Args(SelectionArgs):
     end_e: float = 0.01
     """the ending epsilon for exploration"""
     exploration_fraction: float = 0.10
-    """the fraction of `total-timesteps` it takes from start-e to go end-e (own steps)"""
+    """the fraction of `total-timesteps` it takes from start-e to go end-e (the run's steps with --train-agents all, else the agent's own)"""
     learning_starts: Optional[int] = None
-    """own steps before an agent starts learning (None: 80000; on MinAtar 5000)"""
+    """transitions in the agent's memory (the shared one by default) before it starts learning (None: 80000; on MinAtar 5000)"""
     train_frequency: int = 4
-    """own steps between two gradient steps"""
+    """steps between two gradient steps: the run's steps with --train-agents all, else the agent's own"""
     torch_threads: int = os.cpu_count() or 1
     """torch intra-op threads: all cores by default (the gradient step is compute-bound); 1 when several runs share the machine"""
     share_replay: bool = True
@@ -300,7 +300,11 @@ def check_env(env_id: str) -> tuple[int, int, tuple[int, ...]]:
     try:
         env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
     except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
+        # gymnasium suggests the game's newest id, which skips frames itself; name the one this script takes
+        game = env_id.split("/")[-1].split("-v")[0].replace("NoFrameskip", "")
+        wanted = f"{game}NoFrameskip-v4"
+        hint = f"; use {wanted}" if wanted != env_id and wanted in gym.registry else ""
+        fail(f"cannot make environment {env_id!r}: {one_line(e).split(' Please use')[0].rstrip('. ')}{hint}")
     try:
         if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
             fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
@@ -657,10 +661,16 @@ SHARED_TARGET_ALIKE = ("target_network_frequency", "train_frequency", "learning_
 def check_sharing(args: Args, agents: list) -> None:
     """--share-replay, --train-agents and --shared-target: one line and exit on a combination
     that cannot run. Fills --train-agents left at None: all with a shared memory."""
+    if args.train_agents == "acting" and not args.share_replay and args.resume is None:  # a resumed run's is filled
+        fail("--train-agents acting chooses who learns from the shared memory, and --no-share-replay gives each agent "
+             "a memory of its own that only it learns from: drop --train-agents acting")
     if args.train_agents is None:
         args.train_agents = "all" if args.share_replay else "acting"
     if args.train_agents not in TRAIN_AGENTS:
         fail(f"unknown --train-agents {args.train_agents!r}; valid: {', '.join(TRAIN_AGENTS)}")
+    if args.train_agents != "acting" and not args.share_replay:
+        fail(f"--train-agents {args.train_agents} needs the shared memory: drop --no-share-replay (without it "
+             f"each agent learns only from its own memory)")
     if args.learner_threads is not None and args.learner_threads < 1:
         fail(f"--learner-threads must be >= 1, got {args.learner_threads}")
     if args.shared_target and not (args.share_replay and args.train_agents == "all"):
@@ -672,9 +682,6 @@ def check_sharing(args: Args, agents: list) -> None:
             if len(values) > 1:
                 fail(f"--shared-target refreshes one target for all agents, but they differ in {name} "
                      f"({', '.join(str(v) for v in sorted(values))}); drop it from --agents")
-    if args.train_agents != "acting" and not args.share_replay:
-        fail(f"--train-agents {args.train_agents} needs the shared memory: drop --no-share-replay (without it "
-             f"each agent learns only from its own memory)")
     if args.share_replay:
         sized = [f"agent {i} ({label})" for i, (label, overrides, _) in enumerate(agents) if "buffer_size" in overrides]
         if sized:
@@ -730,7 +737,7 @@ def resolve_family_defaults(args: Args) -> str:
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
+    args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
     family = resolve_family_defaults(args)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", FAMILY_DEFAULTS[family]["architectures"])
     check_sharing(args, agents)

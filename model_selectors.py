@@ -615,7 +615,7 @@ class TrendHalving(SuccessiveHalving):
     η defaults to 3 (successive halving's 2 would do): with η = 2 the synthetic suite's regret
     stays above the paper's D3RB (experiments 1 and 2: 279 and 272 against 256 and 263); with 3
     it is below (202 and 227), and the late climber keeps every round of the last quarter at
-    every delay (docs/results.md, section 2).
+    every delay (docs/synthetic.md).
 
     Two options, both off by default:
     - `early_stop`: a rung need not be spent on an agent that is already clearly beaten. Once
@@ -625,7 +625,7 @@ class TrendHalving(SuccessiveHalving):
       more `window`, is below the pessimistic bound (that mean minus z standard errors) of the
       survivor whose pessimistic bound is highest. On well-separated synthetic agents this puts
       the regret below the paper's D3RB's; an agent that stays flat for longer than that first
-      1/η of a rung before it climbs is dropped with the rest (docs/results.md, section 2).
+      1/η of a rung before it climbs is dropped with the rest (docs/synthetic.md).
     - `incumbent`: safe selection around one agent, e.g. a configuration known to work. It is
       never dropped early, and at a rung's end it stays unless the best survivor is ahead with
       confidence (that survivor's pessimistic bound above the incumbent's optimistic one), so a

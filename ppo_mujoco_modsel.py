@@ -42,7 +42,7 @@ import checkpoints
 import ppo_presets
 from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
                       _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
-from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents,
+from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents, parse_command_line,
                             check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
                             find_wrapper, one_line, require_positive, run_experiment)
 
@@ -122,11 +122,9 @@ class Args(SelectionArgs):
     share_dual_clip: float = 3.0
     """with --share-correction dual_clip, the ratio above which a negative-advantage sample stops pushing (must exceed 1 + clip_coef)"""
 
-    # to be filled in runtime
-    batch_size: int = 0
-    """the batch size (computed in runtime)"""
-    minibatch_size: int = 0
-    """the mini-batch size (computed in runtime)"""
+    # computed from --num-steps and --num-minibatches, not flags (CleanRL lists them as such)
+    batch_size: tyro.conf.Suppress[int] = 0
+    minibatch_size: tyro.conf.Suppress[int] = 0
 
 
 # --------------------------------------------------------------------------------------
@@ -697,7 +695,7 @@ def check_agent_args(args: Args, label: str) -> None:
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
+    args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
     if args.agents is None and args.learning_rates is None and args.resume is None:
         args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
     agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES,
@@ -707,6 +705,12 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
         fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
     if args.share_epochs is not None and args.share_epochs <= 0:
         fail(f"--share-epochs must be positive, got {args.share_epochs}")
+    shaping = [flag for flag, given in (("--share-epochs", args.share_epochs is not None),
+                                        ("--share-correction", args.share_correction != Args.share_correction),
+                                        ("--share-dual-clip", args.share_dual_clip != Args.share_dual_clip)) if given]
+    if shaping and not args.share_rollouts:
+        fail(f"{', '.join(shaping)} shape{'s' if len(shaping) == 1 else ''} --share-rollouts, which is off; add "
+             f"--no-shared-policy --share-rollouts, or drop {', '.join(shaping)}")
     check_agent_args(args, None)
     if args.shared_policy:
         check_shared_policy(args, agents)

@@ -142,31 +142,46 @@ def eval_seed(run_seed: int) -> int:
 
 
 def evaluate(policy, run_dir: str, episodes: int, seed: int, stochastic: bool = False,
-             video: bool = False, writer=None) -> dict:
-    """Play `episodes` episodes of a saved agent's `policy` (a script's PPOPolicy or DQNPolicy),
-    write eval.json into `run_dir` and eval/episodic_return into its TensorBoard (`writer`, or a
-    new one on `run_dir`); returns what eval.json holds. --eval-episodes and scripts/evaluate.py
-    both record through it."""
+             video: bool = False, writer=None, recommended: bool = True) -> dict:
+    """Play `episodes` episodes of a saved agent's `policy` (a script's PPOPolicy or DQNPolicy)
+    and keep the result; returns it. --eval-episodes and scripts/evaluate.py both record through it.
+
+    Every evaluation is kept under its agent and settings, in evals/eval_agent<i>_<mean|sampled>_
+    seed<s>_<n>ep.json and the TensorBoard tag eval/agent_<i>_<mean|sampled>_seed<s>/episodic_return,
+    so that none overwrites or mixes with another. eval.json is the recommended agent's
+    (`recommended`) evaluation of its mean action, and the run's own --eval-episodes (`writer`,
+    the run's) also logs eval/episodic_return."""
     video_folder = os.path.join(run_dir, "videos", "eval") if video else None
     returns = policy.play(episodes, seed, stochastic=stochastic, video_folder=video_folder)
+    agent = policy.index
+    settings = f"agent{agent}_{'sampled' if stochastic else 'mean'}_seed{seed}"
     own_writer = writer is None
     if own_writer:
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(run_dir)
     for k, r in enumerate(returns):
-        writer.add_scalar("eval/episodic_return", r, k)
+        writer.add_scalar(f"eval/{settings}/episodic_return", r, k)
+        if not own_writer:
+            writer.add_scalar("eval/episodic_return", r, k)
     if own_writer:
         writer.close()
-    result = {"agent": policy.index, "label": policy.label, "env_id": policy.env_id, "episodes": len(returns),
+    result = {"agent": agent, "label": policy.label, "env_id": policy.env_id, "episodes": len(returns),
               "seed": seed, "policy": policy.describe(), "stochastic": stochastic, "returns": returns,
               "mean": float(np.mean(returns)), "std": float(np.std(returns)), "model": policy.source,
               "videos": video_folder}
-    tmp = os.path.join(run_dir, "eval.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(result, f, indent=2)
-    os.replace(tmp, os.path.join(run_dir, "eval.json"))
+    os.makedirs(os.path.join(run_dir, "evals"), exist_ok=True)
+    _write_json(os.path.join(run_dir, "evals", f"eval_{settings}_{len(returns)}ep.json"), result)
+    if recommended and not stochastic:
+        _write_json(os.path.join(run_dir, "eval.json"), result)
     return result
+
+
+def _write_json(path: str, value) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(value, f, indent=2)
+    os.replace(tmp, path)
 
 
 ROUNDS_HEADER = "round,global_step,agent,episodic_return,episodic_length,normalized_return\n"
@@ -398,7 +413,7 @@ class RoundLogger:
             mean10 = summary["selector_mean_return_last10"]
             share = summary.get("kept_agent_learned_share")
             learned = "" if share is None else f" (it learned from {100 * share:.1f}% of the steps)"
-            recommended = ("no agent to recommend" if summary["recommended_agent"] is None else
+            recommended = ("no agent to recommend" if summary["recommended_agent"] is None or not summary["rounds"] else
                            f"recommended agent {summary['recommended_agent']} ({summary['recommended_label']}){learned}")
             print(f"done: {steps} steps in {wall:.1f}s ({steps / max(wall, 1e-9):.0f} SPS); selector mean return "
                   f"(last 10 rounds) {'-' if mean10 is None else f'{mean10:.1f}'}; {recommended}{retired}; "
@@ -410,8 +425,22 @@ class RoundLogger:
         one-line verdict; also written to TensorBoard (selector/separated and a text entry)."""
         report = recommendation_certainty(self.selector, agent_steps=agent_steps)
         label = lambda i: f"{i} ({self.agent_labels[i]})"  # noqa: E731
-        if report["recommended"] is None:
+        learned = self.learned_steps() if self.learned_steps is not None else None
+        played = [i for i in range(self.num_agents) if self.selector.counts[i] > 0]
+        untrained = [i for i in played if learned is not None and learned[i] == 0]
+        if not played:
+            verdict = (f"no recommendation: no round finished within --total-timesteps {self.total_timesteps:,}, so no "
+                       f"candidate was compared; give a budget of many rounds (a round is one episode, and under "
+                       f"--shared-policy the rollout before it too)")
+        elif report["recommended"] is None:
             verdict = "no recommendation: every agent failed"
+        elif report["recommended"] in untrained:
+            verdict = (f"no informed recommendation: agent(s) {', '.join(label(i) for i in untrained)} had not learned "
+                       f"from a single step when the run ended, so the selector compared untrained networks; give a "
+                       f"--total-timesteps far past each candidate's learning start (PPO: its first rollout, "
+                       f"--num-steps; DQN: --learning-starts)")
+        elif self.num_agents == 1:
+            verdict = "one candidate: there is no other to separate it from"
         elif report["separated"]:
             verdict = (f"the recommendation is separated from every other agent"
                        f"{' and was still improving at the end' if report['recommended_improving'] else ''}")
@@ -432,9 +461,13 @@ class RoundLogger:
                        f"{' (still improving: ' + ', '.join(still) + ')' if still else ''}"
                        f"{'; untested (left with under half its experience): ' + ', '.join(untested) if untested else ''}"
                        f"; a larger budget or fewer candidates would tell them apart")
+        if not played or report["recommended"] in untrained:
+            report["separated"] = False  # nothing was told apart
         report["verdict"] = verdict
+        report["untrained"] = untrained
+        report["scale"] = "the selector's reward: each episodic return normalised to [0, 1] (--return-normalization)"
         report["how_often_right"] = CERTAINTY_ON_THE_BENCHMARK
-        step = int(sum(self.agent_rounds)) if self.rounds else 0
+        step = int(sum(agent_steps)) if agent_steps is not None else self.rounds  # global_step, as every other tag
         self.writer.add_scalar("selector/separated", float(report["separated"]), step)
         self.writer.add_text("selector/certainty", verdict, step)
         return report

@@ -25,6 +25,7 @@ import math
 import os
 import shutil
 import sys
+import tempfile
 import time
 import typing
 from dataclasses import dataclass
@@ -230,7 +231,7 @@ class SelectionArgs:
     selector_d_min: Optional[float] = None
     """initial regret coefficient d_min of the d3rb family and ed2rb (None: 1, the paper's)"""
     selector_horizon: Optional[int] = None
-    """rounds T for corral and round-scheduled successive_halving (None: budget / episode step limit)"""
+    """rounds T for corral, and for successive_halving and trend_halving with --selector-schedule rounds (None: budget / episode step limit)"""
     selector_window: Optional[int] = None
     """episodes in each agent's recent statistics, for d3rb_budget and trend_halving (None: 20)"""
     selector_warmup: Optional[float] = None
@@ -240,7 +241,7 @@ class SelectionArgs:
     selector_eta: Optional[int] = None
     """successive_halving and trend_halving keep the best 1/eta of the agents at each rung (None: 2 and 3)"""
     selector_schedule: Optional[str] = None
-    """successive_halving counts rungs in shares of the step budget or of the round horizon: steps, rounds (None: steps)"""
+    """successive_halving and trend_halving count rungs in shares of the step budget or of the round horizon: steps, rounds (None: steps)"""
     selector_early_stop: bool = False
     """trend_halving drops an agent that is clearly beaten and not improving once 1/eta of a rung has passed, instead of playing it to the rung's end"""
     selector_incumbent: Optional[int] = None
@@ -294,6 +295,8 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
         fail(f"--preempt-grace takes seconds >= 0, got {args.preempt_grace}")
     if args.run_name is not None and (args.run_name in ("", ".", "..") or "/" in args.run_name):
         fail(f"--run-name must be a plain folder name (no '/'), got {args.run_name!r}")
+    if args.resume is None:
+        check_runs_dir(args.runs_dir)
     if args.resume is None and args.run_name is not None:
         existing = os.path.join(args.runs_dir, args.run_name)
         if os.path.exists(existing):
@@ -306,9 +309,46 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
             import wandb  # noqa: F401
         except ImportError:
             fail("--track needs wandb: pip install wandb")
+        if not wandb_ready():
+            fail("--track needs a W&B login: run `wandb login` (or set WANDB_API_KEY), or set WANDB_MODE=offline "
+                 "to keep the W&B run on this machine")
     if args.return_normalization not in NORMALIZATIONS:
         fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
              f"{', '.join(NORMALIZATIONS)}")
+
+
+def check_runs_dir(runs_dir: str) -> None:
+    """Refuse a --runs-dir that is a file or where no folder can be made, before anything is written."""
+    if os.path.exists(runs_dir) and not os.path.isdir(runs_dir):
+        fail(f"--runs-dir {runs_dir} is a file, not a folder; name a folder for the run folders")
+    parent = os.path.abspath(runs_dir)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        fail(f"--runs-dir {runs_dir}: {parent} is a file, not a folder; name a folder for the run folders")
+    try:  # the one test that holds for root, read-only mounts and /sys alike: make a folder there
+        os.rmdir(tempfile.mkdtemp(prefix=".modsel-write-test-", dir=parent))
+    except OSError as e:
+        fail(f"--runs-dir {runs_dir}: no folder can be made in {parent} ({e.strerror or e}); "
+             f"name a folder you can write to")
+
+
+def wandb_ready() -> bool:
+    """Whether wandb.init would find what it needs: offline or disabled, or an API key (the
+    environment's, the netrc's or its settings')."""
+    if os.environ.get("WANDB_API_KEY") or os.environ.get("WANDB_MODE", "").lower() in ("offline", "disabled",
+                                                                                        "dryrun"):
+        return True
+    try:
+        from wandb.sdk import wandb_setup
+        from wandb.sdk.lib import wbauth
+
+        settings = wandb_setup.singleton().settings
+        if settings.mode in ("offline", "disabled", "dryrun"):
+            return True
+        return bool(settings.api_key or wbauth.read_netrc_auth(host=settings.base_url))
+    except Exception:  # noqa: BLE001 - a wandb whose internals differ: let wandb.init say what it lacks
+        return True
 
 
 # Short names for agent labels; a key not listed keeps its own name.
@@ -588,6 +628,7 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     writer = logger.writer
     global_step = start_step
     agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
+    range_warned = False
 
     def retire_side_failures() -> None:
         # before any checkpoint of this round: a resumed run must not play them again
@@ -627,12 +668,54 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
         except ValueError as e:
             writer.close()
             fail(one_line(e))
+        if normalizer.fixed and not range_warned and not normalizer.low <= ep_return <= normalizer.high:
+            range_warned = True  # once: the point is the range, not each episode
+            logger.warn(f"--return-range {normalizer.low:g} {normalizer.high:g}: agent {i}'s episodic return "
+                        f"{ep_return:,.4g} (step {global_step:,}) is outside it, so the selector sees it as "
+                        f"{r:g}, like every return beyond that end; widen the range, or leave it out to adapt it")
         logger.log_round(global_step, i, ep_return, ep_len, r)
         if after_round is not None and global_step < total_timesteps:
             after_round(global_step, agent_seconds)
     logger.tick(global_step)
     writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
     return global_step, agent_seconds
+
+
+_BOX = "╭╮╰╯│─"
+
+
+def parse_command_line(cls, argv: Optional[list[str]]):
+    """tyro.cli(cls, args=argv), with a command line it cannot read refused in one line (tyro
+    draws a box of several) naming the flag and what it takes; --help is printed as tyro prints it."""
+    import contextlib
+    import io
+    import re
+
+    import tyro
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=argv)
+    except SystemExit as stop:
+        if not stop.code:
+            sys.stderr.write(captured.getvalue())
+            raise
+        lines = [line.strip(_BOX + " ") for line in captured.getvalue().splitlines()]
+        lines = [line for line in lines if line]
+        box_title = lines[0] if lines else ""
+        body = []
+        for line in lines[1:]:
+            if not line.strip("─ ") or line.startswith(("Argument helptext", "For full helptext")):
+                break
+            body.append(line)
+        text = " ".join(body) or box_title or "the command line could not be read"
+        number = re.match(r"Error parsing (--[\w-]+): (?:invalid literal for (int)\(\)[^:]*|could not convert string "
+                          r"to (float)): '(.*)'", text)
+        if number:
+            flag, integer, _, value = number.groups()
+            text = f"{flag} takes {'an integer' if integer else 'a number'}, got {value!r}"
+        fail(f"{text.rstrip('.')}; see --help")
 
 
 def apply_resume(args: SelectionArgs, argv: Optional[list[str]], script: str) -> SelectionArgs:

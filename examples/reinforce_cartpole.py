@@ -20,7 +20,7 @@ import numpy as np
 import tyro
 
 import checkpoints  # noqa: E402
-from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents,  # noqa: E402
+from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, parse_command_line,  # noqa: E402
                             check_selection_args, exit_on_error, fail, one_line, run_experiment)
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
@@ -159,7 +159,7 @@ class ReinforceAgent:
 def train(argv: Optional[list[str]] = None) -> dict:
     """One run from these command-line arguments; returns its summary. Raises the typed errors
     of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
-    args = apply_resume(tyro.cli(Args, args=argv), argv, SCRIPT)
+    args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
     agent_specs = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", DEFAULT_LEARNING_RATES)
     check_selection_args(args, len(agent_specs))
     for i, (label, _, agent_args) in enumerate(agent_specs):

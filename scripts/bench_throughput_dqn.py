@@ -17,7 +17,7 @@ Runs, one after the other on this machine, each as its own process (as a user wo
   (c) CleanRL's dqn_atari.py on the same settings, for reference: run here when
       --cleanrl-script points to a working copy of it (its own `SPS:` print, last line), else
       a reference figure given with --cleanrl-sps (default 120).
-      docs/results.md (section 3) says how to set that copy up; it is not part of this repository.
+      docs/speed.md says how to set that copy up; it is not part of this repository.
 SPS is each run's own figure (summary.json: steps / wall time of the training loop, like
 CleanRL's SPS print).  Per agent, (a)'s summary also gives the SPS inside that agent's games,
 set beside the same architecture's solo SPS in (m): where the mechanism loses time shows there.  It also measures the replay memory's bytes per stored transition:

@@ -5,8 +5,9 @@
 
 PPO plays the actor's mean action with the saved observation statistics frozen; DQN plays
 ε-greedy with ε = 0.05, a whole game per episode; `--stochastic` plays as in training (sampled
-actions; the agent's own ε). Prints mean ± std, writes eval.json into the run folder and
-eval/episodic_return into its TensorBoard. The run needs --save-model. In your own code:
+actions; the agent's own ε). Prints mean ± std and keeps every evaluation in the run folder,
+under its agent and settings (evals/, and a TensorBoard tag of its own); eval.json is the
+recommended agent's. The run needs --save-model. In your own code:
 `evaluation.load_agent(run_dir)` (docs/agents.md).
 """
 
@@ -39,8 +40,11 @@ class Args:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = tyro.cli(Args, args=argv)
     import evaluation
+    from selection_loop import exit_on_error, parse_command_line
+
+    with exit_on_error():  # a command line it cannot read: one line, exit 2
+        args = parse_command_line(Args, argv)
 
     def fail(message: str):
         print(f"error: {message}", file=sys.stderr)
@@ -67,12 +71,25 @@ def main(argv: list[str] | None = None) -> dict:
         except ImportError:
             fail("--capture-video needs moviepy: pip install moviepy")
     seed = evaluation.eval_seed(policy.args["seed"]) if args.seed is None else args.seed
+    recommended = args.agent is None or args.agent == recommended_agent(args.run_dir)
     result = evaluation.evaluate(policy, args.run_dir, args.eval_episodes, seed, stochastic=args.stochastic,
-                                 video=args.capture_video)
+                                 video=args.capture_video, recommended=recommended)
     who = f"agent {result['agent']} ({result['label']})"
+    kept = "eval.json and evals/" if recommended and not args.stochastic else "evals/"
     print(f"eval: {result['mean']:.2f} ± {result['std']:.2f} over {result['episodes']} episodes of {who} on "
-          f"{result['env_id']}, {result['policy']}, seed {seed}; eval.json in {args.run_dir}")
+          f"{result['env_id']}, {result['policy']}, seed {seed}; kept in {kept} of {args.run_dir}")
     return result
+
+
+def recommended_agent(run_dir: str) -> int | None:
+    """The run's recommended agent, from its summary.json (None where that cannot be read)."""
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "summary.json")) as f:
+            return json.load(f).get("recommended_agent")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 if __name__ == "__main__":

@@ -202,7 +202,15 @@ def mean_curve(runs: list[Run], smooth: int, grid_points: int):
         return None
     grid = np.linspace(start, stop, grid_points)
     curves = np.stack([np.interp(grid, r.return_steps, moving_average(r.returns, smooth)) for r in usable])
-    return grid, curves.mean(axis=0), curves.std(axis=0), len(usable)
+    return grid, curves.mean(axis=0), curves.std(axis=0), how_many(usable)
+
+
+def how_many(runs: list[Run]) -> str:
+    """'3 seeds', or '13 runs, 1 seed' where runs repeat a seed."""
+    seeds = len({r.seed for r in runs})
+    if seeds == len(runs):
+        return f"{seeds} seed{'s' if seeds != 1 else ''}"
+    return f"{len(runs)} runs, {seeds} seed{'s' if seeds != 1 else ''}"
 
 
 def panel_grid(count: int):
@@ -240,7 +248,7 @@ def plot_returns(groups, envs, config_names, args: Args, out_path: str) -> None:
             grid, mean, std, seeds = curve
             solo = config[0] == "solo"
             ax.plot(grid, mean, color=color_of[config], linestyle="--" if solo else "-",
-                    linewidth=1.2 if solo else 2.0, label=f"{config_names[config]} ({seeds} seeds)")
+                    linewidth=1.2 if solo else 2.0, label=f"{config_names[config]} ({seeds})")
             ax.fill_between(grid, mean - std, mean + std, color=color_of[config], alpha=0.15, linewidth=0)
         ax.set_title(env)
         step_axis(ax)
@@ -292,7 +300,7 @@ def plot_selection(groups, envs, config, name, args: Args, out_path: str) -> boo
             centers, values = shares
             ax.stackplot(centers, values.T, labels=names, colors=[colors(i) for i in range(len(names))], alpha=0.85)
             drawn = True
-        ax.set_title(f"{env} ({len(runs)} seeds)")
+        ax.set_title(f"{env} ({how_many(runs)})")
         step_axis(ax)
         ax.set_ylabel("share of rounds")
         ax.set_ylim(0, 1)
@@ -376,10 +384,18 @@ def plot_run_and_solo(args: Args) -> str:
                         if os.path.exists(os.path.join(run_dir, name))), None)
     if rounds_path is None or not os.path.exists(os.path.join(run_dir, "summary.json")):
         fail(f"--run {run_dir}: needs rounds.csv (or rounds.csv.gz) and summary.json")
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        summary = json.load(f)
-    labels = [str(label) for label in summary["agent_labels"]]
-    rounds = read_rounds_csv(rounds_path)
+    try:
+        with open(os.path.join(run_dir, "summary.json")) as f:
+            summary = json.load(f)
+        labels = [str(label) for label in summary["agent_labels"]]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        fail(f"--run {run_dir}: unreadable summary.json ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+             f"the run did not finish writing it, so it cannot be plotted")
+    try:
+        rounds = read_rounds_csv(rounds_path)
+    except (OSError, ValueError, KeyError, TypeError, EOFError) as e:
+        fail(f"--run {run_dir}: unreadable {os.path.basename(rounds_path)} ({type(e).__name__}: "
+             f"{str(e).splitlines()[0] if str(e) else ''}); it cannot be plotted")
     solo = {}
     if args.solo_trace_files:
         if len(args.solo_trace_files) != len(labels):

@@ -99,3 +99,39 @@ def test_every_flag_has_a_short_help_with_no_date():
             if len(text) > 200]
     dated = [f"{path} --{name.replace('_', '-')}" for path, name, text in helps if re.search(r"\b20\d\d-\d\d", text)]
     assert not long and not dated, long + dated
+
+
+def test_every_file_under_docs_is_linked_from_what_a_user_reads():
+    """A table, figure or page under docs/ that nothing links to is evidence nobody finds."""
+    pages = [os.path.join(ROOT, "README.md")] + glob.glob(os.path.join(ROOT, "docs", "*.md"))
+    text = "".join(open(page, encoding="utf-8").read() for page in pages)
+    tracked = subprocess.run(["git", "ls-files", "docs"], cwd=ROOT, capture_output=True, text=True).stdout.split()
+    files = [path for path in tracked if os.path.dirname(path) in ("docs", "docs/figures")]
+    assert files, "no docs files found"
+    unlinked = [path for path in files if os.path.basename(path) not in text]
+    assert not unlinked, f"not linked from README.md or docs/*.md: {unlinked}"
+
+
+def _anchors(path: str) -> set[str]:
+    """GitHub's anchor of each heading in a markdown file."""
+    found = set()
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if line.startswith("#"):
+                title = re.sub(r"[^\w\- ]", "", line.lstrip("#").strip().lower())
+                found.add(title.replace(" ", "-"))
+    return found
+
+
+def test_every_link_to_a_section_finds_its_heading():
+    pages = ["README.md", "CHANGELOG.md"] + sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
+    anchors = {os.path.basename(page): _anchors(os.path.join(ROOT, page)) for page in pages}
+    broken = []
+    for page in pages:
+        with open(os.path.join(ROOT, page), encoding="utf-8") as f:
+            text = f.read()
+        for target, anchor in re.findall(r"\]\(([\w./\-]*?)#([\w\-]+)\)", text):
+            name = os.path.basename(target) or os.path.basename(page)
+            if name in anchors and anchor not in anchors[name]:
+                broken.append(f"{page}: {target}#{anchor}")
+    assert not broken, broken

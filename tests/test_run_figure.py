@@ -72,16 +72,30 @@ def test_traces_of_other_agents_and_a_folder_without_rounds_are_refused(tmp_path
     assert "is the solo run of lr=0.001,desired_kl=0.01, but the run's agent 0 is" in capsys.readouterr().err
 
 
-def test_the_readme_figure_comes_from_committed_files(tmp_path):
-    data = os.path.join(ROOT, "docs", "figures", "data", "hopper_seed5_default")
+def draw_from_committed_files(tmp_path, data_name: str, seed: int, out_name: str) -> None:
+    """plot_results --run on a committed run beside its candidates' committed solo traces."""
+    data = os.path.join(ROOT, "docs", "figures", "data", data_name)
     traces = os.path.join(ROOT, "benchmark_traces")
-    files = [os.path.join(traces, "alternatives", "Hopper-v4", "seed5", "solo0.csv.gz"),
-             os.path.join(traces, "alternatives", "Hopper-v4", "seed5", "solo1.csv.gz"),
-             os.path.join(traces, "step_size", "Hopper-v4", "seed5", "solo2.csv.gz")]
-    out = tmp_path / "default_run_hopper.png"
+    files = [os.path.join(traces, "alternatives", "Hopper-v4", f"seed{seed}", "solo0.csv.gz"),
+             os.path.join(traces, "alternatives", "Hopper-v4", f"seed{seed}", "solo1.csv.gz"),
+             os.path.join(traces, "step_size", "Hopper-v4", f"seed{seed}", "solo2.csv.gz")]
+    out = tmp_path / out_name
     assert plot_results.main(["--run", data, "--smooth", "20", "--solo-trace-files", *files, "--out", str(out),
                               "--dpi", "40"]) == 0
     assert out.stat().st_size > 10_000
-    readme = open(os.path.join(ROOT, "README.md")).read()
-    assert "docs/figures/default_run_hopper.png" in readme
-    assert os.path.exists(os.path.join(ROOT, "docs", "figures", "default_run_hopper.png"))
+    assert os.path.exists(os.path.join(ROOT, "docs", "figures", out_name))
+
+
+def test_the_readme_figure_comes_from_committed_files(tmp_path):
+    """The README's picture, a run of the default command (--shared-policy), from committed files
+    alone, as docs/results.md gives the command."""
+    draw_from_committed_files(tmp_path, "hopper_seed1_shared_policy", 1, "shared_policy_hopper.png")
+    assert "docs/figures/shared_policy_hopper.png" in open(os.path.join(ROOT, "README.md")).read()
+    summary = json.load(open(os.path.join(ROOT, "docs", "figures", "data", "hopper_seed1_shared_policy",
+                                          "summary.json")))
+    assert summary["args"]["shared_policy"] is True
+
+
+def test_the_independent_agents_figure_comes_from_committed_files(tmp_path):
+    draw_from_committed_files(tmp_path, "hopper_seed5_default", 5, "default_run_hopper.png")
+    assert "figures/default_run_hopper.png" in open(os.path.join(ROOT, "docs", "reproducing.md")).read()

@@ -238,7 +238,8 @@ def test_evaluate_dqn_run(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = run([EVALUATE, str(tmp_path / "d"), "--eval-episodes", "2", "--agent", "1"], tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    data = json.loads((tmp_path / "d" / "eval.json").read_text())
+    (kept,) = (tmp_path / "d" / "evals").glob("eval_agent1_mean_seed*_2ep.json")
+    data = json.loads(kept.read_text())
     assert data["episodes"] == 2 and data["agent"] == 1 and data["policy"] == "epsilon-greedy, epsilon 0.05"
     assert all(r >= 0 for r in data["returns"])  # Breakout scores
 
