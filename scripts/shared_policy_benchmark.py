@@ -106,11 +106,37 @@ def score(args: Args) -> dict:
             alone = other["solo_final"][comparison_rates.index(LR_1E4)]
             raw = {"shared policy": grid.final_return(rounds, args.total_timesteps),
                    **{row: alone if row == "lr 1e-4 alone" else other["runs"][row]["final_return"] for row in ROWS}}
+            alone_by_rule = [raw["CleanRL default alone"], raw["KL-adaptive alone"], raw["lr 1e-4 alone"]]
             cells.append({"env": env_id, "seed": seed, "raw": raw,
                           "score": {k: (v - low) / (high - low) for k, v in raw.items()},
                           "learned_share": figures["kept_agent_learned_share"], "wall_time_s": figures["wall_time_s"],
-                          "step_shares": figures["step_shares"], "recommended": figures["recommended_label"]})
+                          "step_shares": figures["step_shares"], "recommended": figures["recommended_label"],
+                          "choice": choice(rounds, alone_by_rule, args.total_timesteps)})
     return {"cells": cells, **summarise(cells, args.reps)}
+
+
+# The default candidates' rules, in the order of the default command's --agents, and each one's row alone
+RULE_ROWS = ("CleanRL default alone", "KL-adaptive alone", "lr 1e-4 alone")
+QUARTERS = 4
+
+
+def choice(rounds: list[dict], alone_by_rule: list[float], total_timesteps: int) -> dict:
+    """Which rule the run applied most in the second half of its budget, against the rule whose
+    run alone ended best; and the share of rounds of each rule in each quarter of the budget."""
+    late = [r["agent"] for r in rounds if r["global_step"] > total_timesteps / 2]
+    counts = np.bincount(late, minlength=len(alone_by_rule)) if late else np.zeros(len(alone_by_rule), int)
+    applied, best = int(np.argmax(counts)), int(np.argmax(alone_by_rule))
+    mix = []
+    for q in range(QUARTERS):
+        inside = [r["agent"] for r in rounds
+                  if q * total_timesteps / QUARTERS < r["global_step"] <= (q + 1) * total_timesteps / QUARTERS]
+        shares = np.bincount(inside, minlength=len(alone_by_rule)) / max(len(inside), 1)
+        mix.append([float(x) for x in shares])
+    spread = max(alone_by_rule) - min(alone_by_rule)
+    return {"applied_most_late": applied, "best_alone": best, "right": applied == best,
+            # how far the applied rule's run alone ended below the best one's, as a share of their spread
+            "shortfall": (alone_by_rule[best] - alone_by_rule[applied]) / spread if spread > 0 else 0.0,
+            "mix_by_quarter": mix}
 
 
 def summarise(cells: list[dict], reps: int) -> dict:
@@ -130,8 +156,18 @@ def summarise(cells: list[dict], reps: int) -> dict:
                    for env in envs}
     wins = [env for env in envs if raw_means[env]["shared policy"] >=
             max(raw_means[env]["CleanRL default alone"], raw_means[env]["KL-adaptive alone"])]
+    choices = [c["choice"] for c in cells]
+    accuracy = {"right": int(sum(c["right"] for c in choices)), "cells": len(choices),
+                "random_pick": 1 / len(RULE_ROWS),
+                "mean_shortfall": float(np.mean([c["shortfall"] for c in choices])) if choices else None,
+                "random_pick_shortfall": float(np.mean([np.mean([(max(alone) - a) / (max(alone) - min(alone))
+                                                                 for a in alone]) for alone in
+                                                        ([c["raw"][row] for row in RULE_ROWS] for c in cells)
+                                                        if max(alone) > min(alone)])) if cells else None,
+                "mix_by_quarter": [[float(np.mean([c["mix_by_quarter"][q][k] for c in choices]))
+                                    for k in range(len(RULE_ROWS))] for q in range(QUARTERS)] if choices else None}
     return {"iqm": iqm, "paired": paired, "raw_means": raw_means, "score_means": score_means,
-            "raw_at_least_the_better_single_run": wins,
+            "raw_at_least_the_better_single_run": wins, "choice_accuracy": accuracy,
             "learned_share_min": min((c["learned_share"] for c in cells), default=None)}
 
 
@@ -160,6 +196,15 @@ def markdown(result: dict) -> str:
                      " | ".join(iqms) + " |")
     lines += [""] + [f"- `--shared-policy` minus {names[row]}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], "
                      f"higher on {p['higher_on']} of {p['cells']} cells" for row, p in result["paired"].items()]
+    accuracy = result["choice_accuracy"]
+    lines += ["", f"Choice: the rule applied most in the second half of the budget is the one whose run alone ended "
+                  f"best on {accuracy['right']} of {accuracy['cells']} cells (a random pick: "
+                  f"{accuracy['random_pick']:.0%}); it ended below the best alone by {accuracy['mean_shortfall']:.2f} "
+                  f"of the three's spread on average (a random pick: {accuracy['random_pick_shortfall']:.2f}).", "",
+              "Rule mix, share of rounds per quarter of the budget (mean over the cells):", "",
+              "| quarter | " + " | ".join(names[row] for row in RULE_ROWS) + " |", "|---|" + "---:|" * len(RULE_ROWS)]
+    for q, shares in enumerate(accuracy["mix_by_quarter"]):
+        lines.append(f"| {q + 1} | " + " | ".join(f"{s:.2f}" for s in shares) + " |")
     return "\n".join(lines)
 
 

@@ -110,3 +110,16 @@ def test_the_benchmark_traces_a_real_run_once_and_scores_it_beside_the_single_ru
     assert cell["learned_share"] == figures["kept_agent_learned_share"]
     bench.main(args)  # traced already: scored again, not run again
     assert capsys.readouterr().out.count("run(s), 2 at a time") == 1
+
+
+def test_the_choice_is_scored_against_the_rule_best_alone_and_its_mix_per_quarter():
+    import shared_policy_benchmark as bench
+
+    # rule 2 plays every round of the second half, rule 0 ended best alone: a wrong choice
+    rounds = [{"global_step": step, "agent": (step // 100) % 3 if step <= 500 else 2} for step in range(100, 1001, 100)]
+    scored = bench.choice(rounds, [30.0, 10.0, 20.0], total_timesteps=1000)
+    assert (scored["applied_most_late"], scored["best_alone"], scored["right"]) == (2, 0, False)
+    assert scored["shortfall"] == pytest.approx(0.5)  # 30 - 20 over the spread 30 - 10
+    assert scored["mix_by_quarter"][3] == [0.0, 0.0, 1.0]
+    assert sum(scored["mix_by_quarter"][0]) == pytest.approx(1.0)
+    assert bench.choice(rounds, [10.0, 10.0, 30.0], total_timesteps=1000)["right"]
