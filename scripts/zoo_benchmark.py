@@ -1,11 +1,15 @@
 """What tuning finds: rl-zoo3's tuned PPO config of each env, run here alone, beside CleanRL's
-default alone and the default command.
+default alone, the default command, and selection among published configs.
 
-Each benchmark env with a zoo config (every one but Pusher) gets a real 1M-step run of its own
-preset (`--agents zoo:<Env>`, ppo_presets.py), with `--eval-episodes 10` (the mean action, as the
-zoo reports its figures). The other rows come from committed traces: CleanRL's default alone
-(docs/alternatives_benchmark.json) and the default command (docs/shared_policy_benchmark.json).
-Walker2d and Ant are held out: refused here, and their zoo configs are not presets.
+Set-ups, each a real 1M-step run per env and seed (`--setups`):
+- `own`: the env's own preset (`--agents zoo:<Env>`, ppo_presets.py) alone, with `--eval-episodes
+  10` (the mean action, as the zoo reports its figures): the run of a user who copies a tuned config;
+- `loeo`: leave-one-env-out selection, independent agents (`--no-shared-policy`) under the default
+  selector over CleanRL's default and the zoo configs of the *other* envs, never the env's own;
+- `loeo_rr`: round robin over the same candidates (the grid at equal compute).
+The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
+and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
+refused here, and their zoo configs are not presets.
 
     python scripts/zoo_benchmark.py --runs --jobs 2 --seeds 1 2 3     # real runs, hours of CPU
     python scripts/zoo_benchmark.py                                    # score what is traced
@@ -47,6 +51,8 @@ class Args:
     """environment ids with a zoo config (Walker2d and Ant are held out and refused)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
+    setups: list[str] = field(default_factory=lambda: ["own"])
+    """the set-ups to run: own, loeo, loeo_rr (scoring reads every traced one)"""
     runs: bool = False
     """make the missing real runs first (otherwise only score the traces there are)"""
     jobs: int = 2
@@ -67,34 +73,52 @@ class Args:
     """the scores, per cell and summarised"""
 
 
+SETUPS = ("own", "loeo", "loeo_rr")
+
+
 def preset(env_id: str) -> str:
     return ppo_presets.preset_name(f"zoo:{env_id}")
 
 
-def trace_file(args: Args, env_id: str, seed: int) -> str:
-    return os.path.join(args.traces_dir, env_id, f"seed{seed}.csv.gz")
+def loeo_candidates(env_id: str) -> list[str]:
+    """CleanRL's default and every other benchmark env's zoo config: never the env's own."""
+    return ["cleanrl", *(preset(other) for other in zoo_envs() if other != env_id)]
 
 
-def run_folder(args: Args, env_id: str, seed: int) -> str:
-    return os.path.join(args.runs_dir, env_id, f"seed{seed}")
+def setup_flags(setup: str, env_id: str, eval_episodes: int) -> list[str]:
+    if setup == "own":
+        return ["--agents", preset(env_id), "--eval-episodes", str(eval_episodes)]
+    flags = ["--no-shared-policy", "--agents", *loeo_candidates(env_id)]
+    return flags + (["--selector", "round_robin"] if setup == "loeo_rr" else [])
 
 
-def keep_trace(args: Args, env_id: str, seed: int, folder: str) -> None:
+def trace_file(args: Args, env_id: str, seed: int, setup: str = "own") -> str:
+    name = f"seed{seed}.csv.gz" if setup == "own" else f"{setup}_seed{seed}.csv.gz"
+    return os.path.join(args.traces_dir, env_id, name)
+
+
+def run_folder(args: Args, env_id: str, seed: int, setup: str = "own") -> str:
+    return os.path.join(args.runs_dir, env_id, f"seed{seed}" if setup == "own" else f"{setup}_seed{seed}")
+
+
+def keep_trace(args: Args, env_id: str, seed: int, folder: str, setup: str = "own") -> None:
     """A finished run's rounds.csv, with its summary's figures (and its evaluation) on the first line."""
     summary = json.load(open(os.path.join(folder, "summary.json")))
-    figures = {"preset": preset(env_id), "total_timesteps": args.total_timesteps,
+    figures = {"preset": preset(env_id) if setup == "own" else None, "setup": setup,
+               "agent_labels": summary["agent_labels"], "recommended_label": summary["recommended_label"],
+               "fractions": [a["fraction"] for a in summary["agents"]], "total_timesteps": args.total_timesteps,
                "wall_time_s": summary["wall_time_s"], "eval": summary.get("eval")}
-    grid.keep_run_trace(trace_file(args, env_id, seed), folder, figures)
+    grid.keep_run_trace(trace_file(args, env_id, seed, setup), folder, figures)
 
 
-def run_job(args: Args, env_id: str, seed: int) -> tuple:
-    folder = run_folder(args, env_id, seed)
+def run_job(args: Args, env_id: str, seed: int, setup: str = "own") -> tuple:
+    folder = run_folder(args, env_id, seed, setup)
     cmd = grid.start_or_resume([sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
                                 "--total-timesteps", str(args.total_timesteps), "--torch-threads", "1",
-                                "--runs-dir", folder, "--no-progress", "--agents", preset(env_id),
-                                "--eval-episodes", str(args.eval_episodes)], folder, 1)
-    return (f"{env_id} seed {seed}", cmd, os.path.join(folder, "log.txt"),
-            lambda: keep_trace(args, env_id, seed, grid.finished_run(folder)))
+                                "--runs-dir", folder, "--no-progress",
+                                *setup_flags(setup, env_id, args.eval_episodes)], folder, 1)
+    return (f"{env_id} seed {seed} {setup}", cmd, os.path.join(folder, "log.txt"),
+            lambda: keep_trace(args, env_id, seed, grid.finished_run(folder), setup))
 
 
 def score(args: Args) -> dict:
@@ -114,8 +138,14 @@ def score(args: Args) -> dict:
                     "final_return"]
             if (env_id, seed) in shared:
                 cell["the default command"] = shared[(env_id, seed)]["raw"]["shared policy"]
+            for setup, row in (("loeo", "leave-one-env-out selection"), ("loeo_rr", "round robin over them")):
+                if os.path.exists(trace_file(args, env_id, seed, setup)):
+                    other_figures, other_rounds = grid.read_run_trace(trace_file(args, env_id, seed, setup))
+                    cell[row] = grid.final_return(other_rounds, args.total_timesteps)
+                    cell[f"{row}, kept"] = other_figures["recommended_label"]
             cells.append(cell)
-    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command")
+    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command",
+            "leave-one-env-out selection", "round robin over them")
     means = {}
     for env_id in dict.fromkeys(c["env"] for c in cells):
         mine = [c for c in cells if c["env"] == env_id]
@@ -141,13 +171,15 @@ def markdown(result: dict) -> str:
             else f"{text} ± {entry['stderr']:.1f}"
 
     lines = ["| env (seeds) | zoo config alone | its evaluation (mean action) | rl-zoo3 published | "
-             "CleanRL's default alone | the default command |", "|---|---:|---:|---:|---:|---:|"]
+             "CleanRL's default alone | the default command | leave-one-env-out selection | round robin over "
+             "them |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for env_id, m in result["means"].items():
         published = m["zoo published"]
         lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['zoo alone'])} | "
                      f"{show(m['zoo alone, eval'])} | "
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
-                     f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} |")
+                     f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
+                     f"{show(m['leave-one-env-out selection'])} | {show(m['round robin over them'])} |")
     return "\n".join(lines)
 
 
@@ -159,9 +191,12 @@ def main(argv: list[str] | None = None) -> None:
     missing = [e for e in args.envs if preset(e) is None]
     if missing:
         sys.exit(f"error: {missing[0]} has no zoo preset; envs with one: {', '.join(zoo_envs())}")
+    unknown = [s for s in args.setups if s not in SETUPS]
+    if unknown:
+        sys.exit(f"error: unknown set-up {unknown[0]!r}; valid: {', '.join(SETUPS)}")
     if args.runs:
-        jobs = [run_job(args, env_id, seed) for seed in args.seeds for env_id in args.envs
-                if not os.path.exists(trace_file(args, env_id, seed))]
+        jobs = [run_job(args, env_id, seed, setup) for setup in args.setups for seed in args.seeds
+                for env_id in args.envs if not os.path.exists(trace_file(args, env_id, seed, setup))]
         grid.run_jobs(jobs, args.jobs)
     result = score(args)
     if not result["cells"]:

@@ -540,3 +540,25 @@ def test_the_default_candidates_are_the_runs_a_user_would_make_instead():
     _, paper = ppo.parse_args(["--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6", "--selector", "d3rb"])
     assert [a.learning_rate for _, _, a in paper] == [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
     assert not any(a.anneal_lr or a.desired_kl for _, _, a in paper)
+
+
+def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(tmp_path, capsys):
+    import zoo_benchmark as bench
+
+    common = ["--envs", "Reacher-v4", "--seeds", "1", "--total-timesteps", "2500", "--eval-episodes", "1",
+              "--runs-dir", str(tmp_path / "runs"), "--traces-dir", str(tmp_path / "traces"), "--out",
+              str(tmp_path / "out.json")]
+    bench.main([*common, "--runs", "--setups", "own", "loeo"])
+    own_figures, _ = bench.grid.read_run_trace(bench.trace_file(bench.Args(traces_dir=str(tmp_path / "traces")),
+                                                                "Reacher-v4", 1))
+    assert own_figures["agent_labels"] == ["zoo:Reacher"] and own_figures["eval"]["episodes"] == 1
+    loeo, _ = bench.grid.read_run_trace(str(tmp_path / "traces" / "Reacher-v4" / "loeo_seed1.csv.gz"))
+    assert loeo["agent_labels"][0] == "cleanrl" and "zoo:Reacher" not in loeo["agent_labels"]
+    assert len(loeo["agent_labels"]) == 1 + len(bench.zoo_envs()) - 1
+    (cell,) = json.loads((tmp_path / "out.json").read_text())["cells"]
+    assert "zoo alone" in cell and "leave-one-env-out selection" in cell
+    for bad, message in ((["--envs", "Walker2d-v4"], "held out"), (["--envs", "Pusher-v5"], "has no zoo preset"),
+                         (["--setups", "grid"], "unknown set-up 'grid'")):
+        with pytest.raises(SystemExit) as refused:
+            bench.main([*common, *bad])
+        assert message in str(refused.value)
