@@ -222,7 +222,7 @@ class NumpyPPOLearner:
         """One update's batch; `norm_adv` (default: the flag) normalises each minibatch's advantages;
         `dual_clip` c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020);
         `desired_kl` adapts the step size before every minibatch's step (kl_adaptive_lr)."""
-        self.b = (obs, actions, logprobs, advantages, returns, values)
+        self.batch = (obs, actions, logprobs, advantages, returns, values)
         self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
         self.dual_clip = dual_clip
         self.desired_kl = desired_kl
@@ -231,7 +231,7 @@ class NumpyPPOLearner:
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         args, p, g = self.args, self.p, self.g
-        obs, actions, b_logp, b_adv, b_ret, b_val = self.b
+        obs, actions, b_logp, b_adv, b_ret, b_val = self.batch
         x, a = obs[idx], actions[idx]
         B = x.shape[0]
         eps_c = args.clip_coef

@@ -122,8 +122,7 @@ class Args(SelectionArgs):
     share_dual_clip: float = 3.0
     """with --share-correction dual_clip, the ratio above which a negative-advantage sample stops pushing (must exceed 1 + clip_coef)"""
 
-    # computed from --num-steps and --num-minibatches, not flags (CleanRL lists them as such)
-    batch_size: tyro.conf.Suppress[int] = 0
+    # computed from --num-steps and --num-minibatches, not a flag (CleanRL lists it as one)
     minibatch_size: tyro.conf.Suppress[int] = 0
 
 
@@ -302,18 +301,19 @@ class TorchPPOLearner:
     def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
                      dual_clip: float | None = None, desired_kl: float | None = None):
         t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
-        self.b = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
+        self.batch = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
         self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
         self.dual_clip = dual_clip
         self.desired_kl = desired_kl
         if desired_kl is not None:
             with torch.no_grad():
-                self.old_mu = self.net.actor_mean(self.b[0]).cpu().numpy()
+                self.old_mu = self.net.actor_mean(self.batch[0]).cpu().numpy()
             self.old_logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
 
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
+        """One minibatch step; `want_kl` is the numpy twin's (torch computes the KL figures anyway)."""
         args = self.args
-        b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = self.b
+        b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = self.batch
         mb_inds = torch.from_numpy(idx).to(self.device)
         newlogprob, entropy, newvalue = self.net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
         logratio = newlogprob - b_logprobs[mb_inds]
@@ -689,7 +689,6 @@ def check_agent_args(args: Args, label: str) -> None:
             fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
         if args.anneal_lr:
             fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
-    args.batch_size = args.num_steps
     args.minibatch_size = args.num_steps // args.num_minibatches
 
 

@@ -55,7 +55,7 @@ def test_gaussian_kl_is_the_closed_form():
 
 def test_numpy_and_torch_learners_adapt_the_same_way():
     args = ppo.Args(num_steps=256, num_minibatches=4)
-    args.batch_size, args.minibatch_size = 256, 64
+    args.minibatch_size = 64
     torch.manual_seed(0)
     net = ppo.Agent(11, 3)
     learners = [ppo.NumpyPPOLearner(copy.deepcopy(net), 1e-3, args),

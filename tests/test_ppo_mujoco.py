@@ -276,7 +276,6 @@ def _toy_args(**kw) -> "ppo.Args":
     args = ppo.Args()
     for k, v in kw.items():
         setattr(args, k, v)
-    args.batch_size = args.num_steps
     args.minibatch_size = args.num_steps // args.num_minibatches
     return args
 
