@@ -50,7 +50,7 @@ END_MAGIC = b"MODSEL-END\n"
 # The run-level flags that --resume accepts with a new value: they change how the run is
 # executed, shown or saved, not what it computes.
 HARMLESS_ON_RESUME = ("progress", "torch_threads", "learner_threads", "checkpoint_every", "preempt_grace", "save_model",
-                      "runs_dir", "run_name", "resume", "eval_episodes")
+                      "runs_dir", "run_name", "resume", "eval_episodes", "keep_checkpoint")
 
 
 class CheckpointError(Exception):
@@ -211,6 +211,31 @@ def describe_checkpoint(path: str) -> str:
     return f"round {meta['round']}, step {meta['global_step']:,}"
 
 
+def set_finished_run_aside(run_dir: str) -> str | None:
+    """Before a finished run (kept with --keep-checkpoint) goes on to a larger budget: its summary,
+    evaluations and saved agents move into run_dir/finished_<steps>/, with a copy of its
+    rounds.csv, so that nothing the finished run wrote is lost. Returns that folder, or None for
+    a run that had not finished."""
+    import json
+    import shutil
+
+    summary = os.path.join(run_dir, "summary.json")
+    if not os.path.exists(summary):
+        return None
+    try:
+        with open(summary) as f:
+            steps = int(json.load(f)["global_step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        steps = int(time.time())  # an unreadable summary still moves, under a name of its own
+    aside = os.path.join(run_dir, f"finished_{steps}")
+    os.makedirs(aside, exist_ok=True)
+    shutil.copy2(os.path.join(run_dir, "rounds.csv"), os.path.join(aside, "rounds.csv"))
+    for name in sorted(os.listdir(run_dir)):
+        if name in ("summary.json", "eval.json", "evals") or name.endswith(".cleanrl_model"):
+            os.replace(os.path.join(run_dir, name), os.path.join(aside, name))
+    return aside
+
+
 def previous_hint(run_dir: str) -> str:
     """For the refusal of run_dir's checkpoint: the way on from the checkpoint before it when
     that one is whole (every CRC checked), else that the run cannot be resumed."""
@@ -345,9 +370,11 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
     previous = os.path.join(run_dir, PREVIOUS_NAME)
     if not os.path.isdir(run_dir):
         fail(f"--resume {run_dir}: no such run folder")
+    finished = os.path.exists(os.path.join(run_dir, "summary.json"))
     if not os.path.exists(path):
-        if os.path.exists(os.path.join(run_dir, "summary.json")):
-            fail(f"--resume {run_dir}: that run finished (summary.json is there); there is nothing to resume")
+        if finished:
+            fail(f"--resume {run_dir}: that run finished (summary.json is there) and kept no checkpoint; there is "
+                 f"nothing to resume (a run started with --keep-checkpoint can go on to a larger --total-timesteps)")
         if os.path.exists(previous):
             fail(f"--resume {run_dir}: {CHECKPOINT_NAME} is missing but {PREVIOUS_NAME} "
                  f"({describe_checkpoint(previous)}) is there; to resume from it: mv {previous} {path}")
@@ -374,6 +401,12 @@ def resumed_args(args, argv: list[str] | None, script: str, fail):
     if "run_name" in given and args.run_name != os.path.basename(here):
         fail(f"--resume continues the run in {run_dir}, and --run-name {args.run_name} names another folder; "
              f"drop --run-name")
+    if finished:  # a finished run that kept its checkpoint goes on only to a larger budget
+        if "total_timesteps" not in given or not args.total_timesteps > recorded["total_timesteps"]:
+            fail(f"--resume {run_dir}: that run finished its {recorded['total_timesteps']:,} steps; to take it "
+                 f"further, give --total-timesteps larger than that")
+        given = given - {"total_timesteps"}
+        recorded = {**recorded, "total_timesteps": args.total_timesteps}
     for name in sorted(given):
         if name in HARMLESS_ON_RESUME:
             continue

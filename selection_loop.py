@@ -214,6 +214,8 @@ class SelectionArgs:
     """the run folder's name under --runs-dir (None: CleanRL's env__exp__selector__seed__time)"""
     checkpoint_every: float = 600.0
     """seconds of wall time between checkpoints, each written at the end of an episode into the run folder (0: none)"""
+    keep_checkpoint: bool = False
+    """keep the last checkpoint when the run finishes, so that --resume RUN --total-timesteps N takes it on to a larger budget"""
     resume: Optional[str] = None
     """continue the run in this folder from its last checkpoint, with the arguments recorded there"""
     preempt_grace: float = 60.0
@@ -817,7 +819,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     # From here on a signal is only noted: loading a checkpoint and building the agents can take
     # minutes, and the run stops cleanly once they are done.
     preemption = checkpoints.Preemption(args.preempt_grace)
-    resumed = None
+    resumed = extended = None
     if args.resume is not None:
         path = os.path.join(args.resume, checkpoints.CHECKPOINT_NAME)
         try:
@@ -831,6 +833,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         except DamagedLog as e:
             fail(f"--resume: {e}, so the run's log is not the one its checkpoint describes; nothing was changed. "
                  f"The rounds it lacks cannot be rebuilt: start the run again under a new --run-name")
+        extended = checkpoints.set_finished_run_aside(args.resume)
     labels = [label for label, _, _ in agent_specs]
     run_dir, writer, args_dict = open_run(args, horizon, resume_step=None if resumed is None else resumed["global_step"],
                                           agent_labels=labels)
@@ -843,6 +846,12 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         except gym.error.DependencyNotInstalled as e:
             fail(one_line(e))
     logger = RoundLogger.for_run(writer, selector, args, labels, resumed=None if resumed is None else resumed["logger"])
+    if extended is not None:
+        logger.warn(f"the finished run goes on to --total-timesteps {args.total_timesteps:,} from its last checkpoint "
+                    f"(round {resumed['logger']['rounds']}, step {resumed['global_step']:,}); its files are kept in "
+                    f"{extended}. Up to that step the selector's schedule and any schedule set by the budget "
+                    f"(--anneal-lr, DQN's epsilon) followed the old budget; a run whose choices do not depend on the "
+                    f"budget (round_robin, fixed) is then exactly the run the new budget would have made")
     # an agent the selector has dropped for good is not trained on the others' data: it would
     # learn for nothing, as the selector samples it again only if every kept agent fails. The
     # selector changes whom it keeps only between rounds, so `play_run` sets this mask before
@@ -928,6 +937,9 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
 
     args, selector, logger, agents, preemption = run.args, run.selector, run.logger, run.agents, run.preemption
     last_checkpoint = time.monotonic()
+    # --keep-checkpoint: a checkpoint at each round boundary once the budget left is under twice the
+    # longest round so far, so that the one kept is at the start of the round the budget cut short
+    last_boundary, longest_round = start_step, 0
 
     def write_checkpoint(global_step: int, agent_seconds: list[float]) -> bool:
         nonlocal last_checkpoint
@@ -964,7 +976,10 @@ def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | N
             return None
 
     def after_round(global_step: int, agent_seconds: list[float]) -> None:
-        due = args.checkpoint_every > 0 and time.monotonic() - last_checkpoint >= args.checkpoint_every
+        nonlocal last_boundary, longest_round
+        longest_round, last_boundary = max(longest_round, global_step - last_boundary), global_step
+        near_end = args.keep_checkpoint and args.total_timesteps - global_step < 2 * longest_round
+        due = near_end or (args.checkpoint_every > 0 and time.monotonic() - last_checkpoint >= args.checkpoint_every)
         written = (due or preemption.requested) and write_checkpoint(global_step, agent_seconds)
         if preemption.requested:
             stop(f"stopped by {preemption.signal_name} after round {logger.rounds} (step {global_step:,}); "
@@ -1053,8 +1068,10 @@ def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_polic
         except Exception:  # noqa: BLE001 - a failed agent's env may be broken; the run is over anyway
             if not selector.retired[k]:
                 raise
-    # The run is complete: its checkpoints are only its past (and can be gigabytes).
-    for name in (checkpoints.CHECKPOINT_NAME, checkpoints.PREVIOUS_NAME):
+    # The run is complete: its checkpoints are only its past (and can be gigabytes), unless it is
+    # to go on to a larger budget (--keep-checkpoint), from the last one.
+    for name in (checkpoints.PREVIOUS_NAME,) if args.keep_checkpoint else (checkpoints.CHECKPOINT_NAME,
+                                                                           checkpoints.PREVIOUS_NAME):
         if os.path.exists(os.path.join(run.run_dir, name)):
             os.remove(os.path.join(run.run_dir, name))
     logger.finish(summary, run.run_dir)
