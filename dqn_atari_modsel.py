@@ -738,6 +738,10 @@ def resolve_family_defaults(args: Args) -> str:
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
     args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
+    if args.architecture is not None and args.agents is None and args.resume is None:
+        fail("--architecture is the network of --agents entries that name none, and the candidates here "
+             "(--architectures, or the default ones) each name theirs; give --architectures "
+             f"{args.architecture}, or --agents")
     family = resolve_family_defaults(args)
     agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", FAMILY_DEFAULTS[family]["architectures"])
     check_sharing(args, agents)

@@ -281,6 +281,10 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
         valid = sorted(flag_name(SELECTOR_FLAGS[p]) for p in takes if p in SELECTOR_FLAGS)
         fail(f"--selector {args.selector} does not take {', '.join(flag_name(SELECTOR_FLAGS[p]) for p in ignored)}; "
              f"it takes {', '.join(valid) if valid else 'no selector flag'}")
+    if args.selector_horizon is not None and args.selector in ("successive_halving", "trend_halving") and \
+            (args.selector_schedule or "steps") == "steps":
+        fail(f"--selector-horizon counts the rounds of --selector-schedule rounds; --selector {args.selector} "
+             f"counts its rungs in steps now: add --selector-schedule rounds, or drop --selector-horizon")
     if args.selector == "fixed" and not 0 <= args.fixed_agent < num_agents:
         fail(f"--fixed-agent {args.fixed_agent} is out of range for {num_agents} agent(s) (0..{num_agents - 1})")
     if args.seed < 0:
@@ -306,6 +310,12 @@ def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
                  f"or choose another --run-name")
     if args.eval_episodes < 0:
         fail(f"--eval-episodes must be >= 0 (0: no evaluation), got {args.eval_episodes}")
+    if not args.track:
+        given = [flag for flag, value, default in (("--wandb-project-name", args.wandb_project_name, "modsel-rl"),
+                                                   ("--wandb-entity", args.wandb_entity, None)) if value != default]
+        if given:
+            fail(f"{', '.join(given)} name{'s' if len(given) == 1 else ''} the W&B run of --track, which is off; "
+                 f"add --track, or drop {', '.join(given)}")
     if args.track:
         try:
             import wandb  # noqa: F401
@@ -389,6 +399,19 @@ def _parse_value(text: str, kind, what: str):
     return text
 
 
+def check_overridden(args, agent_keys: tuple[str, ...], specs: list[dict]) -> None:
+    """Refuse a run-level per-agent flag that every agent sets for itself: it would change nothing."""
+    if args.resume is not None:  # the run was started with these flags and checked then
+        return
+    # a key whose default is None is filled in by the script (the kind of game's), not by the user
+    defaults = {f.name: f.default for f in dataclasses.fields(args) if f.default is not None}
+    for key in agent_keys:
+        if key in defaults and getattr(args, key) != defaults[key] and specs and all(key in spec for spec in specs):
+            source = "--agents entry" if args.agents is not None else "candidate"
+            fail(f"{flag_name(key)} is the value of agents that leave {key} unset, and every {source} sets its own "
+                 f"(the default candidates too); set it in --agents instead, or drop {flag_name(key)}")
+
+
 def agent_label(overrides: dict) -> str:
     """A short label from an agent's overrides, e.g. `lr=1e-4,ent=0.01` or `nature,lr=2.5e-4`."""
     parts = []
@@ -449,7 +472,9 @@ def base_agents(args, agent_keys: tuple[str, ...], shortcut: str, shortcut_key: 
             labels.append(agent_label(overrides) if preset is None else
                           ",".join([preset, *([agent_label(overrides)] if overrides else [])]))
             specs.append(overrides if preset is None else {**presets[preset], **overrides})
+        check_overridden(args, agent_keys, specs)
         return [(label, o, dataclasses.replace(args, **o)) for label, o in zip(labels, specs)]
+    check_overridden(args, agent_keys, specs)
     return [(agent_label({shortcut_key: o[shortcut_key]}), o, dataclasses.replace(args, **o)) for o in specs]
 
 
