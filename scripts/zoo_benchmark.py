@@ -170,6 +170,9 @@ def markdown(result: dict) -> str:
         return text if entry["stderr"] is None else f"{text} ± {entry['stderr']:,.0f}" if abs(entry["mean"]) >= 100 \
             else f"{text} ± {entry['stderr']:.1f}"
 
+    def show_with_seeds(entry, seeds: int) -> str:
+        return show(entry) if entry is None or entry["n"] == seeds else f"{show(entry)} ({entry['n']} seed{'s' * (entry['n'] > 1)})"
+
     lines = ["| env (seeds) | zoo config alone | its evaluation (mean action) | rl-zoo3 published | "
              "CleanRL's default alone | the default command | leave-one-env-out selection | round robin over "
              "them |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
@@ -179,7 +182,8 @@ def markdown(result: dict) -> str:
                      f"{show(m['zoo alone, eval'])} | "
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
                      f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
-                     f"{show(m['leave-one-env-out selection'])} | {show(m['round robin over them'])} |")
+                     f"{show_with_seeds(m['leave-one-env-out selection'], len(m['seeds']))} | "
+                     f"{show_with_seeds(m['round robin over them'], len(m['seeds']))} |")
     return "\n".join(lines)
 
 
