@@ -60,7 +60,7 @@ class Args(SelectionArgs):
     learning_rates: Optional[list[float]] = None
     """the base agents' learning rates (the paper's task: 1e-2 1e-3 1e-4 1e-5 1e-6); one rate is plain PPO"""
     agents: Optional[list[str]] = None
-    """one "key=value,..." per base agent over the per-agent flags below (e.g. learning_rate, ent_coef); default: CleanRL's config, a KL-adaptive step size and lr 1e-4"""
+    """one "key=value,..." per base agent over the per-agent flags below, or a preset first (cleanrl, zoo:HalfCheetah ...); default: CleanRL's config, a KL-adaptive step size and lr 1e-4"""
 
     # algorithm specific arguments: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
     # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
