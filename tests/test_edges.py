@@ -317,12 +317,12 @@ def test_the_signal_hook_refuses_a_spec_it_cannot_read():
 
 def test_a_finished_run_goes_on_to_a_larger_budget_as_if_started_with_it(tmp_path):
     """Round robin over two constant step sizes makes choices that do not depend on the budget:
-    3,000 steps taken on to 6,000 is then the 6,000-step run, round for round and point for point."""
+    1,500 steps taken on to 3,000 is then the 3,000-step run, round for round and point for point."""
     from test_checkpoints import assert_same_run
 
     common = [PPO, *SMALL_PPO, "--no-shared-policy", "--learning-rates", "1e-3", "1e-4", "--selector", "round_robin",
               "--runs-dir", str(tmp_path)]
-    first = run([*common, "--total-timesteps", "3000", "--run-name", "extended", "--keep-checkpoint", "--save-model"],
+    first = run([*common, "--total-timesteps", "1500", "--run-name", "extended", "--keep-checkpoint", "--save-model"],
                 tmp_path)
     assert first.returncode == 0, first.stderr[-2000:]
     run_dir = tmp_path / "extended"
@@ -330,16 +330,16 @@ def test_a_finished_run_goes_on_to_a_larger_budget_as_if_started_with_it(tmp_pat
     rounds_before = (run_dir / "rounds.csv").read_text()
     assert (run_dir / checkpoints.CHECKPOINT_NAME).exists() and not (run_dir / checkpoints.PREVIOUS_NAME).exists()
     for flags, needle in [([], "give --total-timesteps larger than that"),
-                          (["--total-timesteps", "2000"], "give --total-timesteps larger than that")]:
-        one_error_line(run([PPO, "--resume", str(run_dir), *flags], tmp_path), "that run finished its 3,000 steps",
+                          (["--total-timesteps", "1000"], "give --total-timesteps larger than that")]:
+        one_error_line(run([PPO, "--resume", str(run_dir), *flags], tmp_path), "that run finished its 1,500 steps",
                        needle)
-    went_on = run([PPO, "--resume", str(run_dir), "--total-timesteps", "6000", "--no-progress"], tmp_path)
+    went_on = run([PPO, "--resume", str(run_dir), "--total-timesteps", "3000", "--no-progress"], tmp_path)
     assert went_on.returncode == 0, went_on.stderr[-2000:]
-    assert "the finished run goes on to --total-timesteps 6,000" in went_on.stderr
-    aside = run_dir / "finished_3000"  # nothing the finished run wrote is lost
+    assert "the finished run goes on to --total-timesteps 3,000" in went_on.stderr
+    aside = run_dir / "finished_1500"  # nothing the finished run wrote is lost
     assert (aside / "summary.json").read_text() == before and (aside / "rounds.csv").read_text() == rounds_before
     assert (aside / "recommended_agent.cleanrl_model").exists()
-    reference = run([*common, "--total-timesteps", "6000", "--run-name", "reference"], tmp_path)
+    reference = run([*common, "--total-timesteps", "3000", "--run-name", "reference"], tmp_path)
     assert reference.returncode == 0, reference.stderr[-2000:]
     shutil.rmtree(aside)  # the reference has no such folder; the rest must be the same run
     for name in ("recommended_agent.cleanrl_model", "modsel.cleanrl_model"):

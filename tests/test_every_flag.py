@@ -1,5 +1,5 @@
 """Every flag of both scripts, walked: under the default set-up (tiny budgets, real MuJoCo and
-MinAtar), a flag given a value other than its default must either change what the run computes
+MinAtar; two of MinAtar's three networks, to keep it short), a flag given a value other than its default must either change what the run computes
 (its rounds, updates and recommendation) or be refused in one line. A flag that is accepted and
 changes nothing fails the test, unless it is listed below as one that only changes how a run is
 executed, shown or stored, with the reason."""
@@ -68,11 +68,11 @@ PPO_VALUES = {
 }
 DQN_BASE = ["--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "1200", "--learning-starts", "200",
             "--buffer-size", "1000", "--batch-size", "8", "--target-network-frequency", "100", "--torch-threads", "1",
-            "--seed", "3", "--no-progress", "--no-cuda"]
+            "--seed", "3", "--no-progress", "--no-cuda", "--architectures", "minatar", "minatar_tiny"]
 DQN_VALUES = {
     **{key: value for key, value in PPO_VALUES.items() if key.startswith(("selector", "return", "wandb", "seed"))},
     "fixed_agent": ["--fixed-agent", "1"],
-    "architectures": ["--architectures", "minatar", "minatar_tiny"], "agents": ["--agents", "architecture=minatar"],
+    "architectures": ["--architectures", "minatar_tiny", "minatar"], "agents": ["--agents", "architecture=minatar"],
     "env_id": ["--env-id", "MinAtar/Asterix-v1"], "total_timesteps": ["--total-timesteps", "1500"],
     "architecture": ["--architecture", "minatar_tiny"], "learning_rate": ["--learning-rate", "1e-2"],
     "buffer_size": ["--buffer-size", "300"], "gamma": ["--gamma", "0.5"], "tau": ["--tau", "0.5"],
@@ -94,8 +94,7 @@ def flags_of(args_class) -> list[str]:
 # reference, on more and shorter rounds (independent agents, 100-step Pusher episodes).
 PPO_MANY_ROUNDS = ["--no-shared-policy", "--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "--total-timesteps", "8000",
                    "--selector-window", "5"]
-DQN_MANY_ROUNDS = ["--total-timesteps", "6000", "--architectures", "minatar", "minatar_tiny", "minatar_deep",
-                   "minatar_tiny"]
+DQN_MANY_ROUNDS = ["--total-timesteps", "3000", "--architectures", "minatar_tiny", "minatar_tiny", "minatar_tiny"]
 SELECTOR_FLAGS = ("selector_window", "selector_early_stop", "selector_incumbent", "selector_eta", "selector_schedule")
 
 

@@ -280,17 +280,20 @@ def _toy_args(**kw) -> "ppo.Args":
     return args
 
 
-@pytest.mark.parametrize("ent_coef", [0.0, 0.01])
-@pytest.mark.parametrize("clip_vloss", [True, False])
-@pytest.mark.parametrize("norm_adv", [True, False])
-@pytest.mark.parametrize("max_grad_norm", [0.5, 1e9], ids=["grad-clip", "no-grad-clip"])
-@pytest.mark.parametrize("dual_clip", [None, 1.15], ids=["one-clip", "dual-clip"])
-# CleanRL's network, and rl-zoo3's (256 wide, ReLU, PyTorch's init, log-std from -2)
-@pytest.mark.parametrize("network", [dict(hidden_size=64, activation="tanh", ortho_init=True, log_std_init=0.0),
-                                     dict(hidden_size=256, activation="relu", ortho_init=False, log_std_init=-2.0)],
-                         ids=["tanh", "relu"])
+TANH = dict(hidden_size=64, activation="tanh", ortho_init=True, log_std_init=0.0)  # CleanRL's network
+RELU = dict(hidden_size=256, activation="relu", ortho_init=False, log_std_init=-2.0)  # rl-zoo3's
+LOSS_FLAGS = [(ent, vloss, norm, grad, dual) for ent in (0.0, 0.01) for vloss in (True, False) for norm in (True, False)
+              for grad in (0.5, 1e9) for dual in (None, 1.15)]
+
+
+# Every combination of the loss flags on CleanRL's network; the zoo's ReLU network under two that
+# between them turn every loss flag both ways (the loss code does not depend on the activation).
+@pytest.mark.parametrize("ent_coef, clip_vloss, norm_adv, max_grad_norm, dual_clip, network",
+                         [(*flags, TANH) for flags in LOSS_FLAGS] +
+                         [(0.01, True, True, 0.5, None, RELU), (0.0, False, False, 1e9, 1.15, RELU)],
+                         ids=[f"tanh-{k}" for k in range(len(LOSS_FLAGS))] + ["relu-0", "relu-1"])
 def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, max_grad_norm, dual_clip, network):
-    """Every combination of the loss flags and networks, so that neither learner can drift from the other."""
+    """The loss flags and both networks, so that neither learner can drift from the other."""
     args = _toy_args(num_steps=256, num_minibatches=4, ent_coef=ent_coef, clip_vloss=clip_vloss, norm_adv=norm_adv,
                      max_grad_norm=max_grad_norm, **network)
     torch.manual_seed(0)

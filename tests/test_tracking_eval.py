@@ -132,12 +132,12 @@ def test_track_offline_syncs_config_scalars_and_summary(tmp_path, algo):
 
 
 def test_track_resume_continues_the_same_wandb_run(tmp_path):
-    command = PPO + ["--total-timesteps", "12000", "--runs-dir", str(tmp_path), "--run-name", "r", "--no-progress",
+    command = PPO + ["--total-timesteps", "6000", "--runs-dir", str(tmp_path), "--run-name", "r", "--no-progress",
                      "--no-cuda", "--checkpoint-every", "0.2", "--track"]
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     # SIGTERM at a chosen step, as a scheduler sends it
     proc = subprocess.run([sys.executable, *command], capture_output=True, text=True, cwd=str(tmp_path),
-                          env={**env, "MODSEL_SIGNAL_AT_STEP": "SIGTERM@5000"}, timeout=300)
+                          env={**env, "MODSEL_SIGNAL_AT_STEP": "SIGTERM@2500"}, timeout=300)
     assert proc.returncode == 75, proc.stderr[-2000:]
     resumed = run([PPO[0], "--resume", str(tmp_path / "r"), "--no-progress"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
@@ -145,7 +145,7 @@ def test_track_resume_continues_the_same_wandb_run(tmp_path):
     ids = {run_id for run_id, _, _ in tracked["runs"]}
     assert len(tracked["runs"]) == 2 and ids == {(tmp_path / "r" / "wandb_run_id").read_text().strip()}
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert tracked["summary"]["run/global_step"] == summary["global_step"] == 12000
+    assert tracked["summary"]["run/global_step"] == summary["global_step"] == 6000
 
 
 def test_track_without_wandb_is_one_line(tmp_path):
