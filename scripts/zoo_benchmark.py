@@ -127,12 +127,14 @@ def score(args: Args) -> dict:
     cells = []
     for env_id in args.envs:
         for seed in args.seeds:
-            path = trace_file(args, env_id, seed)
-            if not os.path.exists(path):
+            if not any(os.path.exists(trace_file(args, env_id, seed, setup)) for setup in SETUPS):
                 continue
-            figures, rounds = grid.read_run_trace(path)
-            cell = {"env": env_id, "seed": seed, "zoo alone": grid.final_return(rounds, args.total_timesteps),
-                    "zoo alone, eval": (figures.get("eval") or {}).get("mean"), "wall_time_s": figures["wall_time_s"]}
+            cell = {"env": env_id, "seed": seed}
+            if os.path.exists(trace_file(args, env_id, seed)):
+                figures, rounds = grid.read_run_trace(trace_file(args, env_id, seed))
+                cell.update({"zoo alone": grid.final_return(rounds, args.total_timesteps),
+                             "zoo alone, eval": (figures.get("eval") or {}).get("mean"),
+                             "wall_time_s": figures["wall_time_s"]})
             if (env_id, seed) in alternatives:
                 cell["CleanRL default alone"] = alternatives[(env_id, seed)]["runs"]["CleanRL default alone"][
                     "final_return"]
