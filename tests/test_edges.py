@@ -140,9 +140,16 @@ def test_one_candidate_is_not_said_to_be_separated_from_others(tmp_path):
     proc = run([PPO, *SMALL_PPO, "--learning-rates", "1e-3", "--total-timesteps", "1200", "--runs-dir", str(tmp_path)],
                tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    certainty = summary_of(tmp_path)["certainty"]
+    summary = summary_of(tmp_path)
+    certainty = summary["certainty"]
     assert certainty["verdict"] == "one candidate: there is no other to separate it from"
     assert "normalised to [0, 1]" in certainty["scale"]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("selector/separated")] == [summary["global_step"]]  # as every tag
 
 
 # ---------------------------------------------------------------------------------------
