@@ -360,3 +360,24 @@ def test_a_finished_run_without_its_checkpoint_says_how_it_could_have_gone_on(tm
     assert proc.returncode == 0, proc.stderr[-2000:]
     one_error_line(run([PPO, "--resume", str(tmp_path / "done"), "--total-timesteps", "3000"], tmp_path),
                    "kept no checkpoint", "--keep-checkpoint")
+
+
+def test_the_help_says_which_clock_each_dqn_schedule_runs_on():
+    import dataclasses
+
+    import dqn_atari_modsel as dqn_script
+    import selection_loop
+
+    helps = {}
+    for cls in (dqn_script.Args, selection_loop.SelectionArgs):
+        source = open(sys.modules[cls.__module__].__file__).read()
+        for field in dataclasses.fields(cls):
+            head = f"    {field.name}:"
+            if head in source:
+                after = source[source.index(head):].split('"""')
+                helps[field.name] = after[1] if len(after) > 1 else ""
+    for name in ("target_network_frequency", "exploration_fraction", "train_frequency"):
+        assert "own steps)" not in helps[name] and "the run's steps with" in helps[name], name
+    assert "the shared memory" in helps["buffer_size"] and "each agent's own with --no-share-replay" in helps["buffer_size"]
+    for name in ("selector_schedule", "selector_horizon"):
+        assert "trend_halving" in helps[name], name
