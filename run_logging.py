@@ -178,9 +178,10 @@ def evaluate(policy, run_dir: str, episodes: int, seed: int, stochastic: bool = 
 
 
 def _write_json(path: str, value) -> None:
+    """`value` as JSON at `path`, whole or not at all (written beside it, then renamed)."""
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        json.dump(value, f, indent=2)
+        json.dump(value, f, indent=2, default=str)
     os.replace(tmp, path)
 
 
@@ -527,8 +528,5 @@ class RoundLogger:
         summary["certainty"] = self.certainty(agent_steps)
         summary.update(extra or {})
         os.makedirs(run_dir, exist_ok=True)
-        tmp = os.path.join(run_dir, "summary.json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(summary, f, indent=2, default=str)
-        os.replace(tmp, os.path.join(run_dir, "summary.json"))
+        _write_json(os.path.join(run_dir, "summary.json"), summary)
         return summary
