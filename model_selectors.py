@@ -45,6 +45,7 @@ __all__ = [
     "TrendHalving",
     "RoundRobin",
     "Fixed",
+    "HeldOutChoice",
     "SELECTORS",
     "make_selector",
     "selector_param_names",
@@ -991,10 +992,53 @@ class Fixed(Selector):
         return self.agent
 
 
+class HeldOutChoice(Selector):
+    """Not a bandit: the choice is made where the updates are, on evidence from the data.
+
+    Under ppo_mujoco_modsel.py's --shared-policy, every live update rule makes its update from
+    the same rollout and the one applied is chosen by comparing them on a held-out part of it
+    (ppo_mujoco_modsel.HeldOutComparison); `choose(i)` records that decision here. `sample()`
+    returns the rule whose update made the policy now playing, so each round (one episode) is
+    credited to it, and the rounds' returns are the run's return curve as with any selector.
+    The selector itself compares nothing: `recommend` is the rule applied most often over the
+    last half of the decisions. Until the first decision, the first live agent plays."""
+
+    name = "holdout"
+    _state_fields = ("choices",)
+
+    def __init__(self, num_agents: int, *, seed: int = 0):
+        super().__init__(num_agents, seed=seed)
+        self.choices: list[int] = []  # the rule applied at each update, in order
+
+    def choose(self, agent: int) -> None:
+        """The comparison applied agent `agent`'s update: it plays until the next decision."""
+        self.choices.append(self._check_agent(agent))
+
+    def sample(self) -> int:
+        live = np.flatnonzero(~self.retired)
+        if len(live) == 0:
+            raise ValueError("every agent is retired: there is nothing left to play")
+        if self.choices and not self.retired[self.choices[-1]]:
+            return self.choices[-1]
+        return int(live[0])
+
+    def recommend_rule(self) -> str:
+        return "the update rule applied most often over the last half of the held-out comparisons"
+
+    def recommend(self) -> int:
+        if self.retired.all():
+            return -1
+        last_half = self.choices[len(self.choices) // 2:]
+        applied = np.bincount(np.asarray(last_half, dtype=np.int64), minlength=self.num_agents).astype(np.float64)
+        if not applied.any():
+            return self._best_recent(~self.retired)
+        return int(np.argmax(self._live(applied, fill=-1.0)))
+
+
 SELECTORS: dict[str, type[Selector]] = {
     cls.name: cls
     for cls in (D3RB, BudgetedD3RB, ED2RB, ClassicBalancing, Corral, EXP3, UCB, SuccessiveHalving, TrendHalving,
-                RoundRobin, Fixed)
+                RoundRobin, Fixed, HeldOutChoice)
 }
 
 

@@ -113,6 +113,10 @@ class Args(SelectionArgs):
     """torch intra-op threads (1 is fastest for these tiny networks)"""
     shared_policy: bool = True
     """one policy for all candidates: each round the selector picks whose update rule (its flags, its Adam state) trains it next; --no-shared-policy: the paper's independent agents"""
+    holdout_share: float = 0.25
+    """--selector holdout: the share of each rollout (whole blocks of 1/32 of it) held out to compare the rules' updates; the update applied learns from the rest"""
+    holdout_max_kl: float = 0.05
+    """--selector holdout: a rule's update whose KL from the rollout's policy, on the held-out steps, is above this is not applied"""
     share_rollouts: bool = False
     """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
     share_epochs: Optional[int] = None
@@ -507,12 +511,7 @@ class PPOBaseAgent:
 
     def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
         args, learner = self.args, self.learner
-        if args.anneal_lr:  # over this agent's own progress, as in its solo run
-            frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
-            learner.set_lr(frac * self.lr)
-            lr_now = frac * self.lr
-        else:
-            lr_now = self.lr
+        lr_now = self._set_rate()
         # A diverging agent is caught here, once per update: its rollout (actions, observations,
         # rewards), any overflow inside the numpy update, its losses and its parameters afterwards.
         check_finite_arrays("actions, observations or rewards in the rollout", [self.actions, self.obs, self.rewards])
@@ -525,15 +524,31 @@ class PPOBaseAgent:
         except ArithmeticError as e:
             raise AgentFailure(f"floating-point error in update {self.updates + 1}: {one_line(e)}") from e
         self._check_update(stats, f"update {self.updates + 1}")
-        var_y = np.var(ret)
-        explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
         self.updates += 1
         self.learned_steps += len(self.obs)
         self.pos = 0
+        self._log_update(stats, clipfracs, values, ret, lr_now, global_step, writer)
+        if self.share is not None:
+            rollout = (self.raw_obs, self.actions, self.raw_rewards, self.terminated, self.truncated,
+                       self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
+            self.share.after_update(self, rollout, logprobs, global_step, writer)
 
+    def _set_rate(self) -> float:
+        """The step size this update starts from: --anneal-lr runs over this agent's own progress,
+        as in its solo run."""
+        if not self.args.anneal_lr:
+            return self.lr
+        frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
+        self.learner.set_lr(frac * self.lr)
+        return frac * self.lr
+
+    def _log_update(self, stats: dict, clipfracs: list, values, ret, lr_now: float, global_step: int, writer) -> None:
+        """CleanRL's per-update TensorBoard charts, under this agent's tags."""
+        var_y = np.var(ret)
+        explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
         i = self.index
-        if args.desired_kl is not None:  # the rate the KL rule left after this update's minibatches
-            lr_now = learner.lr
+        if self.args.desired_kl is not None:  # the rate the KL rule left after this update's minibatches
+            lr_now = self.learner.lr
         writer.add_scalar(f"agents/{i}/charts/learning_rate", lr_now, global_step)
         writer.add_scalar(f"agents/{i}/updates", self.updates, global_step)
         writer.add_scalar(f"agents/{i}/losses/value_loss", float(stats["v_loss"]), global_step)
@@ -543,10 +558,6 @@ class PPOBaseAgent:
         writer.add_scalar(f"agents/{i}/losses/approx_kl", float(stats["approx_kl"]), global_step)
         writer.add_scalar(f"agents/{i}/losses/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
         writer.add_scalar(f"agents/{i}/losses/explained_variance", float(explained_var), global_step)
-        if self.share is not None:
-            rollout = (self.raw_obs, self.actions, self.raw_rewards, self.terminated, self.truncated,
-                       self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
-            self.share.after_update(self, rollout, logprobs, global_step, writer)
 
     def _optimise(self, obs, actions, logprobs, adv, ret, values, rng, norm_adv: bool | None = None,
                   epochs: int | None = None, dual_clip: float | None = None,
@@ -699,7 +710,9 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
         args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
     agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES,
                          presets=ppo_presets.PRESETS, find_preset=ppo_presets.preset_name)
-    check_selection_args(args, len(agents))
+    check_selection_args(args, len(agents), holdout_refusal=None if args.shared_policy else
+                         "--no-shared-policy trains independent agents: drop it")
+    check_holdout_args(args)
     if args.share_correction not in SHARE_CORRECTIONS:
         fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
     if args.share_epochs is not None and args.share_epochs <= 0:
@@ -734,6 +747,8 @@ def train(argv: Optional[list[str]] = None) -> dict:
 
     def summary_extra(agents, device):
         extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
+        if args.selector == "holdout":
+            extra["rule_choice"] = agents[0].learner.comparison.summary()
         if args.share_rollouts:
             extra["agent_shared_updates"] = [a.shared_updates for a in agents]
         return extra
@@ -894,6 +909,24 @@ def vtrace_advantages(rewards, values, boot_values, terminated, truncated, c, ga
 SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "activation", "ortho_init", "log_std_init", "gamma")
 
 
+def check_holdout_args(args: Args) -> None:
+    """--selector holdout's own flags: refused where they would change nothing, or out of range."""
+    given = [flag for flag, changed in (("--holdout-share", args.holdout_share != Args.holdout_share),
+                                        ("--holdout-max-kl", args.holdout_max_kl != Args.holdout_max_kl)) if changed]
+    if given and args.selector != "holdout":
+        fail(f"{', '.join(given)} shape{'s' if len(given) == 1 else ''} --selector holdout, which is not the selector "
+             f"here; add --selector holdout, or drop {', '.join(given)}")
+    if args.selector != "holdout":
+        return
+    if not 0 < args.holdout_share < 1:
+        fail(f"--holdout-share is the share of each rollout held out, in (0, 1); got {args.holdout_share:g}")
+    if not args.holdout_max_kl > 0:
+        fail(f"--holdout-max-kl must be positive, got {args.holdout_max_kl:g}")
+    if args.num_steps < HeldOutComparison.BLOCKS:
+        fail(f"--selector holdout holds out whole blocks of 1/{HeldOutComparison.BLOCKS} of a rollout: --num-steps "
+             f"must be at least {HeldOutComparison.BLOCKS}, got {args.num_steps}")
+
+
 def check_shared_policy(args: Args, agents: list) -> None:
     """--shared-policy's refusals, one line each: what cannot differ between rules of one policy."""
     if args.share_rollouts:
@@ -929,8 +962,12 @@ class SharedPolicyLearner(PPOBaseAgent):
     candidate `rule` that plays the round: its flags, its step size and its own Adam moments."""
 
     rule: "SharedPolicyCandidate"
+    comparison: "HeldOutComparison | None" = None  # --selector holdout
 
     def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
+        if self.comparison is not None:
+            self.comparison.update(self, next_obs, global_step, writer)
+            return
         rule, learner = self.rule, self.learner
         self.args = learner.args = rule.args
         self.index, self.lr = rule.index, rule.args.learning_rate  # its TensorBoard tags; its base rate
@@ -957,16 +994,31 @@ class SharedPolicy(SharedLearning):
     def __init__(self, candidates: list["SharedPolicyCandidate"], is_live):
         super().__init__()
         first = candidates[0]
+        self.candidates, self.is_live = candidates, is_live
         self.learner = SharedPolicyLearner(0, first.args, first.device, first.video_folder)
         for candidate in candidates:
             candidate.attach(self.learner)
 
+    def report_choices_to(self, selector) -> None:
+        """--selector holdout (model_selectors.HeldOutChoice): every update compares the live
+        rules on held-out data, and each decision is reported to `selector`."""
+        self.learner.comparison = HeldOutComparison(self, selector)
+
+    def progress_note(self) -> str:
+        comparison = self.learner.comparison
+        return "" if comparison is None else comparison.progress_note()
+
     def checkpoint_state(self) -> dict:
-        return {**super().checkpoint_state(), "learner": self.learner.checkpoint_state()}
+        state = {**super().checkpoint_state(), "learner": self.learner.checkpoint_state()}
+        if self.learner.comparison is not None:
+            state["comparison"] = self.learner.comparison.checkpoint_state()
+        return state
 
     def restore(self, state: dict) -> None:
         super().restore(state)
         self.learner.restore(state["learner"])
+        if self.learner.comparison is not None:
+            self.learner.comparison.restore(state["comparison"])
 
 
 class SharedPolicyCandidate:
@@ -1021,6 +1073,10 @@ class SharedPolicyCandidate:
         learner.rule = self
         updates_before, steps_before = self.updates, learner.steps
         try:
+            if learner.comparison is not None:
+                # a round is one episode, credited to the rule whose update made the policy it starts with
+                finished, ep_return, ep_len, _ = learner.play_round(global_step, max_steps, writer, tick)
+                return finished, ep_return, ep_len, learner.steps - steps_before
             while True:
                 taken = learner.steps - steps_before
                 after_my_update = self.updates > updates_before  # this episode starts from i's update
@@ -1054,6 +1110,215 @@ class SharedPolicyCandidate:
     def close(self) -> None:
         if self.index == 0:  # the learner's env, closed once
             self.learner.env.close()
+
+
+@dataclass
+class RuleTrial:
+    """One live rule's update, made from the rollout's training blocks and not yet applied."""
+
+    rule: SharedPolicyCandidate
+    parameters: object  # the policy after it (_learner_snapshot)
+    optimizer: dict  # the rule's own state after it (its Adam moments, its rate)
+    shuffle_state: dict
+    stats: dict
+    clipfracs: list
+    values: np.ndarray
+    returns: np.ndarray
+    lr_now: float
+    gains: np.ndarray  # per held-out block: the mean of (ratio - 1) x advantage
+    kl: float  # mean approximate KL from the rollout's policy over the held-out steps
+
+
+class HeldOutComparison:
+    """--selector holdout: the rule of each update chosen on evidence from the rollout itself.
+
+    At every update the rollout is cut into `BLOCKS` contiguous blocks, and a random
+    --holdout-share of them is held out. Every live rule makes its own update (its flags, its
+    Adam moments, its rate) from the remaining blocks, starting from the same policy with the
+    same minibatch order. Each candidate is then scored on the held-out steps by PPO's surrogate
+    improvement, the mean of (pi_new / pi_old - 1) x A over them with A the rollout's GAE
+    advantages normalised: the first-order estimate of the candidate's gain in return over the
+    policy that collected the data (Kakade and Langford's conservative policy iteration; HOOF,
+    Paul et al. 2019, chooses among step sizes on one policy from its own data too, by
+    weighted importance sampling of whole episodes, which a 1,000-step MuJoCo episode makes
+    degenerate). Held-out steps keep an update that fits its own minibatches from winning on
+    that fit. A candidate whose held-out KL exceeds --holdout-max-kl is not applied (the
+    first-order estimate is only trusted near the old policy); if every one does, the
+    smallest step is. The candidate with the largest estimate is applied and the others are
+    put back as they were. Its block means give the estimate's standard error, and the choice
+    is `separated` when its margin over every other candidate exceeds twice the standard error
+    of the paired difference. A rule whose update diverges is retired; the policy goes on.
+    Costs: each live rule's update work on (1 - share) of the rollout; no environment step."""
+
+    BLOCKS = 32
+    Z = 2.0  # margins beyond Z paired standard errors count as told apart
+
+    def __init__(self, policy: "SharedPolicy", selector):
+        args = policy.candidates[0].args
+        self.policy, self.selector = policy, selector
+        self.share, self.max_kl = args.holdout_share, args.holdout_max_kl
+        self.reference_args = args  # the yardstick's advantages use the first candidate's gamma and lambda
+        self.held_blocks = min(self.BLOCKS - 2, max(2, round(self.share * self.BLOCKS)))
+        seed = np.random.SeedSequence(entropy=args.seed, spawn_key=(len(policy.candidates), 1)).generate_state(1)[0]
+        self.rng = np.random.default_rng(int(seed))
+        # one entry per update: step, the rule applied, whether it was told apart, and per live rule
+        # its estimate, standard error and KL (None for a rule not compared)
+        self.decisions: list[dict] = []
+
+    def split(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(training, held-out) step indices of a rollout of `n` steps; the held-out ones come in
+        whole blocks, in block order. Steps past the last whole block always train."""
+        block = n // self.BLOCKS
+        held = np.zeros(n, dtype=bool)
+        for k in self.rng.choice(self.BLOCKS, size=self.held_blocks, replace=False):
+            held[k * block:(k + 1) * block] = True
+        return np.flatnonzero(~held), np.flatnonzero(held)
+
+    def update(self, policy: "SharedPolicyLearner", next_obs: np.ndarray, global_step: int, writer) -> None:
+        net = policy.learner
+        check_finite_arrays("actions, observations or rewards in the rollout", [policy.actions, policy.obs, policy.rewards])
+        train, held = self.split(len(policy.obs))
+        policy.args = net.args = self.reference_args
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                _, adv, _ = policy.compute_gae(next_obs)
+                old_logprobs = net.logprob(policy.obs, policy.actions)
+        except ArithmeticError as e:
+            policy.pos = 0
+            raise AgentFailure(f"floating-point error before update {policy.updates + 1}: {one_line(e)}") from e
+        yardstick = ((adv[held] - adv.mean()) / (adv.std() + 1e-8)).astype(np.float64)
+        before, shuffle_state = _learner_snapshot(net), policy.shuffle_rng.bit_generator.state
+        trials = []
+        for rule in self.policy.candidates:
+            if self.is_live(rule.index):
+                trial = self._try(policy, rule, next_obs, train, held, old_logprobs, yardstick, before, shuffle_state)
+                if trial is not None:
+                    trials.append(trial)
+        if not trials:
+            policy.pos = 0
+            raise AgentFailure(f"every live rule's update {policy.updates + 1} failed; the policy is as it was")
+        best, separated = self.choose(trials)
+        self._apply(policy, best, len(train), global_step, writer)
+        self._record(best, trials, separated, global_step, writer)
+
+    def is_live(self, rule: int) -> bool:
+        return self.policy.is_live(rule) and not self.policy.has_failed(rule)
+
+    def _try(self, policy, rule, next_obs, train, held, old_logprobs, yardstick, before, shuffle_state):
+        """Rule `rule`'s update from the training steps, scored on the held-out ones, then undone."""
+        net = policy.learner
+        saved = copy.deepcopy(rule.checkpoint_state())
+        policy.args = net.args = rule.args
+        policy.index, policy.lr = rule.index, rule.args.learning_rate
+        rule.lend_optimizer(net)
+        policy.shuffle_rng.bit_generator.state = shuffle_state
+        obs, actions = policy.obs, policy.actions
+        try:
+            lr_now = policy._set_rate()
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                values, adv, ret = policy.compute_gae(next_obs)
+                stats, clipfracs = policy._optimise(obs[train], actions[train], old_logprobs[train], adv[train],
+                                                    ret[train], values[train], policy.shuffle_rng,
+                                                    desired_kl=rule.args.desired_kl)
+                log_ratio = (net.logprob(obs[held], actions[held]) - old_logprobs[held]).astype(np.float64)
+            policy._check_update(stats, f"update {policy.updates + 1}")
+            ratio = np.exp(log_ratio)
+            gains = ((ratio - 1.0) * yardstick).reshape(self.held_blocks, -1).mean(axis=1)
+            kl = float(np.mean((ratio - 1.0) - log_ratio))
+            if not (np.isfinite(gains).all() and math.isfinite(kl)):
+                raise AgentFailure(f"non-finite held-out estimate in update {policy.updates + 1}")
+            rule.take_back_optimizer(net)
+            return RuleTrial(rule=rule, parameters=_learner_snapshot(net), optimizer=copy.deepcopy(rule.checkpoint_state()),
+                             shuffle_state=policy.shuffle_rng.bit_generator.state, stats=stats, clipfracs=clipfracs,
+                             values=values, returns=ret, lr_now=lr_now, gains=gains, kl=kl)
+        except (ArithmeticError, AgentFailure) as e:
+            reason = e.reason if isinstance(e, AgentFailure) else f"floating-point error in update {policy.updates + 1}: {one_line(e)}"
+            self.policy.record_failure(rule.index, f"{reason} (held-out comparison; the policy goes on without it)")
+            return None
+        finally:
+            rule.restore(saved)  # only the update applied moves a rule's own state
+            _learner_rollback(net, before)
+
+    def choose(self, trials: list[RuleTrial]) -> tuple[RuleTrial, bool]:
+        """The trial to apply: the largest held-out estimate among those within the KL bound
+        (the smallest KL if none is; ties go to the lower index), and whether it is separated
+        from every other trial within the bound."""
+        eligible = [t for t in trials if t.kl <= self.max_kl] or [min(trials, key=lambda t: t.kl)]
+        best = max(eligible, key=lambda t: (float(t.gains.mean()), -t.rule.index))
+        others = [t for t in eligible if t is not best]
+        separated = bool(others) and all(self._margin(best, other) > self.Z for other in others)
+        return best, separated
+
+    @staticmethod
+    def _margin(best: RuleTrial, other: RuleTrial) -> float:
+        """The paired difference of two trials' held-out gains, in its standard errors."""
+        diff = best.gains - other.gains
+        se = float(diff.std(ddof=1)) / math.sqrt(len(diff))
+        return float(diff.mean()) / se if se > 0 else (math.inf if diff.mean() > 0 else 0.0)
+
+    def _apply(self, policy, best: RuleTrial, learned: int, global_step: int, writer) -> None:
+        net, rule = policy.learner, best.rule
+        _learner_rollback(net, best.parameters)
+        rule.restore(best.optimizer)
+        rule.lend_optimizer(net)  # the learner holds the applied rule's moments, as after a plain update
+        policy.args = net.args = rule.args
+        policy.index, policy.lr, policy.rule = rule.index, rule.args.learning_rate, rule
+        policy.shuffle_rng.bit_generator.state = best.shuffle_state
+        rule.updates += 1
+        policy.updates += 1
+        policy.learned_steps += learned
+        policy.pos = 0
+        policy._log_update(best.stats, best.clipfracs, best.values, best.returns, best.lr_now, global_step, writer)
+        writer.add_scalar("charts/learned_share", policy.learned_steps / max(global_step, 1), global_step)
+
+    def _record(self, best: RuleTrial, trials: list[RuleTrial], separated: bool, global_step: int, writer) -> None:
+        m = len(self.policy.candidates)
+        estimate, stderr, kl = [None] * m, [None] * m, [None] * m
+        for t in trials:
+            i = t.rule.index
+            estimate[i] = float(t.gains.mean())
+            stderr[i] = float(t.gains.std(ddof=1)) / math.sqrt(len(t.gains))
+            kl[i] = t.kl
+            writer.add_scalar(f"rule_choice/{i}/estimate", estimate[i], global_step)
+            writer.add_scalar(f"rule_choice/{i}/stderr", stderr[i], global_step)
+            writer.add_scalar(f"rule_choice/{i}/kl", kl[i], global_step)
+        chosen = best.rule.index
+        writer.add_scalar("rule_choice/chosen", chosen, global_step)
+        writer.add_scalar("rule_choice/separated", float(separated), global_step)
+        self.decisions.append({"step": int(global_step), "chosen": chosen, "separated": separated,
+                               "estimate": estimate, "stderr": stderr, "kl": kl})
+        self.selector.choose(chosen)
+
+    def progress_note(self) -> str:
+        if not self.decisions:
+            return ""
+        last = self.decisions[-1]
+        i = last["chosen"]
+        how = "told apart" if last["separated"] else "not told apart"
+        return (f"rule {i} applied: held-out gain {last['estimate'][i]:+.3f} ± {last['stderr'][i]:.3f}, "
+                f"KL {last['kl'][i]:.3f}, {how} | ")
+
+    def summary(self) -> dict:
+        """summary.json's `rule_choice`: how often each rule was applied, per quarter of the
+        updates, how often the choice was told apart, and every decision."""
+        m = len(self.policy.candidates)
+        chosen = np.array([d["chosen"] for d in self.decisions], dtype=np.int64)
+        quarters = [part for part in np.array_split(chosen, 4)]
+        return {
+            "held_out_share": self.held_blocks / self.BLOCKS, "max_kl": self.max_kl,
+            "updates": len(chosen),
+            "applied": np.bincount(chosen, minlength=m).tolist(),
+            "applied_share_by_quarter": [(np.bincount(q, minlength=m) / max(len(q), 1)).tolist() for q in quarters],
+            "separated_share": float(np.mean([d["separated"] for d in self.decisions])) if self.decisions else None,
+            "decisions": self.decisions,
+        }
+
+    def checkpoint_state(self) -> dict:
+        return {"rng": self.rng.bit_generator.state, "decisions": copy.deepcopy(self.decisions)}
+
+    def restore(self, state: dict) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.decisions = copy.deepcopy(state["decisions"])
 
 
 # --------------------------------------------------------------------------------------

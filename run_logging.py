@@ -274,6 +274,7 @@ class RoundLogger:
         self.retired: list[dict] = []  # {agent, label, step, reason} of each failed agent
         self.log_dir = getattr(writer, "log_dir", None)
         self.learned_steps = None  # agents -> the transitions in each one's updates, where the script counts them
+        self.progress_note = None  # () -> a few words the progress line adds (--selector holdout's last choice)
         if resumed is not None:
             self._load_state_dict(resumed)
         else:
@@ -400,8 +401,9 @@ class RoundLogger:
         learned, kept = "", self.selector.recommend()
         if self.learned_steps is not None and global_step > 0 and kept >= 0:
             learned = f"kept agent learned from {100 * self.learned_steps()[kept] / global_step:.0f}% | "
+        note = self.progress_note() if self.progress_note is not None else ""
         return (f"step {global_step:,}/{self.total_timesteps:,} ({done:.0f}%) | {sps:,} SPS | "
-                f"round {self.rounds} | last {last} | mean10 {mean} | {learned}"
+                f"round {self.rounds} | last {last} | mean10 {mean} | {learned}{note}"
                 f"fractions {' '.join(f'{label} {f:.2f}' + (' RETIRED' if i in gone else '') for i, (label, f) in enumerate(zip(self.agent_labels, fractions)))}")
 
     def finish(self, summary: dict, run_dir: str) -> None:

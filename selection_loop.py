@@ -37,6 +37,7 @@ from checkpoints import RESUMABLE_EXIT
 from model_selectors import (
     NORMALIZATIONS,
     SELECTORS,
+    HeldOutChoice,
     ReturnNormalizer,
     Selector,
     make_selector,
@@ -223,7 +224,7 @@ class SelectionArgs:
 
     # model selection
     selector: str = "trend_halving"
-    """the model selector: trend_halving (default), the paper's d3rb and its baselines ed2rb, classic, corral, exp3, ucb; d3rb_budget, successive_halving, round_robin (the grid), fixed"""
+    """the model selector: trend_halving (default), the paper's d3rb and its baselines ed2rb, classic, corral, exp3, ucb; d3rb_budget, successive_halving, round_robin (the grid), fixed; holdout (PPO under --shared-policy: each update's rule chosen on held-out data)"""
     fixed_agent: int = 0
     """the agent that `--selector fixed` always picks"""
     selector_c: Optional[float] = None
@@ -271,10 +272,18 @@ def _selector_flags_given(args: SelectionArgs) -> list[str]:
     return [param for param, field in SELECTOR_FLAGS.items() if getattr(args, field) != defaults.get(field)]
 
 
-def check_selection_args(args: SelectionArgs, num_agents: int) -> None:
-    """Raise ConfigurationError on a bad shared flag, before anything is built or written."""
+HOLDOUT_ELSEWHERE = "these agents are independent learners, each on its own data: choose another --selector"
+
+
+def check_selection_args(args: SelectionArgs, num_agents: int, holdout_refusal: str | None = HOLDOUT_ELSEWHERE) -> None:
+    """Raise ConfigurationError on a bad shared flag, before anything is built or written.
+    `holdout_refusal`: why these agents cannot serve --selector holdout, as the end of its
+    one-line refusal; None where they can (their updates are compared on held-out data)."""
     if args.selector not in SELECTORS:
         fail(f"unknown selector {args.selector!r}; choose one of: {', '.join(SELECTORS)}")
+    if args.selector == "holdout" and holdout_refusal is not None:
+        fail(f"--selector holdout compares the update rules of one shared PPO policy on held-out data; "
+             f"{holdout_refusal}")
     takes = selector_param_names(args.selector)
     ignored = [param for param in _selector_flags_given(args) if param not in takes]
     if ignored:
@@ -883,6 +892,9 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     # each round and the agents' per-step checks only read it.
     live = selector.in_play()
     sharing = link_agents(agents, live.__getitem__) if link_agents is not None else None
+    if isinstance(selector, HeldOutChoice):  # the scripts refuse it where nothing compares the updates
+        sharing.report_choices_to(selector)
+        logger.progress_note = sharing.progress_note
     try:
         for i, agent in enumerate(agents):
             missing = [name for name in BASE_AGENT_METHODS if not callable(getattr(agent, name, None))]

@@ -23,6 +23,7 @@ import json
 import os
 import sys
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import tyro
@@ -33,11 +34,15 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone", "lr 1e-4 alone",
         "the default command, round robin")
 LR_1E4 = 1e-4  # the third default candidate, traced alone in the step-size grid
-SETUP_FLAGS = ["--shared-policy"]  # over the default candidates, under the default selector
+# each set-up over the default candidates: its flags, and the name of its traces' folder and scores
+SETUPS = {"shared_policy": ["--shared-policy"],  # under the default selector
+          "holdout": ["--shared-policy", "--selector", "holdout"]}  # each update's rule chosen on held-out data
 
 
 @dataclass
 class Args:
+    setup: str = "shared_policy"
+    """shared_policy (the default command) or holdout (--selector holdout); traced and scored apart"""
     envs: list[str] = field(default_factory=lambda: list(grid.BROAD_ENVS))
     """environment ids (Walker2d and Ant are held out and refused)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
@@ -48,14 +53,14 @@ class Args:
     """runs at a time, each with one torch thread"""
     total_timesteps: int = 1_000_000
     """the budget of every run (the traces it is compared with are of 1M steps)"""
-    runs_dir: str = "runs/shared_policy_benchmark"
-    """where the real runs go"""
-    traces_dir: str = os.path.join(REPO, "benchmark_traces", "shared_policy")
-    """where each finished run's rounds are kept (committed)"""
+    runs_dir: Optional[str] = None
+    """where the real runs go (None: runs/<setup>_benchmark)"""
+    traces_dir: Optional[str] = None
+    """where each finished run's rounds are kept, committed (None: benchmark_traces/<setup>)"""
     compare_with: str = os.path.join(REPO, "docs", "alternatives_benchmark.json")
     """the scored traces of the other rows (scripts/selection_benchmark.py --task alternatives)"""
-    out: str = os.path.join(REPO, "docs", "shared_policy_benchmark.json")
-    """the scores, per cell and summarised"""
+    out: Optional[str] = None
+    """the scores, per cell and summarised (None: docs/<setup>_benchmark.json)"""
     reps: int = 2000
     """bootstrap resamples"""
 
@@ -71,7 +76,7 @@ def run_folder(args: Args, env_id: str, seed: int) -> str:
 def keep_trace(args: Args, env_id: str, seed: int, folder: str) -> None:
     """A finished run's rounds.csv (in `folder`), with its summary's figures on the first line."""
     summary = json.load(open(os.path.join(folder, "summary.json")))
-    figures = {"flags": SETUP_FLAGS, "total_timesteps": args.total_timesteps, "wall_time_s": summary["wall_time_s"],
+    figures = {"flags": SETUPS[args.setup], "total_timesteps": args.total_timesteps, "wall_time_s": summary["wall_time_s"],
                "kept_agent_learned_share": summary["kept_agent_learned_share"],
                "recommended_label": summary["recommended_label"], "agent_labels": summary["agent_labels"],
                "fractions": [a["fraction"] for a in summary["agents"]],
@@ -85,7 +90,7 @@ def run_job(args: Args, env_id: str, seed: int) -> tuple:
     folder = run_folder(args, env_id, seed)
     cmd = grid.start_or_resume([sys.executable, grid.PPO_SCRIPT, "--env-id", env_id, "--seed", str(seed),
                                 "--total-timesteps", str(args.total_timesteps), "--torch-threads", "1",
-                                "--runs-dir", folder, "--no-progress", *SETUP_FLAGS], folder, 1)
+                                "--runs-dir", folder, "--no-progress", *SETUPS[args.setup]], folder, 1)
     return (f"{env_id} seed {seed}", cmd, os.path.join(folder, "log.txt"),
             lambda: keep_trace(args, env_id, seed, grid.finished_run(folder)))
 
@@ -209,6 +214,11 @@ def markdown(result: dict) -> str:
 
 
 def main(args: Args) -> None:
+    if args.setup not in SETUPS:
+        sys.exit(f"error: unknown --setup {args.setup!r}; choose one of: {', '.join(SETUPS)}")
+    args.runs_dir = args.runs_dir or f"runs/{args.setup}_benchmark"
+    args.traces_dir = args.traces_dir or os.path.join(REPO, "benchmark_traces", args.setup)
+    args.out = args.out or os.path.join(REPO, "docs", f"{args.setup}_benchmark.json")
     held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
     if held_out:
         sys.exit(f"error: {', '.join(held_out)} are held out for verification; choose from {', '.join(grid.BROAD_ENVS)}")
