@@ -46,9 +46,10 @@ from torch.utils.tensorboard import SummaryWriter
 import checkpoints
 from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
 from replay_memory import FrameReplayBuffer, preflight_memory
-from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents, parse_command_line,
-                            check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            find_wrapper, one_line, register_minatar, require_positive, run_experiment)
+from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
+                          exit_on_error, fail, one_line, require_positive)
+from env_setup import env_family, find_wrapper, register_minatar
+from selection_loop import AgentFailure, SharedLearning, check_finite_arrays, run_experiment
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 

@@ -42,9 +42,10 @@ import checkpoints
 import ppo_presets
 from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
                       _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
-from selection_loop import (AgentFailure, SelectionArgs, SharedLearning, apply_resume, base_agents, parse_command_line,
-                            check_finite_arrays, check_selection_args, env_family, exit_on_error, fail,
-                            find_wrapper, one_line, require_positive, run_experiment)
+from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
+                          exit_on_error, fail, one_line, require_positive)
+from env_setup import env_family, find_wrapper
+from selection_loop import AgentFailure, SharedLearning, check_finite_arrays, run_experiment
 
 # The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
 # for them is noise here (and would break the one-line error contract).
@@ -117,6 +118,10 @@ class Args(SelectionArgs):
     """--selector holdout: the share of each rollout (whole blocks of 1/32 of it) held out to compare the rules' updates; the update applied learns from the rest"""
     holdout_max_kl: float = 0.05
     """--selector holdout: a rule's update whose KL from the rollout's policy, on the held-out steps, is above this is not applied"""
+    holdout_window: int = 1
+    """--selector holdout: the rule applied has the best mean held-out estimate over the last this many updates (1: this update's alone)"""
+    holdout_refit: bool = False
+    """--selector holdout: the rule chosen then makes its update from the whole rollout, held-out steps included"""
     share_rollouts: bool = False
     """every full rollout also updates the other agents, off-policy, with V-trace-truncated advantages and value targets (about M times the update work)"""
     share_epochs: Optional[int] = None
@@ -912,7 +917,9 @@ SHARED_POLICY_FIXED = ("num_steps", "hidden_size", "activation", "ortho_init", "
 def check_holdout_args(args: Args) -> None:
     """--selector holdout's own flags: refused where they would change nothing, or out of range."""
     given = [flag for flag, changed in (("--holdout-share", args.holdout_share != Args.holdout_share),
-                                        ("--holdout-max-kl", args.holdout_max_kl != Args.holdout_max_kl)) if changed]
+                                        ("--holdout-max-kl", args.holdout_max_kl != Args.holdout_max_kl),
+                                        ("--holdout-window", args.holdout_window != Args.holdout_window),
+                                        ("--holdout-refit", args.holdout_refit != Args.holdout_refit)) if changed]
     if given and args.selector != "holdout":
         fail(f"{', '.join(given)} shape{'s' if len(given) == 1 else ''} --selector holdout, which is not the selector "
              f"here; add --selector holdout, or drop {', '.join(given)}")
@@ -922,6 +929,8 @@ def check_holdout_args(args: Args) -> None:
         fail(f"--holdout-share is the share of each rollout held out, in (0, 1); got {args.holdout_share:g}")
     if not args.holdout_max_kl > 0:
         fail(f"--holdout-max-kl must be positive, got {args.holdout_max_kl:g}")
+    if args.holdout_window < 1:
+        fail(f"--holdout-window counts updates, at least 1; got {args.holdout_window}")
     if args.num_steps < HeldOutComparison.BLOCKS:
         fail(f"--selector holdout holds out whole blocks of 1/{HeldOutComparison.BLOCKS} of a rollout: --num-steps "
              f"must be at least {HeldOutComparison.BLOCKS}, got {args.num_steps}")
@@ -1157,6 +1166,7 @@ class HeldOutComparison:
         args = policy.candidates[0].args
         self.policy, self.selector = policy, selector
         self.share, self.max_kl = args.holdout_share, args.holdout_max_kl
+        self.window, self.refit = args.holdout_window, args.holdout_refit
         self.reference_args = args  # the yardstick's advantages use the first candidate's gamma and lambda
         self.held_blocks = min(self.BLOCKS - 2, max(2, round(self.share * self.BLOCKS)))
         seed = np.random.SeedSequence(entropy=args.seed, spawn_key=(len(policy.candidates), 1)).generate_state(1)[0]
@@ -1198,14 +1208,22 @@ class HeldOutComparison:
             policy.pos = 0
             raise AgentFailure(f"every live rule's update {policy.updates + 1} failed; the policy is as it was")
         best, separated = self.choose(trials)
-        self._apply(policy, best, len(train), global_step, writer)
+        applied, learned = best, len(train)
+        if self.refit:  # the same rule's update again, from the same start, on every step of the rollout
+            everything = np.arange(len(policy.obs))
+            refit = self._try(policy, best.rule, next_obs, everything, held[:0], old_logprobs, yardstick, before,
+                              shuffle_state)
+            if refit is not None:
+                applied, learned = refit, len(everything)
+        self._apply(policy, applied, learned, global_step, writer)
         self._record(best, trials, separated, global_step, writer)
 
     def is_live(self, rule: int) -> bool:
         return self.policy.is_live(rule) and not self.policy.has_failed(rule)
 
     def _try(self, policy, rule, next_obs, train, held, old_logprobs, yardstick, before, shuffle_state):
-        """Rule `rule`'s update from the training steps, scored on the held-out ones, then undone."""
+        """Rule `rule`'s update from the training steps, scored on the held-out ones (none: not
+        scored), then undone."""
         net = policy.learner
         saved = copy.deepcopy(rule.checkpoint_state())
         policy.args = net.args = rule.args
@@ -1222,9 +1240,11 @@ class HeldOutComparison:
                                                     desired_kl=rule.args.desired_kl)
                 log_ratio = (net.logprob(obs[held], actions[held]) - old_logprobs[held]).astype(np.float64)
             policy._check_update(stats, f"update {policy.updates + 1}")
-            ratio = np.exp(log_ratio)
-            gains = ((ratio - 1.0) * yardstick).reshape(self.held_blocks, -1).mean(axis=1)
-            kl = float(np.mean((ratio - 1.0) - log_ratio))
+            gains, kl = np.zeros(0), 0.0
+            if len(held):
+                ratio = np.exp(log_ratio)
+                gains = ((ratio - 1.0) * yardstick).reshape(self.held_blocks, -1).mean(axis=1)
+                kl = float(np.mean((ratio - 1.0) - log_ratio))
             if not (np.isfinite(gains).all() and math.isfinite(kl)):
                 raise AgentFailure(f"non-finite held-out estimate in update {policy.updates + 1}")
             rule.take_back_optimizer(net)
@@ -1240,14 +1260,40 @@ class HeldOutComparison:
             _learner_rollback(net, before)
 
     def choose(self, trials: list[RuleTrial]) -> tuple[RuleTrial, bool]:
-        """The trial to apply: the largest held-out estimate among those within the KL bound
-        (the smallest KL if none is; ties go to the lower index), and whether it is separated
-        from every other trial within the bound."""
+        """The trial to apply: among those within the KL bound now (the smallest KL if none is),
+        the one whose rule has the largest mean held-out estimate over the last --holdout-window
+        updates, this one included (ties go to the lower index); and whether it is separated from
+        every other trial within the bound. Every live rule is scored at every update, so the
+        window averages each rule's estimates from the same updates."""
         eligible = [t for t in trials if t.kl <= self.max_kl] or [min(trials, key=lambda t: t.kl)]
-        best = max(eligible, key=lambda t: (float(t.gains.mean()), -t.rule.index))
+        if self.window == 1:
+            best = max(eligible, key=lambda t: (float(t.gains.mean()), -t.rule.index))
+            others = [t for t in eligible if t is not best]
+            return best, bool(others) and all(self._margin(best, other) > self.Z for other in others)
+        now = {t.rule.index: float(t.gains.mean()) for t in trials}
+        past = self.decisions[-(self.window - 1):]
+
+        def history(i: int) -> list:
+            return [d["estimate"][i] for d in past] + [now[i]]
+
+        def mean(i: int) -> float:
+            values = [v for v in history(i) if v is not None]
+            return float(np.mean(values))
+
+        best = max(eligible, key=lambda t: (mean(t.rule.index), -t.rule.index))
         others = [t for t in eligible if t is not best]
-        separated = bool(others) and all(self._margin(best, other) > self.Z for other in others)
-        return best, separated
+        return best, bool(others) and all(self._window_margin(history(best.rule.index), history(o.rule.index)) > self.Z
+                                          for o in others)
+
+    @staticmethod
+    def _window_margin(best: list, other: list) -> float:
+        """The paired difference of two rules' estimates over the updates both were scored in,
+        in its standard errors (0 with fewer than two such updates)."""
+        diff = np.array([a - b for a, b in zip(best, other) if a is not None and b is not None])
+        if len(diff) < 2:
+            return 0.0
+        se = float(diff.std(ddof=1)) / math.sqrt(len(diff))
+        return float(diff.mean()) / se if se > 0 else (math.inf if diff.mean() > 0 else 0.0)
 
     @staticmethod
     def _margin(best: RuleTrial, other: RuleTrial) -> float:
@@ -1305,7 +1351,8 @@ class HeldOutComparison:
         chosen = np.array([d["chosen"] for d in self.decisions], dtype=np.int64)
         quarters = [part for part in np.array_split(chosen, 4)]
         return {
-            "held_out_share": self.held_blocks / self.BLOCKS, "max_kl": self.max_kl,
+            "held_out_share": self.held_blocks / self.BLOCKS, "max_kl": self.max_kl, "window": self.window,
+            "refit": self.refit,
             "updates": len(chosen),
             "applied": np.bincount(chosen, minlength=m).tolist(),
             "applied_share_by_quarter": [(np.bincount(q, minlength=m) / max(len(q), 1)).tolist() for q in quarters],

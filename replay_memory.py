@@ -8,7 +8,7 @@ from typing import Optional
 
 import numpy as np
 
-from selection_loop import fail
+from command_line import fail
 
 
 class FrameReplayBuffer:

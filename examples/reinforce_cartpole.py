@@ -20,8 +20,9 @@ import numpy as np
 import tyro
 
 import checkpoints  # noqa: E402
-from selection_loop import (AgentFailure, SelectionArgs, apply_resume, base_agents, parse_command_line,  # noqa: E402
-                            check_selection_args, exit_on_error, fail, one_line, run_experiment)
+from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
+                          exit_on_error, fail, one_line)
+from selection_loop import AgentFailure, run_experiment
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
 # 1 diverges (its baseline overflows within a few hundred episodes, and it is retired); 0.1 learns fastest

@@ -41,7 +41,7 @@ class Args:
 
 def main(argv: list[str] | None = None) -> dict:
     import evaluation
-    from selection_loop import exit_on_error, parse_command_line
+    from command_line import exit_on_error, parse_command_line
 
     with exit_on_error():  # a command line it cannot read: one line, exit 2
         args = parse_command_line(Args, argv)

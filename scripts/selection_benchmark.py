@@ -483,7 +483,7 @@ def build_from_flags(flags: list[str], env_id: str, seed: int, args: Args):
     import gymnasium as gym
 
     import ppo_mujoco_modsel as ppo
-    from selection_loop import selector_from_args
+    from command_line import selector_from_args
 
     names, flags = split_candidates(flags)
     candidates = candidate_flags(args) if names is None else agents_flags(args, names)
@@ -1031,7 +1031,7 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    from selection_loop import exit_on_error
+    from command_line import exit_on_error
 
     with exit_on_error():  # a bad flag of the runs it builds: one line
         main(tyro.cli(Args))

@@ -36,13 +36,16 @@ ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone", "lr
 LR_1E4 = 1e-4  # the third default candidate, traced alone in the step-size grid
 # each set-up over the default candidates: its flags, and the name of its traces' folder and scores
 SETUPS = {"shared_policy": ["--shared-policy"],  # under the default selector
-          "holdout": ["--shared-policy", "--selector", "holdout"]}  # each update's rule chosen on held-out data
+          "holdout": ["--shared-policy", "--selector", "holdout"],  # each update's rule chosen on held-out data
+          # the same, on the mean estimate of the last 20 updates, the rule chosen then updating on the whole rollout
+          "holdout_window20_refit": ["--shared-policy", "--selector", "holdout", "--holdout-window", "20",
+                                     "--holdout-refit"]}
 
 
 @dataclass
 class Args:
     setup: str = "shared_policy"
-    """shared_policy (the default command) or holdout (--selector holdout); traced and scored apart"""
+    """shared_policy (the default command), holdout (--selector holdout) or holdout_window20_refit; traced and scored apart"""
     envs: list[str] = field(default_factory=lambda: list(grid.BROAD_ENVS))
     """environment ids (Walker2d and Ant are held out and refused)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
@@ -59,6 +62,8 @@ class Args:
     """where each finished run's rounds are kept, committed (None: benchmark_traces/<setup>)"""
     compare_with: str = os.path.join(REPO, "docs", "alternatives_benchmark.json")
     """the scored traces of the other rows (scripts/selection_benchmark.py --task alternatives)"""
+    shared_policy_scores: str = os.path.join(REPO, "docs", "shared_policy_benchmark.json")
+    """with --setup holdout: the default command's scored cells, a row beside it"""
     out: Optional[str] = None
     """the scores, per cell and summarised (None: docs/<setup>_benchmark.json)"""
     reps: int = 2000
@@ -81,6 +86,8 @@ def keep_trace(args: Args, env_id: str, seed: int, folder: str) -> None:
                "recommended_label": summary["recommended_label"], "agent_labels": summary["agent_labels"],
                "fractions": [a["fraction"] for a in summary["agents"]],
                "step_shares": [a["steps"] / summary["global_step"] for a in summary["agents"]]}
+    if "rule_choice" in summary:  # --selector holdout: how its decisions went, without every decision
+        figures["rule_choice"] = {k: v for k, v in summary["rule_choice"].items() if k != "decisions"}
     grid.keep_run_trace(trace_file(args, env_id, seed), folder, figures)
 
 
@@ -95,7 +102,16 @@ def run_job(args: Args, env_id: str, seed: int) -> tuple:
             lambda: keep_trace(args, env_id, seed, grid.finished_run(folder)))
 
 
+# each set-up's own row in the tables
+SETUP_ROW = {"shared_policy": "shared policy", "holdout": "holdout", "holdout_window20_refit": "holdout, window 20, refit"}
+
+
 def score(args: Args) -> dict:
+    measured = SETUP_ROW[args.setup]
+    beside = {}  # the default command's cells, beside another set-up
+    if args.setup != "shared_policy" and os.path.exists(args.shared_policy_scores):
+        beside = {(c["env"], c["seed"]): c["raw"]["shared policy"]
+                  for c in json.load(open(args.shared_policy_scores))["cells"]}
     compared = json.load(open(args.compare_with))
     others = {(c["env"], c["seed"]): c for c in compared["cells"]}
     comparison_rates = compared["args"]["learning_rates"]  # the order of each cell's solo_final
@@ -103,21 +119,24 @@ def score(args: Args) -> dict:
     for env_id in args.envs:
         for seed in args.seeds:
             path = trace_file(args, env_id, seed)
-            if not os.path.exists(path) or (env_id, seed) not in others:
+            if not os.path.exists(path) or (env_id, seed) not in others or \
+                    (args.setup != "shared_policy" and (env_id, seed) not in beside):
                 continue
             figures, rounds = grid.read_run_trace(path)
             other = others[(env_id, seed)]
             low, high = min(other["solo_final"]), max(other["solo_final"])
             alone = other["solo_final"][comparison_rates.index(LR_1E4)]
-            raw = {"shared policy": grid.final_return(rounds, args.total_timesteps),
+            raw = {measured: grid.final_return(rounds, args.total_timesteps),
+                   **({"shared policy": beside[(env_id, seed)]} if args.setup != "shared_policy" else {}),
                    **{row: alone if row == "lr 1e-4 alone" else other["runs"][row]["final_return"] for row in ROWS}}
             alone_by_rule = [raw["CleanRL default alone"], raw["KL-adaptive alone"], raw["lr 1e-4 alone"]]
             cells.append({"env": env_id, "seed": seed, "raw": raw,
                           "score": {k: (v - low) / (high - low) for k, v in raw.items()},
                           "learned_share": figures["kept_agent_learned_share"], "wall_time_s": figures["wall_time_s"],
+                          **({"rule_choice": figures["rule_choice"]} if "rule_choice" in figures else {}),
                           "step_shares": figures["step_shares"], "recommended": figures["recommended_label"],
                           "choice": choice(rounds, alone_by_rule, args.total_timesteps)})
-    return {"cells": cells, **summarise(cells, args.reps)}
+    return {"setup": args.setup, "cells": cells, **summarise(cells, args.reps, measured)}
 
 
 # The default candidates' rules, in the order of the default command's --agents, and each one's row alone
@@ -144,22 +163,28 @@ def choice(rounds: list[dict], alone_by_rule: list[float], total_timesteps: int)
             "mix_by_quarter": mix}
 
 
-def summarise(cells: list[dict], reps: int) -> dict:
-    setups = ["shared policy", *ROWS]
+def others_of(measured: str) -> list[str]:
+    """The rows a set-up's row is compared with: the default command where it is another set-up."""
+    return [*(["shared policy"] if measured != "shared policy" else []), *ROWS]
+
+
+def summarise(cells: list[dict], reps: int, measured: str = "shared policy") -> dict:
+    others = others_of(measured)
+    setups = [measured, *others]
     groups = {"seeds 1-3": [c for c in cells if c["seed"] <= 3], "seeds 4-5": [c for c in cells if c["seed"] >= 4],
               "all": cells}
     iqm = grid.iqm_by_group(groups, setups, reps)
     paired = {}
-    for row in ROWS:
+    for row in others:
         mean, ci, above, n = grid.paired_difference(
-            grid.by_env(cells, lambda c, row=row: c["score"]["shared policy"] - c["score"][row]), reps)
+            grid.by_env(cells, lambda c, row=row: c["score"][measured] - c["score"][row]), reps)
         paired[row] = {"mean": mean, "ci": ci, "higher_on": above, "cells": n}
     envs = list(dict.fromkeys(c["env"] for c in cells))
     raw_means = {env: {s: float(np.mean([c["raw"][s] for c in cells if c["env"] == env])) for s in setups}
                  for env in envs}
     score_means = {env: {s: float(np.mean([c["score"][s] for c in cells if c["env"] == env])) for s in setups}
                    for env in envs}
-    wins = [env for env in envs if raw_means[env]["shared policy"] >=
+    wins = [env for env in envs if raw_means[env][measured] >=
             max(raw_means[env]["CleanRL default alone"], raw_means[env]["KL-adaptive alone"])]
     choices = [c["choice"] for c in cells]
     accuracy = {"right": int(sum(c["right"] for c in choices)), "cells": len(choices),
@@ -171,17 +196,28 @@ def summarise(cells: list[dict], reps: int) -> dict:
                                                         if max(alone) > min(alone)])) if cells else None,
                 "mix_by_quarter": [[float(np.mean([c["mix_by_quarter"][q][k] for c in choices]))
                                     for k in range(len(RULE_ROWS))] for q in range(QUARTERS)] if choices else None}
-    return {"iqm": iqm, "paired": paired, "raw_means": raw_means, "score_means": score_means,
+    told_apart = [c["rule_choice"]["separated_share"] for c in cells if "rule_choice" in c]
+    return {"measured": measured, "iqm": iqm, "paired": paired, "raw_means": raw_means, "score_means": score_means,
             "raw_at_least_the_better_single_run": wins, "choice_accuracy": accuracy,
+            "separated_share_mean": float(np.mean(told_apart)) if told_apart else None,
             "learned_share_min": min((c["learned_share"] for c in cells), default=None)}
 
 
+NAMES = {"shared policy": "**the default command, `--shared-policy`** (the default candidates; real runs)",
+         "holdout": "**`--selector holdout`**, each update's rule chosen on held-out data (real runs)",
+         "holdout, window 20, refit": "**`--selector holdout --holdout-window 20 --holdout-refit`** (real runs)",
+         "the default command": "independent agents, `--no-shared-policy` (replayed)",
+         "CleanRL default alone": "CleanRL's default config alone", "KL-adaptive alone": "KL-adaptive step size alone",
+         "lr 1e-4 alone": "lr 1e-4 alone",
+         "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
+
+
 def markdown(result: dict) -> str:
-    setups = ["shared policy", *ROWS]
-    names = {"shared policy": "**the default command, `--shared-policy`** (the default candidates; real runs)",
-             "the default command": "independent agents, `--no-shared-policy` (replayed)", "CleanRL default alone": "CleanRL's default config alone",
-             "KL-adaptive alone": "KL-adaptive step size alone", "lr 1e-4 alone": "lr 1e-4 alone",
-             "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
+    measured = result.get("measured", "shared policy")
+    setups = [measured, *others_of(measured)]
+    names = dict(NAMES)
+    if measured != "shared policy":
+        names["shared policy"] = "the default command, `--shared-policy` (real runs)"
     envs = list(result["raw_means"])
     seeds = {env: sorted(c["seed"] for c in result["cells"] if c["env"] == env) for env in envs}
     lines = ["Mean raw final return (the episodes that end in the last 5% of 1M steps), per env over its seeds:", "",
@@ -199,14 +235,18 @@ def markdown(result: dict) -> str:
                 for v in result["iqm"].values()]
         lines.append(f"| {names[s]} | " + " | ".join(f"{result['score_means'][e][s]:.2f}" for e in envs) + " | " +
                      " | ".join(iqms) + " |")
-    lines += [""] + [f"- `--shared-policy` minus {names[row]}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], "
+    short = names[measured].split(",")[0].strip("*")
+    lines += [""] + [f"- {short} minus {names[row]}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], "
                      f"higher on {p['higher_on']} of {p['cells']} cells" for row, p in result["paired"].items()]
     accuracy = result["choice_accuracy"]
     lines += ["", f"Choice: the rule applied most in the second half of the budget is the one whose run alone ended "
                   f"best on {accuracy['right']} of {accuracy['cells']} cells (a random pick: "
                   f"{accuracy['random_pick']:.0%}); it ended below the best alone by {accuracy['mean_shortfall']:.2f} "
-                  f"of the three's spread on average (a random pick: {accuracy['random_pick_shortfall']:.2f}).", "",
-              "Rule mix, share of rounds per quarter of the budget (mean over the cells):", "",
+                  f"of the three's spread on average (a random pick: {accuracy['random_pick_shortfall']:.2f})."]
+    if result.get("separated_share_mean") is not None:
+        lines[-1] += (f" The held-out comparison told the applied rule apart from every other one in "
+                      f"{result['separated_share_mean']:.0%} of the updates (mean over the cells).")
+    lines += ["", "Rule mix, share of rounds per quarter of the budget (mean over the cells):", "",
               "| quarter | " + " | ".join(names[row] for row in RULE_ROWS) + " |", "|---|" + "---:|" * len(RULE_ROWS)]
     for q, shares in enumerate(accuracy["mix_by_quarter"]):
         lines.append(f"| {q + 1} | " + " | ".join(f"{s:.2f}" for s in shares) + " |")

@@ -39,7 +39,7 @@ import tyro
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import selection_benchmark as grid  # noqa: E402
-from selection_loop import exit_on_error  # noqa: E402
+from command_line import exit_on_error  # noqa: E402
 
 
 @dataclass

@@ -24,7 +24,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import checkpoints  # noqa: E402
-from selection_loop import ConfigurationError  # noqa: E402
+from command_line import ConfigurationError  # noqa: E402
 
 torch = pytest.importorskip("torch")
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")

@@ -445,7 +445,7 @@ def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     path = tmp_path / "fp32" / checkpoints.CHECKPOINT_NAME
     assert checkpoints.read_meta(str(path))["args"]["bf16"] is False  # the checkpoint records the precision
-    from selection_loop import ConfigurationError
+    from command_line import ConfigurationError
 
     with pytest.raises(ConfigurationError, match="--bf16 would change it"):  # the command line prints it in one line
         dqn.parse_args(["--resume", str(tmp_path / "fp32"), "--bf16"])

@@ -366,10 +366,10 @@ def test_the_help_says_which_clock_each_dqn_schedule_runs_on():
     import dataclasses
 
     import dqn_atari_modsel as dqn_script
-    import selection_loop
+    import command_line
 
     helps = {}
-    for cls in (dqn_script.Args, selection_loop.SelectionArgs):
+    for cls in (dqn_script.Args, command_line.SelectionArgs):
         source = open(sys.modules[cls.__module__].__file__).read()
         for field in dataclasses.fields(cls):
             head = f"    {field.name}:"

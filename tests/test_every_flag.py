@@ -15,7 +15,7 @@ import pytest
 
 import dqn_atari_modsel as dqn
 import ppo_mujoco_modsel as ppo
-from selection_loop import ConfigurationError
+from command_line import ConfigurationError
 
 # Flags that change how a run executes, is shown or is stored, never the numbers it computes.
 EXECUTION_ONLY = {
@@ -62,6 +62,7 @@ PPO_VALUES = {
     "desired_kl": ["--desired-kl", "0.001"], "hidden_size": ["--hidden-size", "32"],
     "activation": ["--activation", "relu"], "ortho_init": ["--no-ortho-init"], "log_std_init": ["--log-std-init", "-1"],
     "shared_policy": ["--no-shared-policy"], "share_rollouts": ["--share-rollouts"],
+    "holdout_share": ["--holdout-share", "0.5"], "holdout_max_kl": ["--holdout-max-kl", "1e-4"],
     "share_epochs": ["--share-epochs", "1"], "share_correction": ["--share-correction", "behaviour"],
     "share_dual_clip": ["--share-dual-clip", "5"], "wandb_project_name": ["--wandb-project-name", "other"],
     "wandb_entity": ["--wandb-entity", "someone"],

@@ -80,7 +80,7 @@ def flag_helps() -> list[tuple[str, str, str]]:
     import ast
 
     found = []
-    for path in ("ppo_mujoco_modsel.py", "dqn_atari_modsel.py", "selection_loop.py", "examples/reinforce_cartpole.py"):
+    for path in ("ppo_mujoco_modsel.py", "dqn_atari_modsel.py", "command_line.py", "examples/reinforce_cartpole.py"):
         with open(os.path.join(ROOT, path)) as f:
             tree = ast.parse(f.read())
         for node in ast.walk(tree):

@@ -40,8 +40,8 @@ def test_minatar_networks_take_the_game_channels():
 REGISTRY_CHECK = """
 import sys
 import gymnasium as gym
-import selection_loop
-assert selection_loop.env_family("BreakoutNoFrameskip-v4") == "atari"
+import env_setup
+assert env_setup.env_family("BreakoutNoFrameskip-v4") == "atari"
 assert "minatar" not in sys.modules, "naming an Atari id imported minatar"
 ours = {k: (v.entry_point, v.kwargs) for k, v in gym.envs.registry.items() if k.startswith("MinAtar/")}
 for k in ours:

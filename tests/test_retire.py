@@ -20,7 +20,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 from model_selectors import SELECTORS, make_selector  # noqa: E402
-from selection_loop import NO_AGENT_LEFT_EXIT  # noqa: E402
+from command_line import NO_AGENT_LEFT_EXIT  # noqa: E402
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 

@@ -13,8 +13,9 @@ from torch.utils.tensorboard import SummaryWriter
 from model_selectors import ReturnNormalizer
 import ppo_mujoco_modsel as ppo
 from run_logging import RoundLogger
-from selection_loop import (AgentFailure, ConfigurationError, SelectionArgs, build_selector, check_selection_args,
-                            estimate_horizon, fail, run_experiment, run_selection, selector_from_args)
+from command_line import (ConfigurationError, SelectionArgs, build_selector, check_selection_args, estimate_horizon,
+                          fail, selector_from_args)
+from selection_loop import AgentFailure, run_experiment, run_selection
 
 
 def test_round_logger_tags_and_summary(tmp_path):
@@ -96,7 +97,7 @@ def test_the_library_raises_a_typed_error_and_an_entry_point_prints_one_line_and
     with pytest.raises(ConfigurationError) as raised:
         fail("bad thing\nsecond line")
     assert str(raised.value) == "bad thing second line" and isinstance(raised.value, ValueError)
-    code = "from selection_loop import exit_on_error, fail\nwith exit_on_error(): fail('bad thing\\nsecond line')"
+    code = "from command_line import exit_on_error, fail\nwith exit_on_error(): fail('bad thing\\nsecond line')"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=str(tmp_path), env={"PYTHONPATH": str(Path(__file__).parents[1])})
     assert proc.returncode == 2

@@ -19,7 +19,8 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import checkpoints  # noqa: E402
-from selection_loop import NO_AGENT_LEFT_EXIT, BaseAgent, ConfigurationError, base_agents, run_experiment  # noqa: E402
+from command_line import NO_AGENT_LEFT_EXIT, ConfigurationError, base_agents  # noqa: E402
+from selection_loop import BaseAgent, run_experiment
 from test_checkpoints import QUIET, assert_same_run, start, wait_until_frozen  # noqa: E402
 
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")

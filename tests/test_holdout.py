@@ -1,0 +1,139 @@
+"""--selector holdout: each update's rule chosen on a held-out part of the same rollout. Real
+MuJoCo runs at tiny budgets: the rule applied is the one the recorded evidence says, the KL
+bound is kept, the held-out steps do not train the policy, a rule that diverges in the
+comparison is retired while the policy goes on, a killed run resumes exactly, and the flags
+that cannot be served are refused in one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+
+import checkpoints  # noqa: E402
+import dqn_atari_modsel as dqn  # noqa: E402
+import ppo_mujoco_modsel as ppo  # noqa: E402
+from model_selectors import HeldOutChoice, make_selector  # noqa: E402
+from command_line import ConfigurationError  # noqa: E402
+from test_checkpoints import kill_resume_and_compare, start, wait_until_frozen  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = ["--env-id", "Pusher-v5", "--num-steps", "256", "--num-minibatches", "4", "--update-epochs", "2"]
+ROLLOUT = 256
+HELD = ROLLOUT * 8 // 32  # the default --holdout-share, 0.25, of 32 blocks
+
+
+def run(tmp_path, name: str, *flags: str) -> dict:
+    ppo.main([*SMALL, "--runs-dir", str(tmp_path), "--run-name", name, "--no-progress", "--no-cuda",
+              "--selector", "holdout", *flags])
+    return json.loads((tmp_path / name / "summary.json").read_text())
+
+
+def test_each_update_applies_the_rule_the_held_out_evidence_favours(tmp_path):
+    summary = run(tmp_path, "run", "--total-timesteps", "6000", "--eval-episodes", "2", "--save-model")
+    choice = summary["rule_choice"]
+    updates = 6000 // ROLLOUT
+    assert choice["updates"] == updates == sum(summary["agent_updates"]) == sum(choice["applied"])
+    assert choice["applied"] == summary["agent_updates"]
+    for decision in choice["decisions"]:
+        estimate, kl = decision["estimate"], decision["kl"]
+        assert all(e is not None for e in estimate)  # every live rule was compared
+        within = [i for i in range(3) if kl[i] <= choice["max_kl"]]
+        expected = max(within, key=lambda i: (estimate[i], -i)) if within else min(range(3), key=lambda i: kl[i])
+        assert decision["chosen"] == expected
+    assert len({d["chosen"] for d in choice["decisions"]}) >= 2  # the evidence moved between rules
+    # the held-out steps never train the policy: it learned from the rest of each rollout
+    assert summary["agent_learned_steps"] == [updates * (ROLLOUT - HELD)] * 3
+    # recommended: the rule applied most over the last half of the decisions
+    late = [d["chosen"] for d in choice["decisions"][updates // 2:]]
+    assert summary["recommended_agent"] == int(np.argmax(np.bincount(late, minlength=3)))
+    assert summary["eval"]["episodes"] == 2
+    assert (tmp_path / "run" / "recommended_agent.cleanrl_model").exists()
+    # each round is one episode (Pusher's are 100 steps), credited to a rule that was applied
+    with open(tmp_path / "run" / "rounds.csv") as f:
+        rounds = list(csv.DictReader(f))
+    assert len(rounds) == 60
+    assert {int(r["agent"]) for r in rounds[3:]} <= {d["chosen"] for d in choice["decisions"]}
+    acc = ea.EventAccumulator(str(tmp_path / "run"), size_guidance={ea.SCALARS: 0})
+    acc.Reload()
+    assert [int(e.value) for e in acc.Scalars("rule_choice/chosen")] == [d["chosen"] for d in choice["decisions"]]
+    assert [e.value for e in acc.Scalars("rule_choice/1/kl")] == pytest.approx([d["kl"][1] for d in choice["decisions"]])
+    assert len(acc.Scalars("rule_choice/separated")) == updates
+
+
+def test_the_kl_bound_applies_the_smallest_step_when_every_rule_exceeds_it(tmp_path):
+    summary = run(tmp_path, "run", "--total-timesteps", "3000", "--holdout-max-kl", "1e-12")
+    for decision in summary["rule_choice"]["decisions"]:
+        assert decision["chosen"] == int(np.argmin(decision["kl"]))
+        assert not decision["separated"]  # only one candidate was within reach: nothing was told apart
+
+
+def test_the_held_out_share_is_what_the_policy_does_not_learn_from(tmp_path):
+    summary = run(tmp_path, "run", "--total-timesteps", "3000", "--holdout-share", "0.5")
+    assert summary["rule_choice"]["held_out_share"] == 0.5
+    assert summary["agent_learned_steps"][0] == (3000 // ROLLOUT) * ROLLOUT // 2
+
+
+HOLDOUT_RETIRING = [os.path.join(ROOT, "ppo_mujoco_modsel.py"), *SMALL, "--total-timesteps", "12000",
+                    "--learning-rates", "50", "1e-3", "1e-4", "--selector", "holdout"]
+
+
+def test_a_rule_that_diverges_in_the_comparison_is_retired_and_a_killed_run_resumes_exactly(tmp_path):
+    """lr = 50 diverges in the first comparison: it is retired there, no rollout is lost, and a
+    SIGKILL after a later checkpoint resumes to the same run, decisions included."""
+    reference = start(HOLDOUT_RETIRING, tmp_path, "reference")
+    killed = start(HOLDOUT_RETIRING, tmp_path, "killed", stop_at=5000)
+    wait_until_frozen(killed)
+    state, _ = checkpoints.load_checkpoint(str(tmp_path / "killed" / checkpoints.CHECKPOINT_NAME))
+    assert state["selector"]["retired"].tolist() == [True, False, False]
+    assert len(state["sharing"]["comparison"]["decisions"]) >= 2
+    kill_resume_and_compare(HOLDOUT_RETIRING, tmp_path, killed, reference)
+    summary = json.loads((tmp_path / "killed" / "summary.json").read_text())
+    same = json.loads((tmp_path / "reference" / "summary.json").read_text())
+    assert summary["rule_choice"]["decisions"] == same["rule_choice"]["decisions"]
+    assert [r["agent"] for r in summary["retired"]] == [0] and "held-out comparison" in summary["retired"][0]["reason"]
+    assert summary["agent_updates"][0] == 0 and sum(summary["agent_updates"]) == 12000 // ROLLOUT
+    assert all(d["estimate"][0] is None for d in summary["rule_choice"]["decisions"][1:])
+
+
+@pytest.mark.parametrize("flags, words", [
+    (["--selector", "holdout", "--no-shared-policy"], "drop it"),
+    (["--holdout-share", "0.5"], "add --selector holdout"),
+    (["--selector", "holdout", "--holdout-share", "1"], "in (0, 1)"),
+    (["--selector", "holdout", "--holdout-max-kl", "0"], "must be positive"),
+    (["--selector", "holdout", "--num-steps", "16"], "at least 32"),
+])
+def test_what_holdout_cannot_serve_is_refused_in_one_line(tmp_path, flags, words):
+    with pytest.raises(ConfigurationError) as refusal:
+        ppo.train(["--runs-dir", str(tmp_path), "--no-progress", *flags])
+    assert words in str(refusal.value) and "\n" not in str(refusal.value)
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_dqn_refuses_holdout(tmp_path):
+    with pytest.raises(ConfigurationError) as refusal:
+        dqn.train(["--env-id", "MinAtar/Breakout-v1", "--runs-dir", str(tmp_path), "--selector", "holdout"])
+    assert "independent learners" in str(refusal.value)
+
+
+def test_the_selector_plays_the_last_rule_chosen_and_recommends_the_most_applied():
+    selector = make_selector("holdout", 3)
+    assert isinstance(selector, HeldOutChoice) and selector.sample() == 0  # before any decision
+    for i in (2, 2, 1, 1, 1, 0):
+        selector.choose(i)
+    assert selector.sample() == 0
+    assert selector.recommend() == 1  # the last half: 1, 1, 0
+    selector.retire(0)
+    assert selector.sample() == 1  # the last choice retired: the first live rule
+    state = selector.state_dict()
+    again = make_selector("holdout", 3)
+    again.load_state_dict(state)
+    assert again.choices == selector.choices and again.sample() == selector.sample()
+    with pytest.raises(ValueError):
+        selector.choose(3)
