@@ -997,7 +997,7 @@ class HeldOutChoice(Selector):
 
     Under ppo_mujoco_modsel.py's --shared-policy, every live update rule makes its update from
     the same rollout and the one applied is chosen by comparing them on a held-out part of it
-    (ppo_mujoco_modsel.HeldOutComparison); `choose(i)` records that decision here. `sample()`
+    (ppo_shared_policy.HeldOutComparison); `choose(i)` records that decision here. `sample()`
     returns the rule whose update made the policy now playing, so each round (one episode) is
     credited to it, and the rounds' returns are the run's return curve as with any selector.
     The selector itself compares nothing: `recommend` is the rule applied most often over the

@@ -1,7 +1,7 @@
 """Selection without the exploration tax: the default command with --shared-policy, real runs, beside
 the single runs a PPO user would make instead and the independent default command.
 
-With --shared-policy every candidate trains one policy (ppo_mujoco_modsel.SharedPolicyCandidate),
+With --shared-policy every candidate trains one policy (ppo_shared_policy.SharedPolicyCandidate),
 so its episodes depend on every rule the selector chose: such a run cannot be replayed from solo
 traces, and every cell here is a real run. The other rows come from the committed traces that
 scripts/selection_benchmark.py scores (docs/alternatives_benchmark.json, made with

@@ -63,6 +63,7 @@ PPO_VALUES = {
     "activation": ["--activation", "relu"], "ortho_init": ["--no-ortho-init"], "log_std_init": ["--log-std-init", "-1"],
     "shared_policy": ["--no-shared-policy"], "share_rollouts": ["--share-rollouts"],
     "holdout_share": ["--holdout-share", "0.5"], "holdout_max_kl": ["--holdout-max-kl", "1e-4"],
+    "holdout_window": ["--holdout-window", "3"], "holdout_refit": ["--holdout-refit"],
     "share_epochs": ["--share-epochs", "1"], "share_correction": ["--share-correction", "behaviour"],
     "share_dual_clip": ["--share-dual-clip", "5"], "wandb_project_name": ["--wandb-project-name", "other"],
     "wandb_entity": ["--wandb-entity", "someone"],

@@ -108,6 +108,8 @@ def test_a_rule_that_diverges_in_the_comparison_is_retired_and_a_killed_run_resu
     (["--selector", "holdout", "--holdout-share", "1"], "in (0, 1)"),
     (["--selector", "holdout", "--holdout-max-kl", "0"], "must be positive"),
     (["--selector", "holdout", "--num-steps", "16"], "at least 32"),
+    (["--selector", "holdout", "--holdout-window", "0"], "at least 1"),
+    (["--holdout-refit"], "add --selector holdout"),
 ])
 def test_what_holdout_cannot_serve_is_refused_in_one_line(tmp_path, flags, words):
     with pytest.raises(ConfigurationError) as refusal:
@@ -137,3 +139,26 @@ def test_the_selector_plays_the_last_rule_chosen_and_recommends_the_most_applied
     assert again.choices == selector.choices and again.sample() == selector.sample()
     with pytest.raises(ValueError):
         selector.choose(3)
+
+
+def test_a_window_chooses_on_the_mean_of_recent_estimates_and_refit_learns_from_every_step(tmp_path):
+    summary = run(tmp_path, "run", "--total-timesteps", "6000", "--holdout-window", "3", "--holdout-refit")
+    choice = summary["rule_choice"]
+    assert choice["window"] == 3 and choice["refit"] is True
+    decisions = choice["decisions"]
+    for k, decision in enumerate(decisions):
+        recent = decisions[max(0, k - 2):k + 1]
+        mean = [np.mean([d["estimate"][i] for d in recent]) for i in range(3)]
+        within = [i for i in range(3) if decision["kl"][i] <= choice["max_kl"]]
+        expected = max(within, key=lambda i: (mean[i], -i)) if within else int(np.argmin(decision["kl"]))
+        assert decision["chosen"] == expected
+    # the chosen rule's update is made again from the whole rollout: no step is lost to the comparison
+    assert summary["agent_learned_steps"] == [len(decisions) * ROLLOUT] * 3
+
+
+def test_refit_applies_the_same_rules_as_without_it_on_the_first_update(tmp_path):
+    plain = run(tmp_path, "plain", "--total-timesteps", "600")
+    refit = run(tmp_path, "refit", "--total-timesteps", "600", "--holdout-refit")
+    first, again = plain["rule_choice"]["decisions"][0], refit["rule_choice"]["decisions"][0]
+    assert first == again  # the comparison is made before the refit
+    assert plain["agent_learned_steps"][0] == 2 * (ROLLOUT - HELD) and refit["agent_learned_steps"][0] == 2 * ROLLOUT

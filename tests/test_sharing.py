@@ -66,7 +66,7 @@ def vtrace_by_definition(rewards, values, next_values, done, c, gamma, lam):
 
 
 def test_vtrace_matches_its_definition_with_truncated_weights():
-    import ppo_mujoco_modsel as ppo
+    import ppo_sharing
 
     rng = np.random.default_rng(0)
     n = 40
@@ -78,7 +78,7 @@ def test_vtrace_matches_its_definition_with_truncated_weights():
     ratio = np.exp(rng.normal(scale=0.5, size=n))
     c = np.minimum(1.0, ratio)
     assert (c < 1).any() and (ratio > 1).any()
-    adv, targets = ppo.vtrace_advantages(rewards, values, boot, terminated, truncated, c, 0.99, 0.95)
+    adv, targets = ppo_sharing.vtrace_advantages(rewards, values, boot, terminated, truncated, c, 0.99, 0.95)
     next_values = np.append(values[1:], boot[1])
     next_values[25], next_values[11] = boot[0], 0.0
     want_adv, want_targets = vtrace_by_definition(rewards, values, next_values, terminated | truncated, c, 0.99, 0.95)
@@ -90,6 +90,7 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
     """On a real Hopper rollout, with every weight 1, the shared-update targets are compute_gae's."""
     os.chdir(tmp_path)  # MuJoCo's log file
     import ppo_mujoco_modsel as ppo
+    import ppo_sharing
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
@@ -109,7 +110,7 @@ def test_on_policy_vtrace_is_the_agents_own_gae(tmp_path):
     values, gae, returns = agent.compute_gae(next_obs)
     trunc_idx = np.flatnonzero(agent.truncated & ~agent.terminated)
     boot = agent.learner.value(np.concatenate([agent.final_obs[trunc_idx], next_obs[None]])).astype(np.float64)
-    adv, targets = ppo.vtrace_advantages(agent.rewards.astype(np.float64), values, boot, agent.terminated,
+    adv, targets = ppo_sharing.vtrace_advantages(agent.rewards.astype(np.float64), values, boot, agent.terminated,
                                          agent.truncated, np.ones(args.num_steps), args.gamma, args.gae_lambda)
     np.testing.assert_array_equal(adv, gae)
     np.testing.assert_array_equal(targets, returns)
