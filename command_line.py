@@ -10,6 +10,7 @@ prints it, as one line, and exits (`exit_on_error`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -67,16 +68,29 @@ class NoAgentLeft(ModselError):
 
 class exit_on_error:
     """The entry points' side of the typed errors: `with exit_on_error(): ...` turns a
-    ModselError into its one line on stderr and its exit status."""
+    ModselError into its one line on stderr and its exit status (inside `raising_errors`, the
+    error goes through)."""
+
+    passing = 0  # the `raising_errors` blocks open
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, error, traceback) -> bool:
-        if isinstance(error, ModselError):
+        if isinstance(error, ModselError) and not exit_on_error.passing:
             print(f"{error.prefix}{error}", file=sys.stderr, flush=True)
             sys.exit(error.exit_status)
         return False
+
+
+@contextlib.contextmanager
+def raising_errors():
+    """A script's `main` called from code: its typed errors are raised, not printed and exited."""
+    exit_on_error.passing += 1
+    try:
+        yield
+    finally:
+        exit_on_error.passing -= 1
 
 
 @dataclass
@@ -229,6 +243,11 @@ def check_selection_args(args: SelectionArgs, num_agents: int, holdout_refusal: 
         if not wandb_ready():
             fail("--track needs a W&B login: run `wandb login` (or set WANDB_API_KEY), or set WANDB_MODE=offline "
                  "to keep the W&B run on this machine")
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
+        except ImportError:
+            fail("--capture-video needs moviepy: pip install moviepy")
     if args.return_normalization not in NORMALIZATIONS:
         fail(f"unknown --return-normalization {args.return_normalization!r}; choose one of: "
              f"{', '.join(NORMALIZATIONS)}")

@@ -47,9 +47,9 @@ import checkpoints
 from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
 from replay_memory import FrameReplayBuffer, preflight_memory
 from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
-                          exit_on_error, fail, one_line, require_positive)
+                          exit_on_error, fail, one_line, raising_errors, require_positive)
 from env_setup import env_family, find_wrapper, register_minatar
-from selection_loop import AgentFailure, SharedLearning, check_finite_arrays, run_experiment
+from selection_loop import AgentFailure, SharedLearning, check_finite_arrays, start_run
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 
@@ -753,10 +753,8 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     return args, agents
 
 
-def train(argv: Optional[list[str]] = None) -> dict:
-    """One run from these command-line arguments; returns its summary. Raises the typed errors
-    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
-    args, agent_specs = parse_args(argv)
+def set_precision(args: Args) -> str:
+    """--bf16's check, and on a CPU denormals flushed to zero; returns the precision in words."""
     precision = check_bf16(args)
     if args.bf16 and not (args.cuda and torch.cuda.is_available()):
         # Denormal floats take the CPU's slow path: once a network has trained for a while,
@@ -764,56 +762,76 @@ def train(argv: Optional[list[str]] = None) -> dict:
         # happen before torch starts its worker threads, which inherit this thread's mode.
         torch.set_flush_denormal(True)
         precision += ", denormals flushed to zero"
-    num_actions, max_game_steps, frame_shape = check_env(args.env_id)  # one clear line on a bad env, before any agent
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
-        except ImportError:
-            fail("--capture-video needs moviepy: pip install moviepy")
-    memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
-    replay_worst_case = preflight_memory(memories, args.total_timesteps, frame_shape)
-    link_agents = None
-    if args.share_replay:
-        threads = args.learner_threads or min(len(agent_specs), os.cpu_count() or 1)
+    return precision
 
-        def link_agents(agents, is_live):
-            return SharedReplay(agents, is_live, args.buffer_size, args.train_agents, args.shared_target,
-                                threads if args.train_agents == "all" else 1)
 
+def agent_classes(args: Args, agent_specs: list, num_actions: int, frame_shape: tuple[int, ...]):
+    """What `start_run` builds the base agents with: (make_agent, link_agents); by default one
+    replay memory that every agent's games fill (SharedReplay, below)."""
     def make_agent(i, agent_args, device, video):
         return DQNBaseAgent(i, agent_args, device, num_actions, video, frame_shape)
 
-    def summary_extra(agents, device):
-        memories = [agents[0].rb] if args.share_replay else [a.rb for a in agents]
-        return {
-            "precision": precision,
-            "architectures": [a.arch for a in agents],
-            "learning_rates": [a.args.learning_rate for a in agents],
-            "agent_updates": [a.updates for a in agents],
-            # mean wall time of one gradient step with its minibatch draw, as the host sees it
-            # (asynchronous on CUDA), over this process's steps
-            "gradient_step_ms": [1000 * a.train_seconds / a.timed_updates if a.timed_updates else None
-                                 for a in agents],
-            "agent_games": [a.games for a in agents],
-            "agent_target_updates": [a.target_updates for a in agents],
-            "replay_memories": len(memories),
-            "train_agents": args.train_agents,
-            # --shared-target: how often each agent's network became everyone's target
-            "shared_target_choices": agents[0].shared.target_choices if args.shared_target else None,
-            "replay_transitions": [len(rb) for rb in memories],
-            "replay_bytes": [rb.nbytes for rb in memories],
-            "replay_worst_case_bytes": replay_worst_case,
-            "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(frame_shape),
-        }
+    if not args.share_replay:
+        return make_agent, None
+    threads = args.learner_threads or min(len(agent_specs), os.cpu_count() or 1)
 
-    return run_experiment(args, agent_specs, max_game_steps, make_agent, summary_extra, SCRIPT, link_agents,
-                          saved_policy=DQNPolicy)
+    def link_agents(agents, is_live):
+        return SharedReplay(agents, is_live, args.buffer_size, args.train_agents, args.shared_target,
+                            threads if args.train_agents == "all" else 1)
+
+    return make_agent, link_agents
+
+
+def summary_extra(args: Args, agents: list, precision: str, replay_worst_case: int, frame_shape) -> dict:
+    """This script's own summary.json entries."""
+    memories = [agents[0].rb] if args.share_replay else [a.rb for a in agents]
+    return {
+        "precision": precision,
+        "architectures": [a.arch for a in agents],
+        "learning_rates": [a.args.learning_rate for a in agents],
+        "agent_updates": [a.updates for a in agents],
+        # mean wall time of one gradient step with its minibatch draw, as the host sees it
+        # (asynchronous on CUDA), over this process's steps
+        "gradient_step_ms": [1000 * a.train_seconds / a.timed_updates if a.timed_updates else None
+                             for a in agents],
+        "agent_games": [a.games for a in agents],
+        "agent_target_updates": [a.target_updates for a in agents],
+        "replay_memories": len(memories),
+        "train_agents": args.train_agents,
+        # --shared-target: how often each agent's network became everyone's target
+        "shared_target_choices": agents[0].shared.target_choices if args.shared_target else None,
+        "replay_transitions": [len(rb) for rb in memories],
+        "replay_bytes": [rb.nbytes for rb in memories],
+        "replay_worst_case_bytes": replay_worst_case,
+        "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(frame_shape),
+    }
 
 
 def main(argv: Optional[list[str]] = None) -> dict:
-    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    """One run: the paper's Algorithm 2 over DQN base agents; returns its summary. A typed error
+    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
+    exited with its status."""
     with exit_on_error():
-        return train(argv)
+        args, agent_specs = parse_args(argv)
+        precision = set_precision(args)
+        num_actions, max_game_steps, frame_shape = check_env(args.env_id)  # one clear line on a bad env
+        memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
+        replay_worst_case = preflight_memory(memories, args.total_timesteps, frame_shape)
+        make_agent, link_agents = agent_classes(args, agent_specs, num_actions, frame_shape)
+        with start_run(args, agent_specs, max_game_steps, make_agent, SCRIPT, link_agents,
+                       saved_policy=DQNPolicy) as run:
+            for i in run.rounds():  # the selector picks base agent i
+                try:  # i plays one whole game, all its lives, and learns as it plays
+                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
+                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
+                    run.end_round(i, failure)
+        return run.finish(summary_extra(args, run.agents, precision, replay_worst_case, frame_shape))
+
+
+def train(argv: Optional[list[str]] = None) -> dict:
+    """`main` for your own code: a typed error is raised for you to catch, not printed and exited."""
+    with raising_errors():
+        return main(argv)
 
 
 # ======================================================================================

@@ -43,9 +43,9 @@ import ppo_presets
 from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
                       _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
 from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
-                          exit_on_error, fail, one_line, require_positive)
+                          exit_on_error, fail, one_line, raising_errors, require_positive)
 from env_setup import env_family
-from selection_loop import AgentFailure, check_finite_arrays, run_experiment
+from selection_loop import AgentFailure, check_finite_arrays, start_run
 
 # ppo_sharing.py and ppo_shared_policy.py import this file: run as a script, it is still one module
 sys.modules.setdefault("ppo_mujoco_modsel", sys.modules[__name__])
@@ -744,41 +744,51 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     return args, agents
 
 
-def train(argv: Optional[list[str]] = None) -> dict:
-    """One run from these command-line arguments; returns its summary. Raises the typed errors
-    of selection_loop (ConfigurationError, NoAgentLeft, RunStopped) for a caller to catch."""
-    args, agent_specs = parse_args(argv)
-    _, max_episode_steps = check_env(args.env_id)  # one clear line and exit on a bad env, before any agent
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401  (gymnasium's RecordVideo needs it)
-        except ImportError:
-            fail("--capture-video needs moviepy: pip install moviepy")
-
-    def summary_extra(agents, device):
-        extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
-        if args.selector == "holdout":
-            extra["rule_choice"] = agents[0].learner.comparison.summary()
-        if args.share_rollouts:
-            extra["agent_shared_updates"] = [a.shared_updates for a in agents]
-        return extra
-
+def agent_classes(args: Args):
+    """What `start_run` builds the base agents with: (make_agent, link_agents). By default the
+    candidates are update rules of one shared policy (ppo_shared_policy.py); with
+    --no-shared-policy, independent PPO learners, linked by --share-rollouts (ppo_sharing.py)."""
     if args.shared_policy:
         from ppo_shared_policy import SharedPolicy, SharedPolicyCandidate
 
-        make_agent, link_agents = SharedPolicyCandidate, SharedPolicy
-    else:
-        from ppo_sharing import SharedRollouts
+        return SharedPolicyCandidate, SharedPolicy
+    from ppo_sharing import SharedRollouts
 
-        make_agent, link_agents = PPOBaseAgent, SharedRollouts if args.share_rollouts else None
-    return run_experiment(args, agent_specs, max_episode_steps, make_agent, summary_extra, SCRIPT, link_agents,
-                          saved_policy=PPOPolicy)
+    return PPOBaseAgent, SharedRollouts if args.share_rollouts else None
+
+
+def summary_extra(args: Args, agents: list) -> dict:
+    """This script's own summary.json entries."""
+    extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
+    if args.selector == "holdout":
+        extra["rule_choice"] = agents[0].learner.comparison.summary()
+    if args.share_rollouts:
+        extra["agent_shared_updates"] = [a.shared_updates for a in agents]
+    return extra
 
 
 def main(argv: Optional[list[str]] = None) -> dict:
-    """The command line: `train`, with a typed error printed as one line and exited with its status."""
+    """One run: the paper's Algorithm 2 over PPO base agents; returns its summary. A typed error
+    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
+    exited with its status."""
     with exit_on_error():
-        return train(argv)
+        args, agent_specs = parse_args(argv)
+        _, max_episode_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
+        make_agent, link_agents = agent_classes(args)
+        with start_run(args, agent_specs, max_episode_steps, make_agent, SCRIPT, link_agents,
+                       saved_policy=PPOPolicy) as run:
+            for i in run.rounds():  # the selector picks base agent i
+                try:  # i plays one episode from a reset, with a PPO update whenever its rollout buffer is full
+                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
+                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
+                    run.end_round(i, failure)
+        return run.finish(summary_extra(args, run.agents))
+
+
+def train(argv: Optional[list[str]] = None) -> dict:
+    """`main` for your own code: a typed error is raised for you to catch, not printed and exited."""
+    with raising_errors():
+        return main(argv)
 
 
 # ======================================================================================

@@ -134,79 +134,117 @@ def seed_and_device(args: SelectionArgs):
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
 
-def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
-                  play, *, start_step: int = 0, agent_seconds: list[float] | None = None,
-                  after_round=None, side_failures=None) -> tuple[int, list[float]]:
-    """The paper's Algorithm 2 over one step budget, shared by both scripts.
+class SelectionLoop:
+    """The paper's Algorithm 2 over one step budget, the bookkeeping of its rounds.
 
-    Each round the selector picks agent i; `play(i, global_step, steps_left)` runs one whole
-    episode of that agent (acting and learning) and returns (finished, return, length, steps
-    taken); the selector is updated with the return through `normalizer`. An episode cut short
-    by the budget ends the loop and is not reported. An agent whose episode raises
-    `AgentFailure`, or returns a NaN/inf return, is retired (`selector.retire`, logged): its
-    partial episode is not reported, its steps stay counted. The loop also ends when the
-    selector has no agent left to play. `after_round(global_step, agent_seconds)` runs at every
-    round boundary (checkpoints); a resumed run starts at `start_step` with the `agent_seconds`
-    it had. With agents that learn from each other's data, an agent may fail while another one
-    plays: `side_failures()` gives those [(agent, reason)] after each round, and they are retired
-    the same way.
+        loop = SelectionLoop(selector, normalizer, logger, total_timesteps)
+        for i in loop.rounds():                    # the selector picks agent i
+            try:
+                outcome = play(i)                  # one whole episode: (finished, return, length, steps)
+            except AgentFailure as failure:
+                outcome = failure
+            loop.end_round(i, outcome)             # the selector is updated with the normalised return
 
-    Returns (global step reached, seconds spent inside each agent's episodes).
-    """
-    writer = logger.writer
-    global_step = start_step
-    agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
-    range_warned = False
+    An episode cut short by the budget ends the loop and is not reported. An agent whose
+    episode raises `AgentFailure`, or returns a NaN/inf return, is retired (`selector.retire`,
+    logged): its partial episode is not reported, its steps stay counted (`steps_of(i)` before
+    and after, or else the failure's `steps_taken`). The loop also ends when the selector has
+    no agent left to play. `after_round(global_step, agent_seconds)` runs at every round boundary
+    (checkpoints); a resumed run starts at `start_step` with the `agent_seconds` it had. With
+    agents that learn from each other's data, an agent may fail while another one plays:
+    `side_failures()` gives those [(agent, reason)] after each round, and they are retired the
+    same way. `before_round(i)` runs once agent i is picked, before its episode."""
 
-    def retire_side_failures() -> None:
-        # before any checkpoint of this round: a resumed run must not play them again
-        for j, reason in side_failures() if side_failures is not None else ():
-            if not selector.retired[j]:
-                selector.retire(j)
-                logger.log_retired(global_step, j, reason)
+    def __init__(self, selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int, *,
+                 start_step: int = 0, agent_seconds: list[float] | None = None, after_round=None,
+                 side_failures=None, before_round=None, steps_of=None):
+        self.selector, self.normalizer, self.logger, self.total_timesteps = selector, normalizer, logger, total_timesteps
+        self.global_step = start_step
+        self.agent_seconds = [0.0] * logger.num_agents if agent_seconds is None else list(agent_seconds)
+        self.after_round, self.side_failures, self.before_round = after_round, side_failures, before_round
+        self.steps_of = steps_of
+        self._range_warned = self._cut = False
+        self._started = self._steps_before = 0.0
 
-    while global_step < total_timesteps and selector.available().any():
-        selector.set_progress(global_step / total_timesteps)
-        i = selector.sample()
-        t0 = time.perf_counter()
-        failure = None
-        try:
-            finished, ep_return, ep_len, taken = play(i, global_step, total_timesteps - global_step)
-            if finished and not math.isfinite(ep_return):
-                failure = AgentFailure(f"non-finite episodic return ({ep_return})")
-                failure.steps_taken = taken
-        except AgentFailure as e:
-            failure = e
-        if failure is not None:
-            agent_seconds[i] += time.perf_counter() - t0
-            global_step += failure.steps_taken
+    @property
+    def steps_left(self) -> int:
+        return self.total_timesteps - self.global_step
+
+    def rounds(self):
+        """The agent of each round, until the budget is spent, an episode is cut short by it, or
+        no agent is left."""
+        selector = self.selector
+        while self.global_step < self.total_timesteps and selector.available().any() and not self._cut:
+            selector.set_progress(self.global_step / self.total_timesteps)
+            i = selector.sample()
+            self._started = time.perf_counter()
+            if self.before_round is not None:
+                self.before_round(i)
+            self._steps_before = self.steps_of(i) if self.steps_of is not None else 0
+            yield i
+        self.logger.tick(self.global_step)
+        self.logger.writer.add_scalar("charts/SPS", self.logger.sps(self.global_step), self.global_step)
+
+    def end_round(self, i: int, outcome) -> None:
+        """Agent i's round is over: `outcome` is what its episode returned (finished, return,
+        length, steps taken) or the AgentFailure it raised."""
+        selector, logger = self.selector, self.logger
+        self.agent_seconds[i] += time.perf_counter() - self._started
+        if not isinstance(outcome, AgentFailure) and outcome[0] and not math.isfinite(outcome[1]):
+            failure = AgentFailure(f"non-finite episodic return ({outcome[1]})")
+            failure.steps_taken, outcome = outcome[3], failure
+        if isinstance(outcome, AgentFailure):
+            self.global_step += (self.steps_of(i) - self._steps_before if self.steps_of is not None
+                                 else outcome.steps_taken)
             selector.retire(i)
-            logger.log_retired(global_step, i, failure.reason)
-            retire_side_failures()
-            if after_round is not None and global_step < total_timesteps:
-                after_round(global_step, agent_seconds)
-            continue
-        agent_seconds[i] += time.perf_counter() - t0
-        global_step += taken
-        retire_side_failures()
+            logger.log_retired(self.global_step, i, outcome.reason)
+            self._retire_side_failures()
+            self._after_round()
+            return
+        finished, ep_return, ep_len, taken = outcome
+        self.global_step += taken
+        self._retire_side_failures()
         if not finished:
-            break
+            self._cut = True
+            return
         try:
-            r = observe_return(selector, normalizer, i, ep_return)
+            r = observe_return(selector, self.normalizer, i, ep_return)
         except ValueError as e:
-            writer.close()
+            logger.writer.close()
             fail(one_line(e))
-        if normalizer.fixed and not range_warned and not normalizer.low <= ep_return <= normalizer.high:
-            range_warned = True  # once: the point is the range, not each episode
+        normalizer = self.normalizer
+        if normalizer.fixed and not self._range_warned and not normalizer.low <= ep_return <= normalizer.high:
+            self._range_warned = True  # once: the point is the range, not each episode
             logger.warn(f"--return-range {normalizer.low:g} {normalizer.high:g}: agent {i}'s episodic return "
-                        f"{ep_return:,.4g} (step {global_step:,}) is outside it, so the selector sees it as "
+                        f"{ep_return:,.4g} (step {self.global_step:,}) is outside it, so the selector sees it as "
                         f"{r:g}, like every return beyond that end; widen the range, or leave it out to adapt it")
-        logger.log_round(global_step, i, ep_return, ep_len, r)
-        if after_round is not None and global_step < total_timesteps:
-            after_round(global_step, agent_seconds)
-    logger.tick(global_step)
-    writer.add_scalar("charts/SPS", logger.sps(global_step), global_step)
-    return global_step, agent_seconds
+        logger.log_round(self.global_step, i, ep_return, ep_len, r)
+        self._after_round()
+
+    def _retire_side_failures(self) -> None:
+        # before any checkpoint of this round: a resumed run must not play them again
+        for j, reason in self.side_failures() if self.side_failures is not None else ():
+            if not self.selector.retired[j]:
+                self.selector.retire(j)
+                self.logger.log_retired(self.global_step, j, reason)
+
+    def _after_round(self) -> None:
+        if self.after_round is not None and self.global_step < self.total_timesteps:
+            self.after_round(self.global_step, self.agent_seconds)
+
+
+def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, total_timesteps: int,
+                  play, **loop_options) -> tuple[int, list[float]]:
+    """`SelectionLoop` with `play(i, global_step, steps_left)` playing agent i's episode; returns
+    (global step reached, seconds spent inside each agent's episodes)."""
+    loop = SelectionLoop(selector, normalizer, logger, total_timesteps, **loop_options)
+    for i in loop.rounds():
+        try:
+            outcome = play(i, loop.global_step, loop.steps_left)
+        except AgentFailure as failure:
+            outcome = failure
+        loop.end_round(i, outcome)
+    return loop.global_step, loop.agent_seconds
 
 
 def finish_tracking(args: SelectionArgs, summary: dict | None, exit_code: int = 0) -> None:
@@ -250,19 +288,16 @@ class ExperimentRun:
     logger: typing.Any  # run_logging.RoundLogger
     sharing: typing.Any  # what link_agents returned, or None
     live: np.ndarray  # the agents neither retired nor dropped, as of the round being played
+    agent_specs: list  # base_agents' (label, overrides, args) of each agent
 
 
-def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
-                   summary_extra, script: str, link_agents=None, *, saved_policy=None) -> dict:
-    """One whole run of a script, around its base agents: selector and normaliser, run folder,
-    seeding, the agents, `run_selection` with checkpoints and preemption signals, --save-model,
-    --eval-episodes, summary.json. With --resume, everything is first restored from the run's
-    checkpoint. Returns the summary.
+def start_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent, script: str,
+              link_agents=None, *, saved_policy=None) -> SelectionRun:
+    """One start of a script's run, ready for its rounds: selector and normaliser, run folder,
+    seeding, the agents; with --resume, everything restored from the run's checkpoint.
 
-    `make_agent(i, agent_args, device, video_folder)` builds base agent i, a `BaseAgent`;
-    `summary_extra(agents, device)` (or None) gives the script's own summary.json entries.
-    docs/your_agent.md states this protocol in full. Raises ConfigurationError on bad input,
-    NoAgentLeft when every agent failed and RunStopped on a preemption signal.
+    `make_agent(i, agent_args, device, video_folder)` builds base agent i, a `BaseAgent`.
+    docs/your_agent.md states this protocol in full. Raises ConfigurationError on bad input.
 
     `link_agents(agents, is_live)`, where agents learn from each other's data, returns the object
     that connects them (or None): its `checkpoint_state()` / `restore(state)` keep what the agents
@@ -278,9 +313,23 @@ def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | 
         fail(f"--eval-episodes: {script} cannot play a saved agent; leave the flag out")
     run, resumed = set_up_run(args, agent_specs, episode_steps, make_agent, script, link_agents)
     start_step, agent_seconds = (0, None) if resumed is None else resume_run(run, resumed)
-    del resumed  # the replay memories now live in the agents
-    agent_seconds = play_run(run, start_step, agent_seconds)
-    return finish_run(run, agent_specs, summary_extra, saved_policy, agent_seconds)
+    return SelectionRun(run, start_step, agent_seconds, saved_policy)
+
+
+def run_experiment(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent,
+                   summary_extra, script: str, link_agents=None, *, saved_policy=None) -> dict:
+    """One whole run around base agents of your own (`start_run`'s arguments), the loop of the
+    scripts' `main`; returns the summary. `summary_extra(agents, device)` (or None) gives the
+    script's own summary.json entries. Raises ConfigurationError on bad input, NoAgentLeft when
+    every agent failed and RunStopped on a preemption signal."""
+    with start_run(args, agent_specs, episode_steps, make_agent, script, link_agents,
+                   saved_policy=saved_policy) as run:
+        for i in run.rounds():
+            try:
+                run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
+            except AgentFailure as failure:
+                run.end_round(i, failure)
+    return run.finish(summary_extra(run.agents, run.run.device) if summary_extra is not None else None)
 
 
 def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None, make_agent, script: str,
@@ -361,7 +410,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
         logger.learned_steps = lambda: [agent.learned_steps for agent in agents]
     run = ExperimentRun(args=args, script=script, selector=selector, normalizer=normalizer, preemption=preemption,
                         run_dir=run_dir, writer=writer, args_dict=args_dict, labels=labels, device=device,
-                        agents=agents, logger=logger, sharing=sharing, live=live)
+                        agents=agents, logger=logger, sharing=sharing, live=live, agent_specs=agent_specs)
     return run, resumed
 
 
@@ -410,109 +459,149 @@ def resume_run(run: ExperimentRun, resumed: dict) -> tuple[int, list[float]]:
     return start_step, resumed["agent_seconds"]
 
 
-def play_run(run: ExperimentRun, start_step: int, agent_seconds: list[float] | None) -> list[float]:
-    """`run_selection` from `start_step`, with a checkpoint every --checkpoint-every seconds and
-    a clean stop (exit status checkpoints.RESUMABLE_EXIT) on a preemption signal; returns the
-    seconds spent inside each agent's episodes."""
-    import checkpoints
+class SelectionRun:
+    """One start of a script's run, as each script's `main` (and `run_experiment`) drives it,
+    Algorithm 2 in a few lines: `with start_run(...) as run`, then for each agent i that
+    `run.rounds()` picks, i's `play_round` and `run.end_round(i, outcome)`, its outcome being
+    what the episode returned or the AgentFailure it raised; then `run.finish(extra)`.
 
-    args, selector, logger, agents, preemption = run.args, run.selector, run.logger, run.agents, run.preemption
-    last_checkpoint = time.monotonic()
-    # --keep-checkpoint: a checkpoint at each round boundary once the budget left is under twice the
-    # longest round so far, so that the one kept is at the start of the round the budget cut short
-    last_boundary, longest_round = start_step, 0
+    Behind `end_round`: the selector's update, retirement, a checkpoint every --checkpoint-every
+    seconds and a clean stop (exit status checkpoints.RESUMABLE_EXIT) on a preemption signal, at
+    a round boundary; `tick` is the agents' per-step check (progress, preemption). Leaving the
+    `with` block with an episode dropped by --preempt-grace stops the run the same way."""
 
-    def write_checkpoint(global_step: int, agent_seconds: list[float]) -> bool:
-        nonlocal last_checkpoint
+    def __init__(self, run: ExperimentRun, start_step: int, agent_seconds: list[float] | None, saved_policy):
+        import checkpoints
+
+        self.run, self.saved_policy = run, saved_policy
+        self.agents, self.writer = run.agents, run.writer
+        self._last_checkpoint = time.monotonic()
+        # --keep-checkpoint: a checkpoint at each round boundary once the budget left is under twice the
+        # longest round so far, so that the one kept is at the start of the round the budget cut short
+        self._last_boundary, self._longest_round = start_step, 0
+        try:
+            self._signal_at_step = checkpoints.SignalAtStep.from_environment()
+        except checkpoints.CheckpointError as e:
+            fail(str(e))
+        self.loop = SelectionLoop(run.selector, run.normalizer, run.logger, run.args.total_timesteps,
+                                  start_step=start_step, agent_seconds=agent_seconds, after_round=self._after_round,
+                                  side_failures=None if run.sharing is None else run.sharing.failures,
+                                  before_round=self._before_round, steps_of=lambda i: run.agents[i].steps)
+
+    def __enter__(self) -> "SelectionRun":
+        if self.run.preemption.requested:
+            self.stop(f"stopped by {self.run.preemption.signal_name} before the first round of this start; "
+                      f"{'the checkpoint is as it was' if self.run.args.resume is not None else 'no checkpoint was written'}")
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        import checkpoints
+
+        run = self.run
+        if isinstance(error, checkpoints.EpisodeDropped):
+            last = os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)
+            kept = (f"the last checkpoint ({checkpoints.describe_checkpoint(last)}) stays" if os.path.exists(last)
+                    else "no checkpoint was written yet, so a resumption starts the run again")
+            self.stop(f"stopped by {run.preemption.signal_name}: the episode in progress did not end within "
+                      f"--preempt-grace {run.args.preempt_grace:g} s and was dropped; {kept}")
+        if error is None:
+            run.preemption.restore()
+        return False
+
+    @property
+    def global_step(self) -> int:
+        return self.loop.global_step
+
+    @property
+    def steps_left(self) -> int:
+        return self.loop.steps_left
+
+    def rounds(self):
+        return self.loop.rounds()
+
+    def end_round(self, i: int, outcome) -> None:
+        self.loop.end_round(i, outcome)
+
+    def tick(self, step: int) -> None:
+        """Called by the agents as they play (every step or every few): progress, preemption."""
+        self.run.logger.tick(step)
+        self._signal_at_step.check(step)
+        self.run.preemption.check()
+
+    def finish(self, extra: dict | None = None) -> dict:
+        """--save-model, --eval-episodes, summary.json with the script's own entries `extra`
+        (`finish_run`); returns the summary."""
+        return finish_run(self.run, extra, self.saved_policy, self.loop.agent_seconds)
+
+    def _before_round(self, i: int) -> None:
+        self._signal_at_step.check(self.loop.global_step)
+        self.run.live[:] = self.run.selector.in_play()
+
+    def _after_round(self, global_step: int, agent_seconds: list[float]) -> None:
+        args, preemption = self.run.args, self.run.preemption
+        self._longest_round = max(self._longest_round, global_step - self._last_boundary)
+        self._last_boundary = global_step
+        near_end = args.keep_checkpoint and args.total_timesteps - global_step < 2 * self._longest_round
+        due = near_end or (args.checkpoint_every > 0 and
+                           time.monotonic() - self._last_checkpoint >= args.checkpoint_every)
+        written = (due or preemption.requested) and self._write_checkpoint(global_step, agent_seconds)
+        if preemption.requested:
+            self.stop(f"stopped by {preemption.signal_name} after round {self.run.logger.rounds} (step "
+                      f"{global_step:,}); {'checkpoint written' if written else 'no new checkpoint could be written'}")
+
+    def _write_checkpoint(self, global_step: int, agent_seconds: list[float]) -> bool:
+        import checkpoints
+
+        run = self.run
+        args, selector, logger = run.args, run.selector, run.logger
         state = {"global_step": global_step, "agent_seconds": list(agent_seconds), "selector": selector.state_dict(),
                  "normalizer": run.normalizer.state_dict(), "logger": logger.state_dict(),
-                 "agents": [retired_state(a) if selector.retired[k] else a.checkpoint_state()
-                            for k, a in enumerate(agents)],
+                 "agents": [_retired_state(a) if selector.retired[k] else a.checkpoint_state()
+                            for k, a in enumerate(run.agents)],
                  "rng": checkpoints.global_rng_state()}
         if run.sharing is not None:
             state["sharing"] = run.sharing.checkpoint_state()
         meta = {"script": run.script, "args": run.args_dict, "round": logger.rounds, "global_step": global_step,
                 "commit": checkpoints.git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
-        last_checkpoint = time.monotonic()  # a failed write is tried again one interval later
+        self._last_checkpoint = time.monotonic()  # a failed write is tried again one interval later
         try:
             logger.sync()
             size, seconds = checkpoints.save_checkpoint(run.run_dir, state, meta)
         except OSError as e:
-            kept = "the previous checkpoint stays" if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)) \
-                else "there is no earlier checkpoint"
+            kept = ("the previous checkpoint stays" if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME))
+                    else "there is no earlier checkpoint")
             logger.warn(f"checkpoint at step {global_step:,} could not be written ({one_line(e)}); {kept}, "
                         f"and the run goes on (next try in {args.checkpoint_every:g} s)")
             return False
         logger.note(f"checkpoint: round {logger.rounds}, step {global_step:,}, {size / 1e6:.1f} MB in {seconds:.2f} s "
                     f"({size / 1e6 / max(seconds, 1e-9):.0f} MB/s)", seconds=seconds)
-        last_checkpoint = time.monotonic()
+        self._last_checkpoint = time.monotonic()
         return True
 
-    def retired_state(agent):
-        # A retired agent never plays again, but its counters still go into summary.json; its
-        # env may be what broke, and then there is nothing to keep.
-        try:
-            return agent.checkpoint_state()
-        except Exception:  # noqa: BLE001
-            return None
+    def stop(self, message: str) -> None:
+        """End this start cleanly: the writer and the log closed, RunStopped raised (exit 75)."""
+        import checkpoints
 
-    def after_round(global_step: int, agent_seconds: list[float]) -> None:
-        nonlocal last_boundary, longest_round
-        longest_round, last_boundary = max(longest_round, global_step - last_boundary), global_step
-        near_end = args.keep_checkpoint and args.total_timesteps - global_step < 2 * longest_round
-        due = near_end or (args.checkpoint_every > 0 and time.monotonic() - last_checkpoint >= args.checkpoint_every)
-        written = (due or preemption.requested) and write_checkpoint(global_step, agent_seconds)
-        if preemption.requested:
-            stop(f"stopped by {preemption.signal_name} after round {logger.rounds} (step {global_step:,}); "
-                 f"{'checkpoint written' if written else 'no new checkpoint could be written'}")
-
-    def stop(message: str) -> None:
-        logger.note(message)
+        run = self.run
+        run.logger.note(message)
         run.writer.close()
-        finish_tracking(args, None, exit_code=checkpoints.RESUMABLE_EXIT)
-        logger.close_rounds()
+        finish_tracking(run.args, None, exit_code=checkpoints.RESUMABLE_EXIT)
+        run.logger.close_rounds()
         if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)):
             message += f"; continue with --resume {run.run_dir}"
         raise RunStopped(f"{message} (exit status {RESUMABLE_EXIT})")
 
+
+def _retired_state(agent):
+    # A retired agent never plays again, but its counters still go into summary.json; its
+    # env may be what broke, and then there is nothing to keep.
     try:
-        signal_at_step = checkpoints.SignalAtStep.from_environment()
-    except checkpoints.CheckpointError as e:
-        fail(str(e))
-
-    def tick(step: int) -> None:
-        logger.tick(step)
-        signal_at_step.check(step)
-        preemption.check()
-
-    def play(i: int, global_step: int, steps_left: int):
-        signal_at_step.check(global_step)
-        run.live[:] = selector.in_play()
-        steps_before = agents[i].steps
-        try:
-            return agents[i].play_round(global_step, steps_left, run.writer, tick)
-        except AgentFailure as failure:
-            failure.steps_taken = agents[i].steps - steps_before
-            raise
-
-    if preemption.requested:
-        stop(f"stopped by {preemption.signal_name} before the first round of this start; "
-             f"{'the checkpoint is as it was' if args.resume is not None else 'no checkpoint was written'}")
-    try:
-        _, agent_seconds = run_selection(selector, run.normalizer, logger, args.total_timesteps, play,
-                                         start_step=start_step, agent_seconds=agent_seconds, after_round=after_round,
-                                         side_failures=None if run.sharing is None else run.sharing.failures)
-    except checkpoints.EpisodeDropped:
-        last = os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)
-        kept = (f"the last checkpoint ({checkpoints.describe_checkpoint(last)}) stays" if os.path.exists(last)
-                else "no checkpoint was written yet, so a resumption starts the run again")
-        stop(f"stopped by {preemption.signal_name}: the episode in progress did not end within --preempt-grace "
-             f"{args.preempt_grace:g} s and was dropped; {kept}")
-    preemption.restore()
-    return agent_seconds
+        return agent.checkpoint_state()
+    except Exception:  # noqa: BLE001
+        return None
 
 
-def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_policy, agent_seconds: list[float]) -> dict:
+def finish_run(run: ExperimentRun, script_extra: dict | None, saved_policy, agent_seconds: list[float]) -> dict:
     """The end of a run: --save-model, --eval-episodes, summary.json, the envs closed and the
     checkpoints removed; exits with NO_AGENT_LEFT_EXIT when every agent failed. Returns the summary."""
     import checkpoints
@@ -521,8 +610,8 @@ def finish_run(run: ExperimentRun, agent_specs: list, summary_extra, saved_polic
     args, selector, logger, agents, labels = run.args, run.selector, run.logger, run.agents, run.labels
     if args.save_model:
         save_agents(run.run_dir, run.args_dict, agents, selector, labels, args.exp_name, run.script)
-    extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in agent_specs],
-             "device": str(run.device), **(summary_extra(agents, run.device) if summary_extra is not None else {})}
+    extra = {"env_id": args.env_id, "agent_overrides": [overrides for _, overrides, _ in run.agent_specs],
+             "device": str(run.device), **(script_extra or {})}
     best = selector.recommend()
     if logger.learned_steps is not None:
         # the exploration tax, or its absence: how much of the budget trained the agent kept
