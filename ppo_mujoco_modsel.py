@@ -273,6 +273,46 @@ class Agent(nn.Module):
 # the loss and the update: CleanRL's minibatch step, with torch autograd
 
 
+def ppo_loss(net: Agent, batch: tuple, mb_inds: torch.Tensor, args: Args, norm_adv: bool,
+             dual_clip: float | None = None) -> tuple[torch.Tensor, dict]:
+    """CleanRL's PPO loss on one minibatch (`mb_inds` into `batch`: observations, actions, old
+    log-probabilities, advantages, returns, old values): the clipped surrogate, the value loss
+    (clipped with --clip-vloss) and the entropy bonus; returns the loss and its statistics. On a
+    CPU the run uses its numpy twin, ppo_fast.NumpyPPOLearner.train_minibatch (the same math,
+    faster for small networks; tests/test_ppo_mujoco.py holds them to each other). `dual_clip`
+    c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020, --share-rollouts)."""
+    b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = batch
+    newlogprob, entropy, newvalue = net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
+    logratio = newlogprob - b_logprobs[mb_inds]
+    ratio = logratio.exp()
+    with torch.no_grad():
+        old_approx_kl = (-logratio).mean()
+        approx_kl = ((ratio - 1) - logratio).mean()
+        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+    mb_advantages = b_advantages[mb_inds]
+    if norm_adv:
+        mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+    pg_loss1 = -mb_advantages * ratio
+    pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+    pg_per_sample = torch.max(pg_loss1, pg_loss2)
+    if dual_clip is not None:
+        bound = -dual_clip * mb_advantages
+        pg_per_sample = torch.where((mb_advantages < 0) & (pg_per_sample > bound), bound, pg_per_sample)
+    pg_loss = pg_per_sample.mean()
+    newvalue = newvalue.view(-1)
+    if args.clip_vloss:
+        v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+        v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
+        v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+        v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+    else:
+        v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+    entropy_loss = entropy.mean()
+    loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+    return loss, {"pg_loss": pg_loss.detach(), "v_loss": v_loss.detach(), "entropy": entropy_loss.detach(),
+                  "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac}
+
+
 class TorchPPOLearner:
     """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
 
@@ -325,35 +365,9 @@ class TorchPPOLearner:
     def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
         """One minibatch step; `want_kl` is the numpy twin's (torch computes the KL figures anyway)."""
         args = self.args
-        b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = self.batch
+        b_obs = self.batch[0]
         mb_inds = torch.from_numpy(idx).to(self.device)
-        newlogprob, entropy, newvalue = self.net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
-        logratio = newlogprob - b_logprobs[mb_inds]
-        ratio = logratio.exp()
-        with torch.no_grad():
-            old_approx_kl = (-logratio).mean()
-            approx_kl = ((ratio - 1) - logratio).mean()
-            clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
-        mb_advantages = b_advantages[mb_inds]
-        if self.norm_adv:
-            mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-        pg_loss1 = -mb_advantages * ratio
-        pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
-        pg_per_sample = torch.max(pg_loss1, pg_loss2)
-        if self.dual_clip is not None:
-            bound = -self.dual_clip * mb_advantages
-            pg_per_sample = torch.where((mb_advantages < 0) & (pg_per_sample > bound), bound, pg_per_sample)
-        pg_loss = pg_per_sample.mean()
-        newvalue = newvalue.view(-1)
-        if args.clip_vloss:
-            v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
-            v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
-            v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
-            v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
-        else:
-            v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
-        entropy_loss = entropy.mean()
-        loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+        loss, stats = ppo_loss(self.net, self.batch, mb_inds, args, self.norm_adv, self.dual_clip)
         if self.desired_kl is not None:
             with torch.no_grad():
                 mu = self.net.actor_mean(b_obs[mb_inds]).cpu().numpy()
@@ -364,10 +378,7 @@ class TorchPPOLearner:
         loss.backward()
         nn.utils.clip_grad_norm_(self.params, args.max_grad_norm)
         self.optimizer.step()
-        return {
-            "pg_loss": pg_loss.detach(), "v_loss": v_loss.detach(), "entropy": entropy_loss.detach(),
-            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
-        }
+        return stats
 
     def end_update(self) -> None:
         self._sync()

@@ -212,6 +212,11 @@ NAMES = {"shared policy": "**the default command, `--shared-policy`** (the defau
          "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
 
 
+def raw(value: float) -> str:
+    """A raw return as the tables print it: whole numbers, one decimal below 100."""
+    return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.1f}"
+
+
 def markdown(result: dict) -> str:
     measured = result.get("measured", "shared policy")
     setups = [measured, *others_of(measured)]
@@ -224,7 +229,7 @@ def markdown(result: dict) -> str:
              "| run | " + " | ".join(f"{e} ({len(seeds[e])})" for e in envs) + " |",
              "|---|" + "---:|" * len(envs)]
     for s in setups:
-        lines.append(f"| {names[s]} | " + " | ".join(f"{result['raw_means'][e][s]:,.0f}" for e in envs) + " |")
+        lines.append(f"| {names[s]} | " + " | ".join(raw(result['raw_means'][e][s]) for e in envs) + " |")
     lines.append("| CleanRL's published figure (its default config, 1M steps) | " + " | ".join(
         f"{grid.CLEANRL_PUBLISHED[e]:,}" if e in grid.CLEANRL_PUBLISHED else "–" for e in envs) + " |")
     lines += ["", "Normalised (1 = the best of the paper's five rates alone, 0 = the worst), IQM [95% interval]:", "",

@@ -17,6 +17,7 @@ import pytest
 import torch
 
 import dqn_atari_modsel as dqn
+import dqn_shared_replay
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "dqn_atari_modsel.py")
@@ -245,7 +246,7 @@ def test_a_shared_target_is_the_lowest_loss_network_and_is_used_by_all(tmp_path)
     args, specs = dqn.parse_args(["--env-id", ENV_ID, *TINY[:-2], "--share-replay", "--train-agents", "all",
                                   "--shared-target"])
     agents = [dqn.DQNBaseAgent(i, a, torch.device("cpu"), 3, None, (4, 10, 10)) for i, (_, _, a) in enumerate(specs)]
-    shared = dqn.SharedReplay(agents, lambda j: j != 2, args.buffer_size, "all", shared_target=True)
+    shared = dqn_shared_replay.SharedReplay(agents, lambda j: j != 2, args.buffer_size, "all", shared_target=True)
     for agent, loss in zip(agents, (0.5, 0.2, 0.1)):  # agent 2 has the lowest, but is no longer live
         agent.td_loss_sum.fill_(loss)
 
