@@ -284,20 +284,7 @@ class NumpyPPOLearner:
             d_ratio[capped] = 0.0
         pg_loss = float(np.add.reduce(pg) * inv_b)
         d_logp = d_ratio * ratio
-        # ---- value loss
-        mb_ret = b_ret[idx]
-        if args.clip_vloss:
-            mb_val = b_val[idx]
-            diff = newvalue - mb_val
-            v_clipped = mb_val + np.clip(diff, -eps_c, eps_c)
-            vu, vc = np.square(newvalue - mb_ret), np.square(v_clipped - mb_ret)
-            v_loss = 0.5 * float(np.add.reduce(np.maximum(vu, vc)) * inv_b)
-            wu = (vu > vc) + np.float32(0.5) * (vu == vc)
-            inside_v = (diff >= -eps_c) & (diff <= eps_c)
-            d_v = (wu * (newvalue - mb_ret) + (1 - wu) * inside_v * (v_clipped - mb_ret)) * np.float32(args.vf_coef / B)
-        else:
-            v_loss = 0.5 * float(np.add.reduce(np.square(newvalue - mb_ret)) * inv_b)
-            d_v = (newvalue - mb_ret) * np.float32(args.vf_coef / B)
+        v_loss, d_v = self._value_loss(newvalue, b_ret[idx], b_val[idx])
         # ---- backward (actor)
         d_mu = (d_logp[:, None] * z) * inv_std
         g["logstd"][...] = d_logp @ (np.square(z) - 1) - np.float32(args.ent_coef)
@@ -309,10 +296,36 @@ class NumpyPPOLearner:
         np.matmul(g2.T, d_v, out=g["V3"])
         g["c3"][0] = np.add.reduce(d_v[:, 0])
         self._hidden_backward(d_v, x, g1, g2, ("V1", "c1", "V2", "c2", "V3"))
-        # ---- clip_grad_norm_ then Adam, on the flat vectors
+        self._clip_and_step()
+        return {
+            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": float(entropy.sum()),
+            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
+        }
+
+    def _value_loss(self, newvalue, mb_ret, mb_val) -> tuple[float, np.ndarray]:
+        """The value loss (clipped with --clip-vloss) and its gradient in each sample's value,
+        with vf_coef in it."""
+        args, eps_c = self.args, self.args.clip_coef
+        B = len(newvalue)
+        inv_b = np.float32(1.0 / B)
+        if args.clip_vloss:
+            diff = newvalue - mb_val
+            v_clipped = mb_val + np.clip(diff, -eps_c, eps_c)
+            vu, vc = np.square(newvalue - mb_ret), np.square(v_clipped - mb_ret)
+            v_loss = 0.5 * float(np.add.reduce(np.maximum(vu, vc)) * inv_b)
+            wu = (vu > vc) + np.float32(0.5) * (vu == vc)
+            inside_v = (diff >= -eps_c) & (diff <= eps_c)
+            d_v = (wu * (newvalue - mb_ret) + (1 - wu) * inside_v * (v_clipped - mb_ret)) * np.float32(args.vf_coef / B)
+        else:
+            v_loss = 0.5 * float(np.add.reduce(np.square(newvalue - mb_ret)) * inv_b)
+            d_v = (newvalue - mb_ret) * np.float32(args.vf_coef / B)
+        return v_loss, d_v
+
+    def _clip_and_step(self) -> None:
+        """torch's clip_grad_norm_ then Adam's step, on the flat gradient and parameter vectors."""
         grad, tmp = self.grad, self._tmp
         total_norm = float(np.sqrt(np.dot(grad, grad)))
-        coef = args.max_grad_norm / (total_norm + 1e-6)
+        coef = self.args.max_grad_norm / (total_norm + 1e-6)
         if coef < 1.0:
             grad *= np.float32(coef)
         self.adam_step += 1
@@ -332,10 +345,6 @@ class NumpyPPOLearner:
         np.divide(m, tmp, out=tmp)
         tmp *= np.float32(step_size)
         self.theta -= tmp
-        return {
-            "pg_loss": pg_loss, "v_loss": v_loss, "entropy": float(entropy.sum()),
-            "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac,
-        }
 
     def _hidden_backward(self, d_out, x, h1, h2, names) -> None:
         """The gradients of one MLP's two hidden layers, from d_out at its output layer."""
