@@ -162,3 +162,14 @@ def test_refit_applies_the_same_rules_as_without_it_on_the_first_update(tmp_path
     first, again = plain["rule_choice"]["decisions"][0], refit["rule_choice"]["decisions"][0]
     assert first == again  # the comparison is made before the refit
     assert plain["agent_learned_steps"][0] == 2 * (ROLLOUT - HELD) and refit["agent_learned_steps"][0] == 2 * ROLLOUT
+
+
+def test_the_torch_learner_makes_the_same_comparison(tmp_path):
+    """--no-numpy-update (the learner CUDA uses): the same decisions as the numpy twin, to float error."""
+    numpy_run = run(tmp_path, "numpy", "--total-timesteps", "1000")
+    torch_run = run(tmp_path, "torch", "--total-timesteps", "1000", "--no-numpy-update")
+    a, b = numpy_run["rule_choice"]["decisions"], torch_run["rule_choice"]["decisions"]
+    assert len(a) == len(b) == 1000 // ROLLOUT
+    assert a[0]["chosen"] == b[0]["chosen"]
+    assert a[0]["estimate"] == pytest.approx(b[0]["estimate"], rel=1e-3, abs=1e-6)
+    assert a[0]["kl"] == pytest.approx(b[0]["kl"], rel=1e-3, abs=1e-7)
