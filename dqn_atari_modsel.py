@@ -39,7 +39,6 @@ import gymnasium as gym
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 import checkpoints
@@ -467,12 +466,12 @@ class DQNBaseAgent:
         target_network_frequency steps. The clock is its own steps, or the run's with
         --share-replay --train-agents all (SharedReplay.clock)."""
         if s % self.args.train_frequency == 0:
-            self.timed_train(global_step, writer, log=(s % 100 == 0))
+            self.timed_gradient_step(global_step, writer, log=(s % 100 == 0))
         self.refresh_if_due(s, global_step, writer)
 
-    def timed_train(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
+    def timed_gradient_step(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
         started = time.perf_counter()
-        self.train(global_step, writer, log)
+        self.gradient_step(global_step, writer, log)
         self.train_seconds += time.perf_counter() - started
         self.timed_updates += 1
 
@@ -482,7 +481,7 @@ class DQNBaseAgent:
             self.target_updates += 1
             writer.add_scalar(f"agents/{self.index}/target_updates", self.target_updates, global_step)
 
-    def train(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
+    def gradient_step(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
         args, dev = self.args, self.device
         frames, actions, rewards, dones = self.rb.sample(args.batch_size, self.replay_rng)
         x = torch.from_numpy(frames).to(dev)

@@ -329,15 +329,15 @@ class NumpyPPOLearner:
         if coef < 1.0:
             grad *= np.float32(coef)
         self.adam_step += 1
-        b1, b2 = self.beta1, self.beta2
+        beta1, beta2 = self.beta1, self.beta2
         m, v = self.exp_avg, self.exp_avg_sq
-        m += np.float32(1 - b1) * (grad - m)  # lerp, as torch
-        v *= np.float32(b2)
+        m += np.float32(1 - beta1) * (grad - m)  # lerp, as torch
+        v *= np.float32(beta2)
         np.multiply(grad, grad, out=tmp)
-        tmp *= np.float32(1 - b2)
+        tmp *= np.float32(1 - beta2)
         v += tmp
-        bias_correction1 = 1 - b1**self.adam_step
-        bias_correction2 = 1 - b2**self.adam_step
+        bias_correction1 = 1 - beta1**self.adam_step
+        bias_correction2 = 1 - beta2**self.adam_step
         step_size = self.lr / bias_correction1
         np.sqrt(v, out=tmp)
         tmp *= np.float32(1.0 / math.sqrt(bias_correction2))

@@ -81,7 +81,7 @@ def _learner_rollback(learner, snapshot) -> None:
         learner._sync()
 
 
-class SharedPolicyLearner(PPOBaseAgent):
+class SharedPolicyAgent(PPOBaseAgent):
     """The one PPO learner that every candidate trains under --shared-policy: the env and its
     normalisation, the network, the rollout buffer and the generators, with agent 0's seeds, so
     that a single candidate gives exactly that candidate's solo run. Each update is made by the
@@ -121,7 +121,7 @@ class SharedPolicy(SharedLearning):
         super().__init__()
         first = candidates[0]
         self.candidates, self.is_live = candidates, is_live
-        self.learner = SharedPolicyLearner(0, first.args, first.device, first.video_folder)
+        self.learner = SharedPolicyAgent(0, first.args, first.device, first.video_folder)
         for candidate in candidates:
             candidate.attach(self.learner)
 
@@ -164,29 +164,30 @@ class SharedPolicyCandidate:
         self.lr = args.learning_rate  # the rate it starts from (summary.json's learning_rates)
         self.steps = 0  # the steps of its rounds
         self.updates = 0  # the updates it made to the shared policy
-        self.learner: SharedPolicyLearner | None = None
+        self.learner: SharedPolicyAgent | None = None
         self._numpy = device.type == "cpu" and args.numpy_update
-        self._adam = None  # (exp_avg, exp_avg_sq, step) in numpy; a torch optimizer otherwise
+        self._moments: list | None = None  # its Adam state for the numpy learner: [exp_avg, exp_avg_sq, step]
+        self._optimizer: optim.Adam | None = None  # its Adam for the torch learner
         self._rate = args.learning_rate  # its current step size (the KL rule moves it)
 
-    def attach(self, learner: SharedPolicyLearner) -> None:
+    def attach(self, learner: SharedPolicyAgent) -> None:
         self.learner = learner
         if self._numpy:
             theta = learner.learner.theta
-            self._adam = [np.zeros_like(theta), np.zeros_like(theta), 0]
+            self._moments = [np.zeros_like(theta), np.zeros_like(theta), 0]
         else:
-            self._adam = optim.Adam(learner.learner.params, lr=self._rate, eps=1e-5)
+            self._optimizer = optim.Adam(learner.learner.params, lr=self._rate, eps=1e-5)
 
     def lend_optimizer(self, learner) -> None:
         if self._numpy:
-            learner.exp_avg, learner.exp_avg_sq, learner.adam_step = self._adam
+            learner.exp_avg, learner.exp_avg_sq, learner.adam_step = self._moments
         else:
-            learner.optimizer = self._adam
+            learner.optimizer = self._optimizer
         learner.set_lr(self._rate)
 
     def take_back_optimizer(self, learner) -> None:
         if self._numpy:
-            self._adam = [learner.exp_avg, learner.exp_avg_sq, learner.adam_step]
+            self._moments = [learner.exp_avg, learner.exp_avg_sq, learner.adam_step]
         self._rate = learner.lr
 
     @property
@@ -221,17 +222,17 @@ class SharedPolicyCandidate:
                 "agent_args": dataclasses.asdict(self.args)}
 
     def checkpoint_state(self) -> dict:
-        adam = ({"exp_avg": self._adam[0].copy(), "exp_avg_sq": self._adam[1].copy(), "step": self._adam[2]}
-                if self._numpy else self._adam.state_dict())
+        adam = ({"exp_avg": self._moments[0].copy(), "exp_avg_sq": self._moments[1].copy(), "step": self._moments[2]}
+                if self._numpy else self._optimizer.state_dict())
         return {"steps": self.steps, "updates": self.updates, "rate": self._rate, "adam": adam}
 
     def restore(self, state: dict) -> None:
         self.steps, self.updates, self._rate = int(state["steps"]), int(state["updates"]), float(state["rate"])
         if self._numpy:
-            self._adam = [np.array(state["adam"]["exp_avg"], dtype=np.float32),
-                          np.array(state["adam"]["exp_avg_sq"], dtype=np.float32), int(state["adam"]["step"])]
+            self._moments = [np.array(state["adam"]["exp_avg"], dtype=np.float32),
+                             np.array(state["adam"]["exp_avg_sq"], dtype=np.float32), int(state["adam"]["step"])]
         else:
-            self._adam.load_state_dict(state["adam"])
+            self._optimizer.load_state_dict(state["adam"])
 
     def close(self) -> None:
         if self.index == 0:  # the learner's env, closed once
@@ -301,7 +302,7 @@ class HeldOutComparison:
             held[k * block:(k + 1) * block] = True
         return np.flatnonzero(~held), np.flatnonzero(held)
 
-    def update(self, policy: "SharedPolicyLearner", next_obs: np.ndarray, global_step: int, writer) -> None:
+    def update(self, policy: "SharedPolicyAgent", next_obs: np.ndarray, global_step: int, writer) -> None:
         net = policy.learner
         check_finite_arrays("actions, observations or rewards in the rollout", [policy.actions, policy.obs, policy.rewards])
         train, held = self.split(len(policy.obs))

@@ -48,7 +48,7 @@ def trained(model_path: str, precision: str, denormals: str) -> None:
     times = []
     for i in range(65):
         t0 = time.perf_counter()
-        agent.train(0, NoWriter(), log=False)
+        agent.gradient_step(0, NoWriter(), log=False)
         if i >= 5:
             times.append(time.perf_counter() - t0)
     print(f"trained {saved['architecture']} ({saved['steps']:,} steps), {precision}, {denormals}: gradient step "
@@ -80,20 +80,20 @@ def main() -> None:
     if floor:  # pretend the agent is past its exploration: it acts greedily, learning 500 steps on
         agent.steps = 20000
         agent.args.learning_starts = 20500
-    spent, calls, train = [0.0], [0], agent.train
+    spent, calls, step = [0.0], [0], agent.gradient_step
 
-    def timed_train(*args, **kwargs):
+    def timed_step(*args, **kwargs):
         t0 = time.perf_counter()
-        train(*args, **kwargs)
+        step(*args, **kwargs)
         spent[0] += time.perf_counter() - t0
         calls[0] += 1
 
-    agent.train = timed_train
+    agent.gradient_step = timed_step
     steps, t0 = 0, time.perf_counter()
     while steps < 3000:
         steps += agent.play_round(0, 3000 - steps, NoWriter(), lambda step: None)[3]
     wall = time.perf_counter() - t0
-    print(f"{sys.argv[1]} {sys.argv[2]}: {steps / wall:.0f} SPS; train() {1000 * spent[0] / max(calls[0], 1):.1f} ms "
+    print(f"{sys.argv[1]} {sys.argv[2]}: {steps / wall:.0f} SPS; gradient_step() {1000 * spent[0] / max(calls[0], 1):.1f} ms "
           f"x {calls[0]}; everything else {1000 * (wall - spent[0]) / steps:.2f} ms per step")
     agent.env.close()
 

@@ -193,7 +193,7 @@ def measure_grad_step_ms(threads: int, reps: int = 60) -> dict:
         agent.rb.start_episode(rng.integers(0, 255, (84, 84), dtype=np.uint8))
         for _ in range(1500):
             agent.rb.add(rng.integers(0, 255, (84, 84), dtype=np.uint8), int(rng.integers(4)), 0.0, False, False)
-        out[precision] = timed(lambda: agent.train(0, Quiet(), log=False))
+        out[precision] = timed(lambda: agent.gradient_step(0, Quiet(), log=False))
         agent.env.close()
     # CleanRL's update: float32 stacks as SB3's buffer gives them, default layout, torch's Adam
     q = dqn.QNetwork("nature", 4)

@@ -390,7 +390,7 @@ def test_bf16_copies_give_exactly_what_autocast_gives(tmp_path):
         if step == 3:  # a target refresh in between: the target's copy must follow it
             agent.update_target()
             ref_target.load_state_dict(ref_q.state_dict())
-        agent.train(0, Quiet(), log=False)
+        agent.gradient_step(0, Quiet(), log=False)
         autocast_step()
     moved = [not torch.equal(a, b) for a, b in zip(agent.q_network.parameters(), agent.target_network.parameters())]
     assert any(moved)  # the steps did change the weights, so the comparison below means something

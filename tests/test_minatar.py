@@ -268,7 +268,7 @@ def test_a_shared_target_is_the_lowest_loss_network_and_is_used_by_all(tmp_path)
     calls = []
     hook = agents[1].target_network.register_forward_hook(lambda *a: calls.append(1))
     own = agents[0].target_network.register_forward_hook(lambda *a: calls.append(0))
-    agents[0].train(0, Writer(), log=False)
+    agents[0].gradient_step(0, Writer(), log=False)
     hook.remove(), own.remove()
     assert calls == [1]
     for agent in agents:
