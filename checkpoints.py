@@ -520,3 +520,33 @@ def git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def check_round_trip(agents: list, labels: list[str], sharing, fail) -> None:
+    """Save and restore every agent's checkpoint state once, before training: a state that cannot
+    be saved, or that restore() does not take back as it was, is refused now, not at the first
+    checkpoint minutes into the run (`fail(message)` raises the refusal). Restoring a state just
+    taken leaves the agent as it was."""
+    parts = [(f"agent {i} ({label})", agent) for i, (label, agent) in enumerate(zip(labels, agents))]
+    if sharing is not None:
+        parts.append(("what the agents share", sharing))
+    for name, part in parts:
+        try:
+            state = part.checkpoint_state()
+            saved = round_trip(state)
+        except Exception as e:  # noqa: BLE001 - whatever the state holds that cannot be pickled
+            fail(f"{name}: its checkpoint_state() cannot be saved ({type(e).__name__}: {_one_line(e)}); "
+                 f"it must hold arrays, tensors and plain data")
+        try:
+            part.restore(saved)
+            again = part.checkpoint_state()
+        except Exception as e:  # noqa: BLE001 - a restore that fails on its own state
+            fail(f"{name}: restore() fails on the state its checkpoint_state() gave ({type(e).__name__}: "
+                 f"{_one_line(e)}), so the run could not be resumed")
+        if not same_state(round_trip(again), saved):
+            fail(f"{name}: restore() does not take back the state its checkpoint_state() gave, so a resumed run "
+                 f"would differ; make restore() set everything checkpoint_state() returns")
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__

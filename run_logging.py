@@ -92,6 +92,28 @@ def start_tracking(args, args_dict: dict, run_dir: str, agent_labels: list[str] 
                id=run_id, resume="allow", save_code=True)
 
 
+def finish_tracking(args, summary: dict | None, exit_code: int = 0) -> None:
+    """With --track: the summary's figures as the W&B run's summary, then close the W&B run."""
+    if not args.track:
+        return
+    import wandb
+
+    if wandb.run is None:
+        return
+    if summary is not None:
+        # under run/: W&B's TensorBoard sync keeps its own global_step (and _step) in the summary
+        figures = {f"run/{key}": summary[key] for key in ("recommended_agent", "recommended_label", "global_step",
+                                                          "selector_mean_return_last10", "rounds", "sps", "wall_time_s")}
+        figures["run/retired"] = len(summary["retired"])
+        figures["run/separated"] = summary["certainty"]["separated"]
+        for agent in summary["agents"]:
+            figures[f"run/fraction/{agent['index']}"] = agent["fraction"]
+        if "eval" in summary:
+            figures["eval/mean_return"], figures["eval/std_return"] = summary["eval"]["mean"], summary["eval"]["std"]
+        wandb.run.summary.update(figures)
+    wandb.finish(exit_code=exit_code)
+
+
 def write_hparams(writer, args: dict) -> None:
     """The hyperparameter table CleanRL writes, as TensorBoard text."""
     rows = "\n".join(f"|{key}|{value}|" for key, value in args.items())

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import checkpoints
+import run_logging
 from checkpoints import RESUMABLE_EXIT
 from command_line import (NO_AGENT_LEFT_EXIT, ConfigurationError, NoAgentLeft, RunStopped, SelectionArgs, fail,
                           one_line, selector_from_args)
@@ -247,28 +249,6 @@ def run_selection(selector: Selector, normalizer: ReturnNormalizer, logger, tota
     return loop.global_step, loop.agent_seconds
 
 
-def finish_tracking(args: SelectionArgs, summary: dict | None, exit_code: int = 0) -> None:
-    """With --track: the summary's figures as the W&B run's summary, then close the W&B run."""
-    if not args.track:
-        return
-    import wandb
-
-    if wandb.run is None:
-        return
-    if summary is not None:
-        # under run/: W&B's TensorBoard sync keeps its own global_step (and _step) in the summary
-        figures = {f"run/{key}": summary[key] for key in ("recommended_agent", "recommended_label", "global_step",
-                                                          "selector_mean_return_last10", "rounds", "sps", "wall_time_s")}
-        figures["run/retired"] = len(summary["retired"])
-        figures["run/separated"] = summary["certainty"]["separated"]
-        for agent in summary["agents"]:
-            figures[f"run/fraction/{agent['index']}"] = agent["fraction"]
-        if "eval" in summary:
-            figures["eval/mean_return"], figures["eval/std_return"] = summary["eval"]["mean"], summary["eval"]["std"]
-        wandb.run.summary.update(figures)
-    wandb.finish(exit_code=exit_code)
-
-
 @dataclass
 class ExperimentRun:
     """One start of a script's run, as `set_up_run` builds it: what the loop and the end of the
@@ -339,7 +319,6 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     (None without --resume)."""
     import gymnasium as gym
 
-    import checkpoints
     from run_logging import RoundLogger, open_run
 
     selector, normalizer, horizon = selector_from_args(args, len(agent_specs), episode_steps)
@@ -395,7 +374,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
                 fail(f"agent {i} ({labels[i]}) is not a base agent: it lacks {', '.join(missing or ['steps'])} "
                      f"(selection_loop.BaseAgent says what a base agent has)")
         if resumed is None:
-            check_round_trip(agents, labels, sharing)
+            checkpoints.check_round_trip(agents, labels, sharing, fail)
     except ConfigurationError:
         writer.close()
         for agent in agents:
@@ -414,38 +393,9 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     return run, resumed
 
 
-def check_round_trip(agents: list, labels: list[str], sharing) -> None:
-    """Save and restore every agent's checkpoint state once, before training: a state that cannot
-    be saved, or that restore() does not take back as it was, is refused now, not at the first
-    checkpoint minutes into the run. Restoring a state just taken leaves the agent as it was."""
-    import checkpoints
-
-    parts = [(f"agent {i} ({label})", agent) for i, (label, agent) in enumerate(zip(labels, agents))]
-    if sharing is not None:
-        parts.append(("what the agents share", sharing))
-    for name, part in parts:
-        try:
-            state = part.checkpoint_state()
-            saved = checkpoints.round_trip(state)
-        except Exception as e:  # noqa: BLE001 - whatever the state holds that cannot be pickled
-            fail(f"{name}: its checkpoint_state() cannot be saved ({type(e).__name__}: {one_line(e)}); "
-                 f"it must hold arrays, tensors and plain data")
-        try:
-            part.restore(saved)
-            again = part.checkpoint_state()
-        except Exception as e:  # noqa: BLE001 - a restore that fails on its own state
-            fail(f"{name}: restore() fails on the state its checkpoint_state() gave ({type(e).__name__}: "
-                 f"{one_line(e)}), so the run could not be resumed")
-        if not checkpoints.same_state(checkpoints.round_trip(again), saved):
-            fail(f"{name}: restore() does not take back the state its checkpoint_state() gave, so a resumed run "
-                 f"would differ; make restore() set everything checkpoint_state() returns")
-
-
 def resume_run(run: ExperimentRun, resumed: dict) -> tuple[int, list[float]]:
     """Put the selector, normaliser, agents, what they share and the global RNGs back as the
     checkpoint `resumed` has them; returns the step and the agents' seconds to go on from."""
-    import checkpoints
-
     run.selector.load_state_dict(resumed["selector"])
     if run.sharing is not None:
         run.sharing.restore(resumed["sharing"])
@@ -471,8 +421,6 @@ class SelectionRun:
     `with` block with an episode dropped by --preempt-grace stops the run the same way."""
 
     def __init__(self, run: ExperimentRun, start_step: int, agent_seconds: list[float] | None, saved_policy):
-        import checkpoints
-
         self.run, self.saved_policy = run, saved_policy
         self.agents, self.writer = run.agents, run.writer
         self._last_checkpoint = time.monotonic()
@@ -495,8 +443,6 @@ class SelectionRun:
         return self
 
     def __exit__(self, kind, error, traceback) -> bool:
-        import checkpoints
-
         run = self.run
         if isinstance(error, checkpoints.EpisodeDropped):
             last = os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)
@@ -550,8 +496,6 @@ class SelectionRun:
                       f"{global_step:,}); {'checkpoint written' if written else 'no new checkpoint could be written'}")
 
     def _write_checkpoint(self, global_step: int, agent_seconds: list[float]) -> bool:
-        import checkpoints
-
         run = self.run
         args, selector, logger = run.args, run.selector, run.logger
         state = {"global_step": global_step, "agent_seconds": list(agent_seconds), "selector": selector.state_dict(),
@@ -580,12 +524,10 @@ class SelectionRun:
 
     def stop(self, message: str) -> None:
         """End this start cleanly: the writer and the log closed, RunStopped raised (exit 75)."""
-        import checkpoints
-
         run = self.run
         run.logger.note(message)
         run.writer.close()
-        finish_tracking(run.args, None, exit_code=checkpoints.RESUMABLE_EXIT)
+        run_logging.finish_tracking(run.args, None, exit_code=checkpoints.RESUMABLE_EXIT)
         run.logger.close_rounds()
         if os.path.exists(os.path.join(run.run_dir, checkpoints.CHECKPOINT_NAME)):
             message += f"; continue with --resume {run.run_dir}"
@@ -604,7 +546,6 @@ def _retired_state(agent):
 def finish_run(run: ExperimentRun, script_extra: dict | None, saved_policy, agent_seconds: list[float]) -> dict:
     """The end of a run: --save-model, --eval-episodes, summary.json, the envs closed and the
     checkpoints removed; exits with NO_AGENT_LEFT_EXIT when every agent failed. Returns the summary."""
-    import checkpoints
     from run_logging import eval_seed, evaluate, save_agents
 
     args, selector, logger, agents, labels = run.args, run.selector, run.logger, run.agents, run.labels
@@ -645,7 +586,7 @@ def finish_run(run: ExperimentRun, script_extra: dict | None, saved_policy, agen
         if os.path.exists(os.path.join(run.run_dir, name)):
             os.remove(os.path.join(run.run_dir, name))
     logger.finish(summary, run.run_dir)
-    finish_tracking(args, summary)
+    run_logging.finish_tracking(args, summary)
     if not selector.available().any():
         reasons = "; ".join(f"agent {r['agent']} ({r['label']}) at step {r['step']:,}: {r['reason']}"
                             for r in summary["retired"])
