@@ -212,6 +212,11 @@ NAMES = {"shared policy": "**the default command, `--shared-policy`** (the defau
          "the default command, round robin": "the default candidates, round robin (the grid; replayed)"}
 
 
+# how the paired lines name the set-up measured
+SHORT_NAMES = {"shared policy": "the default command", "holdout": "`--selector holdout`",
+               "holdout, window 20, refit": "`--selector holdout --holdout-window 20 --holdout-refit`"}
+
+
 def raw(value: float) -> str:
     """A raw return as the tables print it: whole numbers, one decimal below 100."""
     return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.1f}"
@@ -240,7 +245,7 @@ def markdown(result: dict) -> str:
                 for v in result["iqm"].values()]
         lines.append(f"| {names[s]} | " + " | ".join(f"{result['score_means'][e][s]:.2f}" for e in envs) + " | " +
                      " | ".join(iqms) + " |")
-    short = names[measured].split(",")[0].strip("*")
+    short = SHORT_NAMES.get(measured, names[measured])
     lines += [""] + [f"- {short} minus {names[row]}: {p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}], "
                      f"higher on {p['higher_on']} of {p['cells']} cells" for row, p in result["paired"].items()]
     accuracy = result["choice_accuracy"]
