@@ -173,3 +173,19 @@ def test_the_torch_learner_makes_the_same_comparison(tmp_path):
     assert a[0]["chosen"] == b[0]["chosen"]
     assert a[0]["estimate"] == pytest.approx(b[0]["estimate"], rel=1e-3, abs=1e-6)
     assert a[0]["kl"] == pytest.approx(b[0]["kl"], rel=1e-3, abs=1e-7)
+
+
+def test_the_benchmark_runs_holdout_apart_and_scores_it_beside_the_default_command(tmp_path):
+    import shared_policy_benchmark as bench
+
+    args = bench.Args(setup="holdout", runs=True, envs=["Pusher-v5"], seeds=[1], total_timesteps=3000,
+                      runs_dir=str(tmp_path / "runs"), traces_dir=str(tmp_path / "traces"), out=str(tmp_path / "out.json"))
+    bench.main(args)
+    figures, rounds = bench.grid.read_run_trace(bench.trace_file(args, "Pusher-v5", 1))
+    assert figures["flags"] == bench.SETUPS["holdout"] and figures["rule_choice"]["updates"] == 3000 // 2048
+    assert "decisions" not in figures["rule_choice"]  # the trace keeps how the decisions went, not each one
+    result = json.loads((tmp_path / "out.json").read_text())
+    (cell,) = result["cells"]
+    assert result["measured"] == "holdout" and set(cell["raw"]) == {"holdout", "shared policy", *bench.ROWS}
+    assert result["separated_share_mean"] == figures["rule_choice"]["separated_share"]
+    assert set(result["paired"]) == {"shared policy", *bench.ROWS}
