@@ -1,6 +1,6 @@
 # DQN with online model selection on Atari (arXiv 2512.02214's architecture task), CleanRL style.
 # Each round the selector picks a base agent, a whole CleanRL dqn_atari learner, and it plays
-# one whole game, all lives, and learns as it plays (selection_loop.run_selection, the paper's
+# one whole game, all lives, and learns as it plays (the loop in `main`, the paper's
 # Algorithm 2); the selector sees the game's unclipped score. MinAtar's games (Young & Tian
 # 2019, MinAtar/<Game>-v1) run too, on their own networks: 10x10 grids, no preprocessing.
 #

@@ -1,6 +1,6 @@
 # PPO with online model selection on MuJoCo (arXiv 2512.02214's step-size task), CleanRL style.
 # Each round the selector picks a base agent, a whole CleanRL ppo_continuous_action learner, and
-# it plays one episode and learns from it (selection_loop.run_selection, the paper's Algorithm 2).
+# it plays one episode and learns from it (the loop in `main`, the paper's Algorithm 2).
 #
 # Differences from CleanRL's ppo_continuous_action.py:
 #  - M agents on one step budget, one env each (no vector env); an agent's update runs whenever
@@ -142,51 +142,6 @@ class Args(SelectionArgs):
 # environment
 
 
-def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
-    """Make `env_id` once to validate it; raise ConfigurationError if this script cannot train on it."""
-    _mujoco_quiet[0] = True
-    try:
-        env = gym.make(env_id)
-    except ImportError as e:
-        if "mujoco<3" in str(e) or "mujoco < 3" in str(e):
-            fail(
-                f"{env_id} needs mujoco<3, but mujoco {_mujoco_version()} is installed; "
-                f"use {env_id.rsplit('-v', 1)[0]}-v5 instead"
-            )
-        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
-    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        refuse_a_game(env_id)
-        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
-    finally:
-        _mujoco_quiet[0] = False
-    try:
-        if not isinstance(env.action_space, gym.spaces.Box):
-            refuse_a_game(env_id)
-            fail(f"{env_id} has a {type(env.action_space).__name__} action space; PPO here needs a continuous (Box) one")
-        max_steps = env.spec.max_episode_steps if env.spec is not None else None
-        return env.action_space, max_steps
-    finally:
-        env.close()
-
-
-def refuse_a_game(env_id: str) -> None:
-    """An Atari or MinAtar id (registered or not: this script does not import their packages) is
-    refused naming the script that takes it."""
-    family = env_family(env_id)
-    if family in ("atari", "minatar"):
-        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
-             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
-
-
-def _mujoco_version() -> str:
-    try:
-        import mujoco as mj
-
-        return mj.__version__
-    except Exception:  # noqa: BLE001
-        return "(unknown)"
-
-
 def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None,
              video_every_episode: bool = False) -> gym.Env:
     """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment.
@@ -267,135 +222,6 @@ class Agent(nn.Module):
         logprob = (-0.5 * z.pow(2) - logstd - 0.5 * LOG_2PI).sum(1)
         entropy = (0.5 + 0.5 * LOG_2PI + logstd).sum(1)
         return logprob, entropy, self.critic(x)
-
-
-# --------------------------------------------------------------------------------------
-# the loss and the update: CleanRL's minibatch step, with torch autograd
-
-
-def ppo_loss(net: Agent, batch: tuple, mb_inds: torch.Tensor, args: Args, norm_adv: bool,
-             dual_clip: float | None = None) -> tuple[torch.Tensor, dict]:
-    """CleanRL's PPO loss on one minibatch (`mb_inds` into `batch`: observations, actions, old
-    log-probabilities, advantages, returns, old values): the clipped surrogate, the value loss
-    (clipped with --clip-vloss) and the entropy bonus; returns the loss and its statistics. On a
-    CPU the run uses its numpy twin, ppo_fast.NumpyPPOLearner.train_minibatch (the same math,
-    faster for small networks; tests/test_ppo_mujoco.py holds them to each other). `dual_clip`
-    c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020, --share-rollouts)."""
-    b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = batch
-    newlogprob, entropy, newvalue = net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
-    logratio = newlogprob - b_logprobs[mb_inds]
-    ratio = logratio.exp()
-    with torch.no_grad():
-        old_approx_kl = (-logratio).mean()
-        approx_kl = ((ratio - 1) - logratio).mean()
-        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
-    mb_advantages = b_advantages[mb_inds]
-    if norm_adv:
-        mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
-    pg_loss1 = -mb_advantages * ratio
-    pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
-    pg_per_sample = torch.max(pg_loss1, pg_loss2)
-    if dual_clip is not None:
-        bound = -dual_clip * mb_advantages
-        pg_per_sample = torch.where((mb_advantages < 0) & (pg_per_sample > bound), bound, pg_per_sample)
-    pg_loss = pg_per_sample.mean()
-    newvalue = newvalue.view(-1)
-    if args.clip_vloss:
-        v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
-        v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
-        v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
-        v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
-    else:
-        v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
-    entropy_loss = entropy.mean()
-    loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
-    return loss, {"pg_loss": pg_loss.detach(), "v_loss": v_loss.detach(), "entropy": entropy_loss.detach(),
-                  "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac}
-
-
-class TorchPPOLearner:
-    """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
-
-    def __init__(self, net: Agent, lr: float, args: Args, device: torch.device):
-        self.args, self.net, self.device = args, net.to(device), device
-        self.optimizer = optim.Adam(self.net.parameters(), lr=lr, eps=1e-5)
-        self.params = list(self.net.parameters())
-        self._sync()
-
-    def _sync(self) -> None:
-        lin = [m for m in self.net.actor_mean if isinstance(m, nn.Linear)]
-        self._w = [m.weight.detach().cpu().numpy().T.copy() for m in lin]
-        self._b = [m.bias.detach().cpu().numpy().copy() for m in lin]
-        self._logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
-
-    def actor_arrays(self):
-        return self._w, self._b, self._logstd
-
-    def set_lr(self, lr: float) -> None:
-        self.optimizer.param_groups[0]["lr"] = lr
-
-    @property
-    def lr(self) -> float:
-        return float(self.optimizer.param_groups[0]["lr"])
-
-    def parameters(self) -> list:
-        return self.params
-
-    @torch.no_grad()
-    def value(self, x: np.ndarray) -> np.ndarray:
-        return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
-
-    @torch.no_grad()
-    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
-        t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
-        return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
-
-    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
-                     dual_clip: float | None = None, desired_kl: float | None = None):
-        t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
-        self.batch = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
-        self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
-        self.dual_clip = dual_clip
-        self.desired_kl = desired_kl
-        if desired_kl is not None:
-            with torch.no_grad():
-                self.old_mu = self.net.actor_mean(self.batch[0]).cpu().numpy()
-            self.old_logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
-
-    def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
-        """One minibatch step; `want_kl` is the numpy twin's (torch computes the KL figures anyway)."""
-        args = self.args
-        b_obs = self.batch[0]
-        mb_inds = torch.from_numpy(idx).to(self.device)
-        loss, stats = ppo_loss(self.net, self.batch, mb_inds, args, self.norm_adv, self.dual_clip)
-        if self.desired_kl is not None:
-            with torch.no_grad():
-                mu = self.net.actor_mean(b_obs[mb_inds]).cpu().numpy()
-            logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1)
-            kl = gaussian_kl(self.old_mu[idx], self.old_logstd, mu, logstd)
-            self.set_lr(kl_adaptive_lr(self.lr, kl, self.desired_kl))
-        self.optimizer.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(self.params, args.max_grad_norm)
-        self.optimizer.step()
-        return stats
-
-    def end_update(self) -> None:
-        self._sync()
-
-    def torch_state_dict(self) -> dict:
-        return self.net.state_dict()
-
-    def optimizer_state(self) -> dict:
-        return self.optimizer.state_dict()
-
-    def checkpoint_state(self) -> dict:
-        return {"model": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
-
-    def restore(self, state: dict) -> None:
-        self.net.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self._sync()
 
 
 # --------------------------------------------------------------------------------------
@@ -684,6 +510,135 @@ def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
+# the loss and the optimiser step of one minibatch (the agent's `_optimise` calls them), with torch autograd
+
+
+def ppo_loss(net: Agent, batch: tuple, mb_inds: torch.Tensor, args: Args, norm_adv: bool,
+             dual_clip: float | None = None) -> tuple[torch.Tensor, dict]:
+    """CleanRL's PPO loss on one minibatch (`mb_inds` into `batch`: observations, actions, old
+    log-probabilities, advantages, returns, old values): the clipped surrogate, the value loss
+    (clipped with --clip-vloss) and the entropy bonus; returns the loss and its statistics. On a
+    CPU the run uses its numpy twin, ppo_fast.NumpyPPOLearner.train_minibatch (the same math,
+    faster for small networks; tests/test_ppo_mujoco.py holds them to each other). `dual_clip`
+    c bounds a negative-advantage sample's loss at -c A (Ye et al. 2020, --share-rollouts)."""
+    b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = batch
+    newlogprob, entropy, newvalue = net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
+    logratio = newlogprob - b_logprobs[mb_inds]
+    ratio = logratio.exp()
+    with torch.no_grad():
+        old_approx_kl = (-logratio).mean()
+        approx_kl = ((ratio - 1) - logratio).mean()
+        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+    mb_advantages = b_advantages[mb_inds]
+    if norm_adv:
+        mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+    pg_loss1 = -mb_advantages * ratio
+    pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+    pg_per_sample = torch.max(pg_loss1, pg_loss2)
+    if dual_clip is not None:
+        bound = -dual_clip * mb_advantages
+        pg_per_sample = torch.where((mb_advantages < 0) & (pg_per_sample > bound), bound, pg_per_sample)
+    pg_loss = pg_per_sample.mean()
+    newvalue = newvalue.view(-1)
+    if args.clip_vloss:
+        v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+        v_clipped = b_values[mb_inds] + torch.clamp(newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef)
+        v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+        v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+    else:
+        v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+    entropy_loss = entropy.mean()
+    loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+    return loss, {"pg_loss": pg_loss.detach(), "v_loss": v_loss.detach(), "entropy": entropy_loss.detach(),
+                  "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac}
+
+
+class TorchPPOLearner:
+    """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
+
+    def __init__(self, net: Agent, lr: float, args: Args, device: torch.device):
+        self.args, self.net, self.device = args, net.to(device), device
+        self.optimizer = optim.Adam(self.net.parameters(), lr=lr, eps=1e-5)
+        self.params = list(self.net.parameters())
+        self._sync()
+
+    def _sync(self) -> None:
+        lin = [m for m in self.net.actor_mean if isinstance(m, nn.Linear)]
+        self._w = [m.weight.detach().cpu().numpy().T.copy() for m in lin]
+        self._b = [m.bias.detach().cpu().numpy().copy() for m in lin]
+        self._logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
+
+    def actor_arrays(self):
+        return self._w, self._b, self._logstd
+
+    def set_lr(self, lr: float) -> None:
+        self.optimizer.param_groups[0]["lr"] = lr
+
+    @property
+    def lr(self) -> float:
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def parameters(self) -> list:
+        return self.params
+
+    @torch.no_grad()
+    def value(self, x: np.ndarray) -> np.ndarray:
+        return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
+
+    @torch.no_grad()
+    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
+        t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
+        return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
+
+    def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
+                     dual_clip: float | None = None, desired_kl: float | None = None):
+        t = lambda arr: torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).to(self.device)  # noqa: E731
+        self.batch = tuple(t(a) for a in (obs, actions, logprobs, advantages, returns, values))
+        self.norm_adv = self.args.norm_adv if norm_adv is None else norm_adv
+        self.dual_clip = dual_clip
+        self.desired_kl = desired_kl
+        if desired_kl is not None:
+            with torch.no_grad():
+                self.old_mu = self.net.actor_mean(self.batch[0]).cpu().numpy()
+            self.old_logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
+
+    def train_minibatch(self, idx: np.ndarray, want_kl: bool = True) -> dict:
+        """One minibatch step; `want_kl` is the numpy twin's (torch computes the KL figures anyway)."""
+        args = self.args
+        b_obs = self.batch[0]
+        mb_inds = torch.from_numpy(idx).to(self.device)
+        loss, stats = ppo_loss(self.net, self.batch, mb_inds, args, self.norm_adv, self.dual_clip)
+        if self.desired_kl is not None:
+            with torch.no_grad():
+                mu = self.net.actor_mean(b_obs[mb_inds]).cpu().numpy()
+            logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1)
+            kl = gaussian_kl(self.old_mu[idx], self.old_logstd, mu, logstd)
+            self.set_lr(kl_adaptive_lr(self.lr, kl, self.desired_kl))
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.params, args.max_grad_norm)
+        self.optimizer.step()
+        return stats
+
+    def end_update(self) -> None:
+        self._sync()
+
+    def torch_state_dict(self) -> dict:
+        return self.net.state_dict()
+
+    def optimizer_state(self) -> dict:
+        return self.optimizer.state_dict()
+
+    def checkpoint_state(self) -> dict:
+        return {"model": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def restore(self, state: dict) -> None:
+        self.net.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._sync()
+
+
+# --------------------------------------------------------------------------------------
 # main
 
 
@@ -699,6 +654,51 @@ AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", 
 
 
 SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
+
+
+def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
+    """Make `env_id` once to validate it; raise ConfigurationError if this script cannot train on it."""
+    _mujoco_quiet[0] = True
+    try:
+        env = gym.make(env_id)
+    except ImportError as e:
+        if "mujoco<3" in str(e) or "mujoco < 3" in str(e):
+            fail(
+                f"{env_id} needs mujoco<3, but mujoco {_mujoco_version()} is installed; "
+                f"use {env_id.rsplit('-v', 1)[0]}-v5 instead"
+            )
+        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
+    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+        refuse_a_game(env_id)
+        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
+    finally:
+        _mujoco_quiet[0] = False
+    try:
+        if not isinstance(env.action_space, gym.spaces.Box):
+            refuse_a_game(env_id)
+            fail(f"{env_id} has a {type(env.action_space).__name__} action space; PPO here needs a continuous (Box) one")
+        max_steps = env.spec.max_episode_steps if env.spec is not None else None
+        return env.action_space, max_steps
+    finally:
+        env.close()
+
+
+def refuse_a_game(env_id: str) -> None:
+    """An Atari or MinAtar id (registered or not: this script does not import their packages) is
+    refused naming the script that takes it."""
+    family = env_family(env_id)
+    if family in ("atari", "minatar"):
+        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
+             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
+
+
+def _mujoco_version() -> str:
+    try:
+        import mujoco as mj
+
+        return mj.__version__
+    except Exception:  # noqa: BLE001
+        return "(unknown)"
 
 
 def check_agent_args(args: Args, label: str) -> None:
