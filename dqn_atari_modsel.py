@@ -275,52 +275,6 @@ def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_e
     return env
 
 
-def game_family(env_id: str) -> str:
-    """atari or minatar; one line and exit for an id this script does not take."""
-    family = env_family(env_id)
-    if family in ("mujoco", "other"):
-        kind = "a MuJoCo env" if family == "mujoco" else "not an Atari or MinAtar game"
-        fail(f"{env_id} is {kind}; this script trains DQN on Atari games such as BreakoutNoFrameskip-v4 "
-             f"and MinAtar games such as MinAtar/Breakout-v1"
-             f"{f': run ppo_mujoco_modsel.py --env-id {env_id}' if family == 'mujoco' else ''}")
-    return "minatar" if family == "minatar" or env_id.startswith("MinAtar/") else "atari"
-
-
-def check_env(env_id: str) -> tuple[int, int, tuple[int, ...]]:
-    """Make `env_id` once to validate it (one line and exit if it cannot be used).
-    Returns (number of actions, the game's limit in agent steps, the shape of one stored frame)."""
-    if game_family(env_id) == "minatar":
-        try:
-            env = make_minatar_env(env_id, 0)
-        except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-            fail(f"cannot make environment {env_id!r}: {one_line(e)}; the MinAtar games are "
-                 f"MinAtar/<Asterix|Breakout|Freeway|Seaquest|SpaceInvaders>-v1")
-        try:
-            return int(env.action_space.n), MINATAR_GAME_STEPS, env.observation_space.shape
-        finally:
-            env.close()
-    try:
-        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
-    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        # gymnasium suggests the game's newest id, which skips frames itself; name the one this script takes
-        game = env_id.split("/")[-1].split("-v")[0].replace("NoFrameskip", "")
-        wanted = f"{game}NoFrameskip-v4"
-        hint = f"; use {wanted}" if wanted != env_id and wanted in gym.registry else ""
-        fail(f"cannot make environment {env_id!r}: {one_line(e).split(' Please use')[0].rstrip('. ')}{hint}")
-    try:
-        if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
-            fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
-        kwargs = env.spec.kwargs if env.spec is not None else {}
-        if kwargs.get("frameskip", 1) != 1:
-            fail(f"{env_id} skips frames itself; use the NoFrameskip-v4 id (this script does max-and-skip 4)")
-        if not isinstance(env.action_space, gym.spaces.Discrete):
-            fail(f"{env_id} has a {type(env.action_space).__name__} action space; DQN needs a discrete one")
-        max_frames = kwargs.get("max_num_frames_per_episode") or 108000
-        return int(env.action_space.n), int(max_frames) // 4, (84, 84)
-    finally:
-        env.close()
-
-
 # --------------------------------------------------------------------------------------
 # one DQN base agent
 
@@ -632,6 +586,52 @@ SCRIPT = os.path.basename(__file__)[: -len(".py")]
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("architecture", "learning_rate", "buffer_size", "gamma", "tau", "target_network_frequency", "batch_size",
               "start_e", "end_e", "exploration_fraction", "learning_starts", "train_frequency")
+
+
+def game_family(env_id: str) -> str:
+    """atari or minatar; one line and exit for an id this script does not take."""
+    family = env_family(env_id)
+    if family in ("mujoco", "other"):
+        kind = "a MuJoCo env" if family == "mujoco" else "not an Atari or MinAtar game"
+        fail(f"{env_id} is {kind}; this script trains DQN on Atari games such as BreakoutNoFrameskip-v4 "
+             f"and MinAtar games such as MinAtar/Breakout-v1"
+             f"{f': run ppo_mujoco_modsel.py --env-id {env_id}' if family == 'mujoco' else ''}")
+    return "minatar" if family == "minatar" or env_id.startswith("MinAtar/") else "atari"
+
+
+def check_env(env_id: str) -> tuple[int, int, tuple[int, ...]]:
+    """Make `env_id` once to validate it (one line and exit if it cannot be used).
+    Returns (number of actions, the game's limit in agent steps, the shape of one stored frame)."""
+    if game_family(env_id) == "minatar":
+        try:
+            env = make_minatar_env(env_id, 0)
+        except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+            fail(f"cannot make environment {env_id!r}: {one_line(e)}; the MinAtar games are "
+                 f"MinAtar/<Asterix|Breakout|Freeway|Seaquest|SpaceInvaders>-v1")
+        try:
+            return int(env.action_space.n), MINATAR_GAME_STEPS, env.observation_space.shape
+        finally:
+            env.close()
+    try:
+        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
+    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
+        # gymnasium suggests the game's newest id, which skips frames itself; name the one this script takes
+        game = env_id.split("/")[-1].split("-v")[0].replace("NoFrameskip", "")
+        wanted = f"{game}NoFrameskip-v4"
+        hint = f"; use {wanted}" if wanted != env_id and wanted in gym.registry else ""
+        fail(f"cannot make environment {env_id!r}: {one_line(e).split(' Please use')[0].rstrip('. ')}{hint}")
+    try:
+        if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
+            fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
+        kwargs = env.spec.kwargs if env.spec is not None else {}
+        if kwargs.get("frameskip", 1) != 1:
+            fail(f"{env_id} skips frames itself; use the NoFrameskip-v4 id (this script does max-and-skip 4)")
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            fail(f"{env_id} has a {type(env.action_space).__name__} action space; DQN needs a discrete one")
+        max_frames = kwargs.get("max_num_frames_per_episode") or 108000
+        return int(env.action_space.n), int(max_frames) // 4, (84, 84)
+    finally:
+        env.close()
 
 
 def check_agent_args(args: Args, where: str, family: str) -> None:
