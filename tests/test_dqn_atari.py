@@ -449,3 +449,21 @@ def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
 
     with pytest.raises(ConfigurationError, match="--bf16 would change it"):  # the command line prints it in one line
         dqn.parse_args(["--resume", str(tmp_path / "fp32"), "--bf16"])
+
+
+def test_the_family_defaults_the_help_names_are_the_ones_the_script_uses():
+    import ast
+    import re
+
+    import dqn_atari_modsel as script
+
+    tree = ast.parse(open(script.__file__).read())
+    (args_class,) = [node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"]
+    helps = {field.target.id: doc.value.value for field, doc in zip(args_class.body, args_class.body[1:])
+             if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr)}
+    for key in ("buffer_size", "learning_starts"):
+        atari, minatar = re.search(r"\(None: (\d+); on MinAtar (\d+)\)", helps[key]).groups()
+        assert (int(atari), int(minatar)) == (script.FAMILY_DEFAULTS["atari"][key], script.FAMILY_DEFAULTS["minatar"][key])
+    atari, minatar = re.search(r"\(None: ([\w ]+), on MinAtar ([\w ]+)\)", helps["architectures"]).groups()
+    assert atari.split() == script.FAMILY_DEFAULTS["atari"]["architectures"]
+    assert minatar.split() == script.FAMILY_DEFAULTS["minatar"]["architectures"]
