@@ -134,6 +134,9 @@ class SharedPolicy(SharedLearning):
         comparison = self.learner.comparison
         return "" if comparison is None else comparison.progress_note()
 
+    def verdict_note(self) -> str:
+        return self.learner.comparison.verdict_note()
+
     def checkpoint_state(self) -> dict:
         state = {**super().checkpoint_state(), "learner": self.learner.checkpoint_state()}
         if self.learner.comparison is not None:
@@ -461,6 +464,17 @@ class HeldOutComparison:
         how = "told apart" if last["separated"] else "not told apart"
         return (f"rule {i} applied: held-out gain {last['estimate'][i]:+.3f} ± {last['stderr'][i]:.3f}, "
                 f"KL {last['kl'][i]:.3f}, {how} | ")
+
+    def verdict_note(self) -> str:
+        """What the end-of-run verdict says of the decisions: how often one was told apart."""
+        if not self.decisions:
+            return "no held-out comparison was made (no rollout was filled)"
+        told = sum(d["separated"] for d in self.decisions)
+        last_half = [d["chosen"] for d in self.decisions[len(self.decisions) // 2:]]
+        shares = np.bincount(last_half, minlength=len(self.policy.candidates)) / len(last_half)
+        return (f"the held-out comparisons told the applied rule apart from the others in {told} of "
+                f"{len(self.decisions)} updates; rules applied over the last half: "
+                + ", ".join(f"{i} {share:.0%}" for i, share in enumerate(shares)))
 
     def summary(self) -> dict:
         """summary.json's `rule_choice`: how often each rule was applied, per quarter of the

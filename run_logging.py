@@ -297,6 +297,7 @@ class RoundLogger:
         self.log_dir = getattr(writer, "log_dir", None)
         self.learned_steps = None  # agents -> the transitions in each one's updates, where the script counts them
         self.progress_note = None  # () -> a few words the progress line adds (--selector holdout's last choice)
+        self.verdict_note = None  # () -> what the verdict adds (how often --selector holdout told the rules apart)
         if resumed is not None:
             self._load_state_dict(resumed)
         else:
@@ -488,6 +489,8 @@ class RoundLogger:
                        f"; a larger budget or fewer candidates would tell them apart")
         if not played or report["recommended"] in untrained:
             report["separated"] = False  # nothing was told apart
+        if self.verdict_note is not None:
+            verdict += f"; {self.verdict_note()}"
         report["verdict"] = verdict
         report["untrained"] = untrained
         report["scale"] = "the selector's reward: each episodic return normalised to [0, 1] (--return-normalization)"

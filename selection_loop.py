@@ -366,7 +366,7 @@ def set_up_run(args: SelectionArgs, agent_specs: list, episode_steps: int | None
     sharing = link_agents(agents, live.__getitem__) if link_agents is not None else None
     if isinstance(selector, HeldOutChoice):  # the scripts refuse it where nothing compares the updates
         sharing.report_choices_to(selector)
-        logger.progress_note = sharing.progress_note
+        logger.progress_note, logger.verdict_note = sharing.progress_note, sharing.verdict_note
     try:
         for i, agent in enumerate(agents):
             missing = [name for name in BASE_AGENT_METHODS if not callable(getattr(agent, name, None))]

@@ -55,6 +55,9 @@ def test_each_update_applies_the_rule_the_held_out_evidence_favours(tmp_path):
     assert summary["recommended_agent"] == int(np.argmax(np.bincount(late, minlength=3)))
     assert summary["eval"]["episodes"] == 2
     assert (tmp_path / "run" / "recommended_agent.cleanrl_model").exists()
+    told = sum(d["separated"] for d in choice["decisions"])
+    assert f"told the applied rule apart from the others in {told} of {updates} updates" in \
+        summary["certainty"]["verdict"]
     # each round is one episode (Pusher's are 100 steps), credited to a rule that was applied
     with open(tmp_path / "run" / "rounds.csv") as f:
         rounds = list(csv.DictReader(f))
