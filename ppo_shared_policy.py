@@ -312,7 +312,8 @@ class HeldOutComparison:
         policy.args = net.args = self.reference_args
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
-                _, adv, _ = policy.compute_gae(next_obs)
+                gae = {(self.reference_args.gamma, self.reference_args.gae_lambda): policy.compute_gae(next_obs)}
+                _, adv, _ = next(iter(gae.values()))
                 old_logprobs = net.logprob(policy.obs, policy.actions)
         except ArithmeticError as e:
             policy.pos = 0
@@ -322,7 +323,8 @@ class HeldOutComparison:
         trials = []
         for rule in self.policy.candidates:
             if self.is_live(rule.index):
-                trial = self._try(policy, rule, next_obs, train, held, old_logprobs, yardstick, before, shuffle_state)
+                trial = self._try(policy, rule, next_obs, gae, train, held, old_logprobs, yardstick, before,
+                                  shuffle_state)
                 if trial is not None:
                     trials.append(trial)
         if not trials:
@@ -332,8 +334,8 @@ class HeldOutComparison:
         applied, learned = best, len(train)
         if self.refit:  # the same rule's update again, from the same start, on every step of the rollout
             everything = np.arange(len(policy.obs))
-            refit = self._try(policy, best.rule, next_obs, everything, held[:0], old_logprobs, yardstick, before,
-                              shuffle_state)
+            refit = self._try(policy, best.rule, next_obs, gae, everything, held[:0], old_logprobs, yardstick,
+                              before, shuffle_state)
             if refit is not None:
                 applied, learned = refit, len(everything)
         self._apply(policy, applied, learned, global_step, writer)
@@ -342,9 +344,10 @@ class HeldOutComparison:
     def is_live(self, rule: int) -> bool:
         return self.policy.is_live(rule) and not self.policy.has_failed(rule)
 
-    def _try(self, policy, rule, next_obs, train, held, old_logprobs, yardstick, before, shuffle_state):
+    def _try(self, policy, rule, next_obs, gae, train, held, old_logprobs, yardstick, before, shuffle_state):
         """Rule `rule`'s update from the training steps, scored on the held-out ones (none: not
-        scored), then undone."""
+        scored), then undone. `gae` holds the rollout's GAE per (gamma, lambda), all from the
+        policy before any trial, so each is computed once per update."""
         net = policy.learner
         saved = copy.deepcopy(rule.checkpoint_state())
         policy.args = net.args = rule.args
@@ -355,7 +358,10 @@ class HeldOutComparison:
         try:
             lr_now = policy._set_rate()
             with np.errstate(over="raise", invalid="raise", divide="raise"):
-                values, adv, ret = policy.compute_gae(next_obs)
+                key = (rule.args.gamma, rule.args.gae_lambda)
+                if key not in gae:
+                    gae[key] = policy.compute_gae(next_obs)
+                values, adv, ret = gae[key]
                 stats, clipfracs = policy._optimise(obs[train], actions[train], old_logprobs[train], adv[train],
                                                     ret[train], values[train], policy.shuffle_rng,
                                                     desired_kl=rule.args.desired_kl)
@@ -411,16 +417,18 @@ class HeldOutComparison:
         """The paired difference of two rules' estimates over the updates both were scored in,
         in its standard errors (0 with fewer than two such updates)."""
         diff = np.array([a - b for a, b in zip(best, other) if a is not None and b is not None])
-        if len(diff) < 2:
-            return 0.0
-        se = float(diff.std(ddof=1)) / math.sqrt(len(diff))
-        return float(diff.mean()) / se if se > 0 else (math.inf if diff.mean() > 0 else 0.0)
+        return HeldOutComparison._in_standard_errors(diff) if len(diff) >= 2 else 0.0
 
     @staticmethod
     def _margin(best: RuleTrial, other: RuleTrial) -> float:
         """The paired difference of two trials' held-out gains, in its standard errors."""
-        diff = best.gains - other.gains
-        se = float(diff.std(ddof=1)) / math.sqrt(len(diff))
+        return HeldOutComparison._in_standard_errors(best.gains - other.gains)
+
+    @staticmethod
+    def _in_standard_errors(diff: np.ndarray) -> float:
+        """The mean of paired differences over its standard error (inf for a positive mean with
+        no spread)."""
+        se = _stderr(diff)
         return float(diff.mean()) / se if se > 0 else (math.inf if diff.mean() > 0 else 0.0)
 
     def _apply(self, policy, best: RuleTrial, learned: int, global_step: int, writer) -> None:
@@ -444,7 +452,7 @@ class HeldOutComparison:
         for t in trials:
             i = t.rule.index
             estimate[i] = float(t.gains.mean())
-            stderr[i] = float(t.gains.std(ddof=1)) / math.sqrt(len(t.gains))
+            stderr[i] = _stderr(t.gains)
             kl[i] = t.kl
             writer.add_scalar(f"rule_choice/{i}/estimate", estimate[i], global_step)
             writer.add_scalar(f"rule_choice/{i}/stderr", stderr[i], global_step)
@@ -498,3 +506,8 @@ class HeldOutComparison:
     def restore(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.decisions = copy.deepcopy(state["decisions"])
+
+
+def _stderr(values: np.ndarray) -> float:
+    """The standard error of the mean of `values` (its sample standard deviation over √n)."""
+    return float(values.std(ddof=1)) / math.sqrt(len(values))
