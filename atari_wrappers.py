@@ -125,3 +125,17 @@ class WarpFrame(gym.ObservationWrapper):
 
     def observation(self, frame):
         return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
+
+
+class MinAtarFrames(gym.ObservationWrapper):
+    """A MinAtar grid (10, 10, C) of booleans as (C, 10, 10) uint8 of 0 and 255: channels first
+    for the convolution, and on the Atari frames' scale, so that the one x / 255 of QNetwork
+    gives MinAtar's own 0/1 inputs."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        h, w, c = env.observation_space.shape
+        self.observation_space = gym.spaces.Box(0, 255, (c, h, w), np.uint8)
+
+    def observation(self, grid):
+        return np.ascontiguousarray(np.moveaxis(grid, -1, 0)).view(np.uint8) * np.uint8(255)

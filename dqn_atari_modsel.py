@@ -23,8 +23,6 @@
 #   python dqn_atari_modsel.py --architectures nature nature nature --no-share-replay  # self model selection
 from __future__ import annotations
 
-import copy
-import dataclasses
 import math
 import os
 import sys
@@ -41,12 +39,14 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch.utils.tensorboard import SummaryWriter
 
-import checkpoints
 from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
 from replay_memory import FrameReplayBuffer, preflight_memory
 from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
                           exit_on_error, fail, one_line, raising_errors, require_positive)
-from env_setup import env_family, find_wrapper, register_minatar
+from dqn_bf16 import bf16_copies, refresh_copy, set_precision
+from env_setup import check_game_env, find_wrapper, game_family, make_minatar_env, register_atari
+from agent_state import DQNAgentState
+from saved_agents import DQNPolicy
 from selection_loop import AgentFailure, check_finite_arrays, start_run
 
 # dqn_shared_replay.py imports this file: run as a script, it is still one module
@@ -54,12 +54,7 @@ sys.modules.setdefault("dqn_atari_modsel", sys.modules[__name__])
 
 warnings.filterwarnings("ignore", message=r".*is out of date.*")
 
-try:  # ale-py ships the ROMs; gymnasium 1.x needs them registered explicitly
-    import ale_py
-
-    gym.register_envs(ale_py)
-except ImportError:  # pragma: no cover - reported when the env is made
-    ale_py = None
+register_atari()
 
 
 @dataclass
@@ -127,8 +122,6 @@ FAMILY_DEFAULTS = {
     "minatar": {"architectures": list(MINATAR_ARCHITECTURES), "architecture": "minatar", "buffer_size": 100_000,
                 "learning_starts": 5_000},
 }
-# MinAtar games have no time limit (a good Breakout player never loses): a round must end.
-MINATAR_GAME_STEPS = 10_000
 
 
 # --------------------------------------------------------------------------------------
@@ -185,18 +178,6 @@ def build_q_layers(arch: str, num_actions: int, in_channels: int = 4) -> list[nn
     raise ValueError(f"unknown architecture {arch!r}; valid: {', '.join(ARCHITECTURES)}")
 
 
-def bfloat16_copy(network: nn.Module, channels_last: bool, trainable: bool = False) -> nn.Module:
-    """A bfloat16 copy of `network` (--bf16); `trainable` keeps gradients on its weights."""
-    twin = copy.deepcopy(network).to(torch.bfloat16).requires_grad_(trainable)
-    return twin.to(memory_format=torch.channels_last) if channels_last else twin
-
-
-def refresh_copy(twin: nn.Module, network: nn.Module) -> None:
-    with torch.no_grad():
-        for mine, theirs in zip(twin.parameters(), network.parameters()):
-            mine.copy_(theirs)
-
-
 class QNetwork(nn.Module):
     """Takes uint8 stacks (B, 4, 84, 84) or MinAtar grids (B, C, 10, 10), scaled here, on the
     model side, or inputs already scaled to the network's dtype."""
@@ -221,33 +202,6 @@ def scale_frames(frames: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
 
 # --------------------------------------------------------------------------------------
 # environment: the DeepMind wrappers, small, for ONE gymnasium 1.x env
-
-
-class MinAtarFrames(gym.ObservationWrapper):
-    """A MinAtar grid (10, 10, C) of booleans as (C, 10, 10) uint8 of 0 and 255: channels first
-    for the convolution, and on the Atari frames' scale, so that the one x / 255 of QNetwork
-    gives MinAtar's own 0/1 inputs."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        h, w, c = env.observation_space.shape
-        self.observation_space = gym.spaces.Box(0, 255, (c, h, w), np.uint8)
-
-    def observation(self, grid):
-        return np.ascontiguousarray(np.moveaxis(grid, -1, 0)).view(np.uint8) * np.uint8(255)
-
-
-def make_minatar_env(env_id: str, seed: int) -> gym.Env:
-    """A MinAtar game as MinAtar's DQN sees it (sticky actions 0.1, the minimal action set of the
-    -v1 ids), with a time limit of MINATAR_GAME_STEPS and GameStats for its score."""
-    register_minatar()
-    env = gym.make(env_id, disable_env_checker=True, max_episode_steps=MINATAR_GAME_STEPS)
-    game = env.unwrapped.game
-    game.env.random = game.random  # one generator for the game, as seeding makes it anyway
-    env = GameStats(env)
-    env = MinAtarFrames(env)
-    env.action_space.seed(seed)
-    return env
 
 
 def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_every_episode: bool = False,
@@ -284,7 +238,7 @@ def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> fl
     return max(slope * t + start_e, end_e)
 
 
-class DQNBaseAgent:
+class DQNBaseAgent(DQNAgentState):
     """CleanRL's DQN learner for one env, driven one whole game at a time."""
 
     def __init__(self, index: int, args: Args, device: torch.device, num_actions: int,
@@ -317,17 +271,7 @@ class DQNBaseAgent:
         self.channels_last = device.type == "cpu"
         if self.channels_last:
             self.q_network = self.q_network.to(memory_format=torch.channels_last)
-        # --bf16: the convolutions and matrix products run in bfloat16 (AMX tiles on recent
-        # Xeons); the master weights, Adam's moments, the TD target and the loss stay float32.
-        # Autocast would cast every weight again at every forward pass, which costs a batch-1
-        # forward more than bfloat16 saves, and the gradient step casts what acting has just
-        # cast. So both networks keep a bfloat16 copy, cast once per change of their weights:
-        # the Q-network's copy acts and carries the gradient step, whose bfloat16 gradients go
-        # to the float32 weights. Every number is the one autocast gives (tests/test_dqn_atari.py).
-        self.q_bf16 = self.target_bf16 = None
-        if args.bf16:
-            self.q_bf16 = bfloat16_copy(self.q_network, self.channels_last, trainable=True)
-            self.target_bf16 = bfloat16_copy(self.target_network, self.channels_last)
+        self.q_bf16, self.target_bf16 = bf16_copies(args, self.q_network, self.target_network, self.channels_last)
         try:
             self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=args.learning_rate, fused=True)
         except (RuntimeError, TypeError, ValueError):  # pragma: no cover - older torch / odd devices
@@ -488,94 +432,9 @@ class DQNBaseAgent:
         if self.target_bf16 is not None:
             refresh_copy(self.target_bf16, self.target_network)
 
-    def state_dict(self) -> dict:
-        return {
-            "index": self.index,
-            "architecture": self.arch,
-            "agent_args": dataclasses.asdict(self.args),  # its own flags: learning_rate, epsilon schedule, ...
-            "model": self.q_network.state_dict(),
-            "target": self.target_network.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "steps": self.steps,
-            "updates": self.updates,
-        }
-
     def close(self) -> None:
         self.env.close()
 
-    def checkpoint_state(self) -> dict:
-        """Everything this agent needs to go on exactly as if it had not stopped, between two
-        games: networks, Adam, replay memory, counters, its generators, and its env: the
-        emulator (with ALE's generator), the wrappers' state that outlives a game and the
-        env's own generators."""
-        env = self.env
-        return {
-            "q_network": self.q_network.state_dict(), "target_network": self.target_network.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            # a shared memory is saved once, by SharedReplay; this agent keeps only its own draws
-            **({"replay": self.rb.state_dict()} if self.shared is None else
-               {"replay_rng": self.replay_rng.bit_generator.state}),
-            "steps": self.steps, "games": self.games, "updates": self.updates, "target_updates": self.target_updates,
-            "learned_steps": self.learned_steps, "rng": self.rng.bit_generator.state,
-            "game_stats": {k: getattr(self.stats_env, k) for k in ("score", "over", "final_score", "resets")},
-            "env": checkpoints.env_state(env),
-            **(self._atari_state() if self.stack > 1 else self._minatar_state()),
-        }
-
-    def _atari_state(self) -> dict:
-        life, skip = find_wrapper(self.env, EpisodicLife), find_wrapper(self.env, MaxAndSkip)
-        return {"ale": self.env.unwrapped.ale.cloneState(include_rng=True),
-                "life": {"lives": life.lives, "was_real_done": life.was_real_done}, "skip_frames": skip._buf}
-
-    def _minatar_state(self) -> dict:
-        # the game (its grid, its sticky action and its generator) is a plain Python object
-        game = self.env.unwrapped.game
-        return {"minatar": {"random": game.random.get_state(), "last_action": game.last_action,
-                            "game": {k: v for k, v in vars(game.env).items() if k != "random"}}}
-
-    def load_networks(self, q_state: dict, target_state: dict, optimizer_state: dict) -> None:
-        """The Q and target networks' weights and Adam's state (a checkpoint's, or a saved
-        model's), with --bf16's copies cast from them."""
-        self.q_network.load_state_dict(q_state)
-        self.target_network.load_state_dict(target_state)
-        if self.q_bf16 is not None:
-            refresh_copy(self.q_bf16, self.q_network)
-            refresh_copy(self.target_bf16, self.target_network)
-        self.optimizer.load_state_dict(optimizer_state)
-        # Adam's moments must have their parameter's memory layout (channels-last on CPU): the
-        # fused kernel walks both tensors' memory in the same order.
-        for param in self.q_network.parameters():
-            moments = self.optimizer.state.get(param, {})
-            for key, value in moments.items():
-                if torch.is_tensor(value) and value.shape == param.shape:
-                    moments[key] = torch.empty_like(param).copy_(value)
-
-    def restore(self, state: dict) -> None:
-        """Take up the state `checkpoint_state` gave, on a freshly built agent."""
-        self.load_networks(state["q_network"], state["target_network"], state["optimizer"])
-        if self.shared is None:
-            self.rb.load_state_dict(state["replay"])  # its generator is self.replay_rng
-        else:
-            self.replay_rng.bit_generator.state = state["replay_rng"]
-        self.steps, self.games = int(state["steps"]), int(state["games"])
-        self.updates, self.target_updates = int(state["updates"]), int(state["target_updates"])
-        self.learned_steps = int(state.get("learned_steps", 0))  # 0 for checkpoints written before the count
-        self.rng.bit_generator.state = state["rng"]
-        env = self.env
-        for key, value in state["game_stats"].items():
-            setattr(self.stats_env, key, value)
-        if self.stack > 1:
-            env.unwrapped.ale.restoreState(state["ale"])
-            life = find_wrapper(env, EpisodicLife)
-            life.lives, life.was_real_done = state["life"]["lives"], state["life"]["was_real_done"]
-            find_wrapper(env, MaxAndSkip)._buf[...] = state["skip_frames"]
-        else:
-            game, saved = env.unwrapped.game, state["minatar"]
-            game.random.set_state(saved["random"])  # the game's own generator is this one object
-            game.last_action = saved["last_action"]
-            for key, value in saved["game"].items():
-                setattr(game.env, key, copy.deepcopy(value))
-        checkpoints.restore_env_state(env, state["env"])
 
 
 # --------------------------------------------------------------------------------------
@@ -586,52 +445,6 @@ SCRIPT = os.path.basename(__file__)[: -len(".py")]
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("architecture", "learning_rate", "buffer_size", "gamma", "tau", "target_network_frequency", "batch_size",
               "start_e", "end_e", "exploration_fraction", "learning_starts", "train_frequency")
-
-
-def game_family(env_id: str) -> str:
-    """atari or minatar; one line and exit for an id this script does not take."""
-    family = env_family(env_id)
-    if family in ("mujoco", "other"):
-        kind = "a MuJoCo env" if family == "mujoco" else "not an Atari or MinAtar game"
-        fail(f"{env_id} is {kind}; this script trains DQN on Atari games such as BreakoutNoFrameskip-v4 "
-             f"and MinAtar games such as MinAtar/Breakout-v1"
-             f"{f': run ppo_mujoco_modsel.py --env-id {env_id}' if family == 'mujoco' else ''}")
-    return "minatar" if family == "minatar" or env_id.startswith("MinAtar/") else "atari"
-
-
-def check_env(env_id: str) -> tuple[int, int, tuple[int, ...]]:
-    """Make `env_id` once to validate it (one line and exit if it cannot be used).
-    Returns (number of actions, the game's limit in agent steps, the shape of one stored frame)."""
-    if game_family(env_id) == "minatar":
-        try:
-            env = make_minatar_env(env_id, 0)
-        except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-            fail(f"cannot make environment {env_id!r}: {one_line(e)}; the MinAtar games are "
-                 f"MinAtar/<Asterix|Breakout|Freeway|Seaquest|SpaceInvaders>-v1")
-        try:
-            return int(env.action_space.n), MINATAR_GAME_STEPS, env.observation_space.shape
-        finally:
-            env.close()
-    try:
-        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True)
-    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        # gymnasium suggests the game's newest id, which skips frames itself; name the one this script takes
-        game = env_id.split("/")[-1].split("-v")[0].replace("NoFrameskip", "")
-        wanted = f"{game}NoFrameskip-v4"
-        hint = f"; use {wanted}" if wanted != env_id and wanted in gym.registry else ""
-        fail(f"cannot make environment {env_id!r}: {one_line(e).split(' Please use')[0].rstrip('. ')}{hint}")
-    try:
-        if ale_py is None or not isinstance(env.unwrapped, ale_py.AtariEnv):
-            fail(f"{env_id} is not an Atari (ALE) environment; use e.g. BreakoutNoFrameskip-v4")
-        kwargs = env.spec.kwargs if env.spec is not None else {}
-        if kwargs.get("frameskip", 1) != 1:
-            fail(f"{env_id} skips frames itself; use the NoFrameskip-v4 id (this script does max-and-skip 4)")
-        if not isinstance(env.action_space, gym.spaces.Discrete):
-            fail(f"{env_id} has a {type(env.action_space).__name__} action space; DQN needs a discrete one")
-        max_frames = kwargs.get("max_num_frames_per_episode") or 108000
-        return int(env.action_space.n), int(max_frames) // 4, (84, 84)
-    finally:
-        env.close()
 
 
 def check_agent_args(args: Args, where: str, family: str) -> None:
@@ -691,41 +504,6 @@ def check_sharing(args: Args, agents: list) -> None:
                  f"its own buffer_size; drop it from --agents, or give --no-share-replay for one memory per agent")
 
 
-def cpu_flags() -> set[str] | None:
-    """The CPU's feature flags from /proc/cpuinfo (None where there is no such file)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return None
-
-
-NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
-
-
-def check_bf16(args: Args) -> str:
-    """--bf16 needs bfloat16 kernels on the device the run will use: decided before anything is
-    built. Returns the precision summary.json records."""
-    if not args.bf16:
-        return "float32"
-    if args.cuda and torch.cuda.is_available():
-        if not torch.cuda.is_bf16_supported():
-            fail(f"--bf16: this GPU ({torch.cuda.get_device_name()}) has no bfloat16 support; run without --bf16")
-        return "bfloat16 autocast"
-    if not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
-        fail("--bf16: this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX); run without --bf16")
-    flags = cpu_flags()
-    if flags is not None and not flags.intersection(NATIVE_BF16_FLAGS):
-        # oneDNN still runs bf16 on plain AVX-512, converting in software: same numbers, slower
-        print("warning: --bf16: this CPU has no AMX or AVX512_BF16 units, so bfloat16 is emulated and slower "
-              "than float32 here; drop --bf16 for speed", file=sys.stderr, flush=True)
-        return "bfloat16 autocast (emulated: no AMX or AVX512_BF16)"
-    return "bfloat16 autocast"
-
-
 def resolve_family_defaults(args: Args) -> str:
     """Fill the flags left at None with the defaults of the env's kind of game; returns the kind."""
     family = game_family(args.env_id)
@@ -752,18 +530,6 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
     for i, (label, _, agent_args) in enumerate(agents):
         check_agent_args(agent_args, f"agent {i} ({label}): ", family)
     return args, agents
-
-
-def set_precision(args: Args) -> str:
-    """--bf16's check, and on a CPU denormals flushed to zero; returns the precision in words."""
-    precision = check_bf16(args)
-    if args.bf16 and not (args.cuda and torch.cuda.is_available()):
-        # Denormal floats take the CPU's slow path: once a network has trained for a while,
-        # the gradient step is far slower with them. Flushing them to zero (FTZ/DAZ) must
-        # happen before torch starts its worker threads, which inherit this thread's mode.
-        torch.set_flush_denormal(True)
-        precision += ", denormals flushed to zero"
-    return precision
 
 
 def agent_classes(args: Args, agent_specs: list, num_actions: int, frame_shape: tuple[int, ...]):
@@ -817,7 +583,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
     with exit_on_error():
         args, agent_specs = parse_args(argv)
         precision = set_precision(args)
-        num_actions, max_game_steps, frame_shape = check_env(args.env_id)  # one clear line on a bad env
+        num_actions, max_game_steps, frame_shape = check_game_env(args.env_id)  # one clear line on a bad env
         memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
         replay_worst_case = preflight_memory(memories, args.total_timesteps, frame_shape)
         make_agent, link_agents = agent_classes(args, agent_specs, num_actions, frame_shape)
@@ -836,78 +602,6 @@ def train(argv: Optional[list[str]] = None) -> dict:
     with raising_errors():
         return main(argv)
 
-
-# ======================================================================================
-# What follows is not needed to read the algorithm: a saved agent played outside training.
-# One replay memory for all agents (--share-replay, the default) lives in dqn_shared_replay.py.
-
-
-# --------------------------------------------------------------------------------------
-# a saved agent, played outside training
-
-
-EVAL_EPSILON = 0.05  # CleanRL's dqn evaluation
-
-
-class DQNPolicy:
-    """A saved DQN agent (what --save-model writes for it), as CleanRL's evaluation plays one:
-    ε-greedy with ε = 0.05 (`stochastic`: the ε it had at its last training step) on the same
-    DeepMind preprocessing as training, one whole game (all lives) per episode. Used by
-    --eval-episodes and evaluation.load_agent."""
-
-    def __init__(self, payload: dict, source: str):
-        self.args, self.source = payload["args"], source
-        self.label, self.index = payload.get("label", "agent"), payload.get("index")
-        self.env_id = self.args["env_id"]
-        model = payload["model"]
-        last_layer = max((k for k in model if k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
-        num_actions, in_channels = model[last_layer].shape[0], model["network.0.weight"].shape[1]
-        self.q_network = QNetwork(payload["architecture"], num_actions, in_channels)
-        self.q_network.load_state_dict(model)
-        self.q_network.eval()
-        self.num_actions = num_actions
-        own = {**self.args, **payload.get("agent_args", {})}  # the run's flags with this agent's own
-        self.training_epsilon = linear_schedule(own["start_e"], own["end_e"],
-                                                own["exploration_fraction"] * own["total_timesteps"],
-                                                int(payload.get("steps", 0)))
-        self.epsilon = EVAL_EPSILON
-        self.rng = np.random.default_rng(0)
-
-    def make_env(self, seed: int, video_folder: str | None = None):
-        return make_env(self.env_id, seed, video_folder, video_every_episode=True)
-
-    def act(self, obs: np.ndarray) -> int:
-        if self.rng.random() < self.epsilon:
-            return int(self.rng.integers(self.num_actions))
-        with torch.inference_mode():
-            return int(self.q_network(torch.from_numpy(np.asarray(obs)).unsqueeze(0)).argmax(1).item())
-
-    def play(self, episodes: int, seed: int, stochastic: bool = False, video_folder: str | None = None) -> list[float]:
-        """Unclipped scores of `episodes` whole games (all lives) on a fresh env seeded with `seed`."""
-        self.epsilon = self.training_epsilon if stochastic else EVAL_EPSILON
-        self.rng = np.random.default_rng(seed)
-        env = self.make_env(seed, video_folder)
-        stats = find_wrapper(env, GameStats)
-        scores = []
-        try:
-            for k in range(episodes):
-                obs, _ = env.reset(seed=seed) if k == 0 else env.reset()
-                resets = stats.resets
-                while True:
-                    obs, _, terminated, truncated, _ = env.step(self.act(obs))
-                    if terminated or truncated:
-                        if stats.over:
-                            break
-                        obs, _ = env.reset()  # a lost life: the game goes on
-                        if stats.resets != resets or stats.over:
-                            break
-                scores.append(float(stats.final_score))
-        finally:
-            env.close()
-        return scores
-
-    def describe(self) -> str:
-        return f"epsilon-greedy, epsilon {self.epsilon:g}"
 
 if __name__ == "__main__":
     main()

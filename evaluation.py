@@ -8,16 +8,15 @@ use `load_agent` and `evaluate`.
 `load_agent(RUN_DIR)` reads the recommended agent (`recommended_agent.cleanrl_model`, written by
 `--save-model`); `load_agent(RUN_DIR, agent=i)` reads agent i from the file with every agent.
 
-How they play, as CleanRL's evaluations do, is each script's own (`ppo_mujoco_modsel.PPOPolicy`,
-`dqn_atari_modsel.DQNPolicy`):
+How they play, as CleanRL's evaluations do (`saved_agents.PPOPolicy`, `saved_agents.DQNPolicy`):
 - PPO: the actor's mean action, on observations normalised with the statistics saved with the
   agent, frozen (they do not move during evaluation); `stochastic=True` samples the action
   from the policy's Gaussian, as in training.
 - DQN: ε-greedy with ε = 0.05 on the same DeepMind preprocessing as training, one whole game
   (all lives) per episode; `stochastic=True` uses the ε the agent had at its last training step.
 
-This module sits above the experiment scripts: it imports the one that wrote a model file to
-rebuild its agent, and nothing the scripts import imports it. A run's own --eval-episodes goes
+This module sits above the experiment scripts: it rebuilds an agent with the script that wrote
+its model file, and nothing the scripts import imports it. A run's own --eval-episodes goes
 without it: the script hands the loop its policy class, and `evaluate` lives in run_logging.
 """
 
@@ -130,10 +129,9 @@ def policy_from_payload(payload: dict, source: str = "memory"):
     """A policy from one agent's saved state (what `--save-model` writes for it)."""
     script = payload.get("script") or ("dqn_atari_modsel" if "architecture" in payload else "ppo_mujoco_modsel")
     # only the script that wrote the file: a PPO user need not have the Atari packages, nor the reverse
-    if script.startswith("dqn"):
-        from dqn_atari_modsel import DQNPolicy as policy_class
-    else:
-        from ppo_mujoco_modsel import PPOPolicy as policy_class
+    from saved_agents import DQNPolicy, PPOPolicy
+
+    policy_class = DQNPolicy if script.startswith("dqn") else PPOPolicy
     try:
         return policy_class(payload, source)
     except (KeyError, RuntimeError, ValueError) as e:

@@ -18,7 +18,6 @@
 #   python ppo_mujoco_modsel.py --agents "ent_coef=0" "ent_coef=0.01"
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import sys
@@ -38,13 +37,14 @@ import torch.nn as nn
 import torch.optim as optim
 import tyro
 
-import checkpoints
 import ppo_presets
 from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
-                      _mujoco_quiet, gaussian_kl, kl_adaptive_lr)
+                      gaussian_kl, kl_adaptive_lr)
 from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
                           exit_on_error, fail, one_line, raising_errors, require_positive)
-from env_setup import env_family
+from env_setup import check_mujoco_env
+from agent_state import PPOAgentState
+from saved_agents import PPOPolicy
 from selection_loop import AgentFailure, check_finite_arrays, start_run
 
 # ppo_sharing.py and ppo_shared_policy.py import this file: run as a script, it is still one module
@@ -228,7 +228,7 @@ class Agent(nn.Module):
 # one PPO base agent
 
 
-class PPOBaseAgent:
+class PPOBaseAgent(PPOAgentState):
     """CleanRL's PPO learner for one env, driven one episode at a time."""
 
     def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
@@ -299,29 +299,21 @@ class PPOBaseAgent:
         except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
             raise AgentFailure(f"its env raised on reset: {type(e).__name__}: {one_line(e)}") from e
         self.episodes += 1
-        env_step = self.env.step
         n = self.args.num_steps
-        sharing = self.share is not None
         for t in range(max_steps):
             action = self._act(obs)
             p = self.pos
             self.obs[p] = obs
             self.actions[p] = action
-            if sharing:
-                self.raw_obs[p] = self._obs_norm.raw
             try:
-                obs, reward, terminated, truncated, info = env_step(action)
+                obs, reward, terminated, truncated, info = self.env.step(action)
             except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
                 raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
             self.rewards[p] = reward
             self.terminated[p] = terminated
             self.truncated[p] = truncated
-            if sharing:
-                self.raw_rewards[p] = self._reward_norm.raw_reward
             if truncated and not terminated:
                 self.final_obs[p] = obs
-                if sharing:
-                    self.raw_final_obs[p] = self._obs_norm.raw
             self.pos = p + 1
             self.steps += 1
             if self.pos == n:
@@ -436,64 +428,9 @@ class PPOBaseAgent:
             raise AgentFailure(f"non-finite loss in {what}: " + ", ".join(f"{k} {v}" for k, v in losses.items()))
         check_finite_arrays(f"parameters after {what}", self.learner.parameters())
 
-    def state_dict(self) -> dict:
-        obs_rms = self.env.get_wrapper_attr("obs_rms")
-        return {
-            "index": self.index,
-            "learning_rate": self.lr,
-            "model": self.learner.torch_state_dict(),  # loads into Agent(obs_dim, act_dim)
-            "optimizer": self.learner.optimizer_state(),
-            "obs_rms": {"mean": obs_rms.mean, "var": obs_rms.var, "count": obs_rms.count},
-            "agent_args": dataclasses.asdict(self.args),  # its own flags: hidden_size, gamma, ...
-            "steps": self.steps,
-            "updates": self.updates,
-        }
-
     def close(self) -> None:
         self.env.close()
 
-    # the rollout buffer's arrays, of which the first `pos` rows are filled
-    _BUFFER = ("obs", "actions", "rewards", "terminated", "truncated", "final_obs")
-
-    def checkpoint_state(self) -> dict:
-        """Everything this agent needs to go on exactly as if it had not stopped, between two
-        episodes: learner and Adam state, its filled rollout rows, counters, its generators
-        and its env's (the wrappers' running statistics, the reward filter's discounted
-        return, which runs on across time-limit truncations, and the env's own generators)."""
-        env = self.env
-        return {
-            "learner": self.learner.checkpoint_state(),
-            "buffer": {name: getattr(self, name)[: self.pos] for name in self.buffer_names},
-            "pos": self.pos, "steps": self.steps, "updates": self.updates, "episodes": self.episodes,
-            "learned_steps": self.learned_steps,
-            "noise_rng": self.noise_rng.bit_generator.state, "shuffle_rng": self.shuffle_rng.bit_generator.state,
-            "obs_rms": checkpoints.rms_state(env.get_wrapper_attr("obs_rms")),
-            "return_rms": checkpoints.rms_state(env.get_wrapper_attr("return_rms")),
-            "discounted_reward": np.array(env.get_wrapper_attr("discounted_reward")),
-            "env": checkpoints.env_state(env),
-            **({} if self.share is None else {"share_rng": self.share_rng.bit_generator.state,
-                                              "shared_updates": self.shared_updates}),
-        }
-
-    def restore(self, state: dict) -> None:
-        """Take up the state `checkpoint_state` gave, on a freshly built agent."""
-        self.learner.restore(state["learner"])
-        self.pos = int(state["pos"])
-        for name in self.buffer_names:
-            getattr(self, name)[: self.pos] = state["buffer"][name]
-        if self.share is not None:
-            self.share_rng.bit_generator.state = state["share_rng"]
-            self.shared_updates = int(state["shared_updates"])
-        self.steps, self.updates, self.episodes = int(state["steps"]), int(state["updates"]), int(state["episodes"])
-        # a checkpoint written before this counter existed: every update was on a full buffer of its own
-        self.learned_steps = int(state.get("learned_steps", self.updates * self.args.num_steps))
-        self.noise_rng.bit_generator.state = state["noise_rng"]
-        self.shuffle_rng.bit_generator.state = state["shuffle_rng"]
-        env = self.env
-        checkpoints.restore_rms(env.get_wrapper_attr("obs_rms"), state["obs_rms"])
-        checkpoints.restore_rms(env.get_wrapper_attr("return_rms"), state["return_rms"])
-        env.set_wrapper_attr("discounted_reward", np.array(state["discounted_reward"]))
-        checkpoints.restore_env_state(env, state["env"])
 
 
 def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
@@ -656,51 +593,6 @@ AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", 
 SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
 
 
-def check_env(env_id: str) -> tuple[gym.spaces.Box, Optional[int]]:
-    """Make `env_id` once to validate it; raise ConfigurationError if this script cannot train on it."""
-    _mujoco_quiet[0] = True
-    try:
-        env = gym.make(env_id)
-    except ImportError as e:
-        if "mujoco<3" in str(e) or "mujoco < 3" in str(e):
-            fail(
-                f"{env_id} needs mujoco<3, but mujoco {_mujoco_version()} is installed; "
-                f"use {env_id.rsplit('-v', 1)[0]}-v5 instead"
-            )
-        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
-    except Exception as e:  # noqa: BLE001 - any failure to build the env is a user error
-        refuse_a_game(env_id)
-        fail(f"cannot make environment {env_id!r}: {one_line(e)}")
-    finally:
-        _mujoco_quiet[0] = False
-    try:
-        if not isinstance(env.action_space, gym.spaces.Box):
-            refuse_a_game(env_id)
-            fail(f"{env_id} has a {type(env.action_space).__name__} action space; PPO here needs a continuous (Box) one")
-        max_steps = env.spec.max_episode_steps if env.spec is not None else None
-        return env.action_space, max_steps
-    finally:
-        env.close()
-
-
-def refuse_a_game(env_id: str) -> None:
-    """An Atari or MinAtar id (registered or not: this script does not import their packages) is
-    refused naming the script that takes it."""
-    family = env_family(env_id)
-    if family in ("atari", "minatar"):
-        fail(f"{env_id} is {'an Atari' if family == 'atari' else 'a MinAtar'} game with discrete actions; this script "
-             f"trains PPO on continuous-action envs such as HalfCheetah-v4: run dqn_atari_modsel.py --env-id {env_id}")
-
-
-def _mujoco_version() -> str:
-    try:
-        import mujoco as mj
-
-        return mj.__version__
-    except Exception:  # noqa: BLE001
-        return "(unknown)"
-
-
 def check_agent_args(args: Args, label: str) -> None:
     """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
     where = "" if label is None else f"agent {label}: "
@@ -784,7 +676,7 @@ def main(argv: Optional[list[str]] = None) -> dict:
     exited with its status."""
     with exit_on_error():
         args, agent_specs = parse_args(argv)
-        _, max_episode_steps = check_env(args.env_id)  # one clear line on a bad env, before any agent
+        _, max_episode_steps = check_mujoco_env(args.env_id)  # one clear line on a bad env, before any agent
         make_agent, link_agents = agent_classes(args)
         with start_run(args, agent_specs, max_episode_steps, make_agent, SCRIPT, link_agents,
                        saved_policy=PPOPolicy) as run:
@@ -800,83 +692,6 @@ def train(argv: Optional[list[str]] = None) -> dict:
     """`main` for your own code: a typed error is raised for you to catch, not printed and exited."""
     with raising_errors():
         return main(argv)
-
-
-# ======================================================================================
-# What follows is not needed to read the algorithm: a saved agent played outside training.
-# The variants whose agents learn from each other's data live in ppo_sharing.py
-# (--share-rollouts) and ppo_shared_policy.py (--shared-policy, the default).
-
-
-# --------------------------------------------------------------------------------------
-# a saved agent, played outside training
-
-
-class PPOPolicy:
-    """A saved PPO agent (what --save-model writes for it), as CleanRL's evaluation plays one:
-    the actor's mean action (`stochastic`: a sample from its Gaussian, as in training), on
-    observations normalised with the statistics saved with the agent, frozen. Used by
-    --eval-episodes and evaluation.load_agent."""
-
-    def __init__(self, payload: dict, source: str):
-        self.args, self.source = payload["args"], source
-        self.label, self.index = payload.get("label", "agent"), payload.get("index")
-        self.env_id = self.args["env_id"]
-        self.obs_rms = payload["obs_rms"]
-        self.own = {**self.args, **payload.get("agent_args", {})}  # the run's flags with this agent's own
-        model = payload["model"]
-        obs_dim = model["actor_mean.0.weight"].shape[1]
-        act_dim = model["actor_mean.4.weight"].shape[0]
-        # a model saved before the activation was a flag is CleanRL's tanh network
-        self.net = Agent(obs_dim, act_dim, self.own["hidden_size"], self.own.get("activation", "tanh"))
-        self.net.load_state_dict(model)
-        self.net.eval()
-        self.rng = np.random.default_rng(0)
-        self.stochastic = False
-
-    def make_env(self, seed: int, video_folder: str | None = None):
-        """The training wrapper stack, with the saved observation statistics frozen in it."""
-        env = make_env(self.env_id, self.own["gamma"], seed, video_folder, video_every_episode=True)
-        layer = env
-        while not isinstance(layer, FastNormalizeObservation):
-            layer = layer.env
-        rms = layer.obs_rms
-        # a tensor in a model file, a numpy array in a run's own --eval-episodes
-        rms.mean = torch.as_tensor(self.obs_rms["mean"], dtype=torch.float64).numpy().copy()
-        rms.var = torch.as_tensor(self.obs_rms["var"], dtype=torch.float64).numpy().copy()
-        rms.count = float(self.obs_rms["count"])
-        layer.update_running_mean = False
-        return env
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The action for one normalised observation (as the env from `make_env` gives it)."""
-        with torch.no_grad():
-            x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
-            mean = self.net.actor_mean(x)[0].numpy()
-        if not self.stochastic:
-            return mean
-        std = np.exp(self.net.actor_logstd.detach().numpy().reshape(-1))
-        return mean + std * self.rng.standard_normal(mean.shape).astype(np.float32)
-
-    def play(self, episodes: int, seed: int, stochastic: bool = False, video_folder: str | None = None) -> list[float]:
-        """Raw episodic returns of `episodes` episodes on a fresh env seeded with `seed`."""
-        self.stochastic, self.rng = stochastic, np.random.default_rng(seed)
-        env = self.make_env(seed, video_folder)
-        returns = []
-        try:
-            for k in range(episodes):
-                obs, _ = env.reset(seed=seed) if k == 0 else env.reset()
-                while True:
-                    obs, _, terminated, truncated, info = env.step(self.act(obs))
-                    if terminated or truncated:
-                        returns.append(float(info["episode"]["r"]))
-                        break
-        finally:
-            env.close()
-        return returns
-
-    def describe(self) -> str:
-        return "sampled actions" if self.stochastic else "the mean action"
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ script's PPOBaseAgent calls `SharedRollouts.after_update` after its own update w
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 
 from command_line import one_line
@@ -45,8 +46,8 @@ class SharedRollouts(SharedLearning):
 
 def enable_sharing(agent: PPOBaseAgent, share: SharedRollouts) -> None:
     """Also keep the raw (unnormalised) observations and rewards, which other agents
-    re-normalise with their own statistics, and a generator for the shared updates' shuffles
-    (the own updates keep theirs, as in the solo run)."""
+    re-normalise with their own statistics (RawRollout), and a generator for the shared updates'
+    shuffles (the own updates keep theirs, as in the solo run)."""
     n, env = agent.args.num_steps, agent.env
     agent.share = share
     agent.raw_obs = np.zeros((n, agent.obs_dim), dtype=np.float64)
@@ -54,8 +55,28 @@ def enable_sharing(agent: PPOBaseAgent, share: SharedRollouts) -> None:
     agent.raw_final_obs = np.zeros((n, agent.obs_dim), dtype=np.float64)
     agent.buffer_names = agent._BUFFER + ("raw_obs", "raw_rewards", "raw_final_obs")
     agent._obs_norm, agent._reward_norm = find_wrapper(env, FastNormalizeObservation), find_wrapper(env, FastNormalizeReward)
+    agent.env = RawRollout(env, agent)
     seed = np.random.SeedSequence(entropy=agent.args.seed, spawn_key=(agent.index, 1)).generate_state(1)[0]
     agent.share_rng = np.random.default_rng(int(seed))
+
+
+class RawRollout(gym.Wrapper):
+    """Outermost on a sharing agent's env: each step's raw observation, raw reward and, at a
+    time-limit truncation, raw final observation, written beside the agent's rollout buffer at
+    the row its step fills (agent.pos)."""
+
+    def __init__(self, env: gym.Env, agent: PPOBaseAgent):
+        super().__init__(env)
+        self.agent = agent
+
+    def step(self, action):
+        agent, p = self.agent, self.agent.pos
+        agent.raw_obs[p] = agent._obs_norm.raw  # the observation the action was taken on
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        agent.raw_rewards[p] = agent._reward_norm.raw_reward
+        if truncated and not terminated:
+            agent.raw_final_obs[p] = agent._obs_norm.raw
+        return obs, reward, terminated, truncated, info
 
 
 def learn_from(agent: PPOBaseAgent, rollout: tuple, behaviour_logprobs: np.ndarray, global_step: int, writer) -> None:

@@ -52,9 +52,10 @@ def time_checkpoint(folder: str, state: dict, repeats: int) -> dict:
 
 def dqn_agents(num_agents: int, transitions: int):
     import dqn_atari_modsel as dqn
+    import env_setup
 
     args = dqn.Args(total_timesteps=10_000_000, buffer_size=transitions, architecture="nature", cuda=False)
-    num_actions, _, _ = dqn.check_env(args.env_id)
+    num_actions, _, _ = env_setup.check_game_env(args.env_id)
     agents = [dqn.DQNBaseAgent(i, args, torch.device("cpu"), num_actions) for i in range(num_agents)]
     # A few thousand real frames, from random play.
     env = agents[0].env

@@ -131,11 +131,12 @@ def run_job(args: Args, setup: str, game: str, seed: int) -> tuple:
 def build_dqn_selector(flags: list[str], env_id: str, seed: int, args: Args):
     """The selector and normaliser dqn_atari_modsel.py builds from these flags (for the replays)."""
     import dqn_atari_modsel as dqn
+    import env_setup
     from command_line import selector_from_args
 
     run_args, agents = dqn.parse_args(["--env-id", env_id, "--seed", str(seed), "--total-timesteps",
                                        str(args.total_timesteps), *args.extra_flags, *flags])
-    selector, normalizer, _ = selector_from_args(run_args, len(agents), dqn.MINATAR_GAME_STEPS)
+    selector, normalizer, _ = selector_from_args(run_args, len(agents), env_setup.MINATAR_GAME_STEPS)
     return selector, normalizer
 
 

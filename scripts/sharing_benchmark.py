@@ -26,7 +26,6 @@ each, and what it allocated, in whole chunks) and the SPS.
 from __future__ import annotations
 
 import csv
-import importlib
 import json
 import os
 import sys
@@ -39,6 +38,7 @@ import tyro
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 import selection_benchmark as grid  # noqa: E402
+import env_setup  # noqa: E402
 from command_line import exit_on_error  # noqa: E402
 
 
@@ -399,10 +399,10 @@ def main(args: Args) -> None:
     if not args.skip_runs:
         # the run script's own check (one line and exit status 2), so that a bad id stops here
         # rather than in every run it would start
-        script = importlib.import_module("ppo_mujoco_modsel" if args.algo == "ppo" else "dqn_atari_modsel")
+        check_env = env_setup.check_mujoco_env if args.algo == "ppo" else env_setup.check_game_env
         with exit_on_error():
             for env_id in args.envs:
-                script.check_env(env_id)
+                check_env(env_id)
     todo = [(env_id, seed, name, flags) for seed in args.seeds for env_id in args.envs for name, flags in setups.items()]
 
     def report() -> None:

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 import dqn_atari_modsel as dqn
+import dqn_bf16
+import env_setup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "dqn_atari_modsel.py")
@@ -263,7 +265,7 @@ def test_bad_input_in_a_subprocess_prints_no_traceback(tmp_path):
 @pytest.mark.parametrize("game", ["Breakout", "MsPacman", "Asterix", "Pong"])
 def test_the_four_games_make_and_step(game):
     env_id = f"{game}NoFrameskip-v4"
-    n_actions, max_steps, frame_shape = dqn.check_env(env_id)
+    n_actions, max_steps, frame_shape = env_setup.check_game_env(env_id)
     assert max_steps == 108000 // 4 and frame_shape == (84, 84)
     env = dqn.make_env(env_id, 0)
     obs, _ = env.reset(seed=0)
@@ -331,9 +333,9 @@ def test_bf16_run_trains_in_bfloat16_with_float32_weights(tmp_path):
     summary = json.loads((tmp_path / "bf16" / "summary.json").read_text())
     assert summary["precision"].startswith("bfloat16 autocast") and summary["args"]["bf16"] is True
     assert summary["precision"].endswith(", denormals flushed to zero")  # on CPU, before any thread starts
-    flags = dqn.cpu_flags()
+    flags = dqn_bf16.cpu_flags()
     if flags is not None:  # a CPU without bf16 units is told so, once, and the summary says emulated
-        native = bool(flags.intersection(dqn.NATIVE_BF16_FLAGS))
+        native = bool(flags.intersection(dqn_bf16.NATIVE_BF16_FLAGS))
         assert ("emulated" in summary["precision"]) is (not native)
         assert proc.stderr.count("warning: --bf16") == (0 if native else 1)
     assert summary["global_step"] == 900 and sum(summary["agent_updates"]) > 100 and not summary["retired"]
@@ -420,14 +422,14 @@ def test_bf16_without_bf16_units_warns_that_it_is_emulated(monkeypatch, capsys, 
 
     if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
         pytest.skip("this CPU has no bfloat16 instructions")
-    monkeypatch.setattr(dqn, "cpu_flags", lambda: flags)
+    monkeypatch.setattr(dqn_bf16, "cpu_flags", lambda: flags)
     args, _ = dqn.parse_args(["--bf16", "--no-cuda"])
-    precision = dqn.check_bf16(args)
+    precision = dqn_bf16.check_bf16(args)
     err = capsys.readouterr().err
     assert ("emulated" in precision) is emulated
     assert err.count("warning: --bf16") == int(emulated) and len(err.strip().splitlines()) == int(emulated)
     args, _ = dqn.parse_args(["--no-cuda"])
-    assert dqn.check_bf16(args) == "float32"
+    assert dqn_bf16.check_bf16(args) == "float32"
 
 
 def test_resuming_a_float32_run_with_bf16_is_refused(tmp_path, capsys):
