@@ -41,13 +41,14 @@ from torch.utils.tensorboard import SummaryWriter
 
 from atari_wrappers import EpisodicLife, FireReset, GameStats, MaxAndSkip, NoopReset, WarpFrame
 from replay_memory import FrameReplayBuffer, preflight_memory
-from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
-                          exit_on_error, fail, one_line, raising_errors, require_positive)
+from command_line import SelectionArgs, exit_on_error, one_line, raising_errors
 from dqn_bf16 import bf16_copies, refresh_copy, set_precision
-from env_setup import check_game_env, find_wrapper, game_family, make_minatar_env, register_atari
+from env_setup import check_game_env, find_wrapper, make_minatar_env, make_with_video, register_atari
+import dqn_command_line
 from agent_state import DQNAgentState
+from q_networks import build_q_layers
 from saved_agents import DQNPolicy
-from selection_loop import AgentFailure, check_finite_arrays, start_run
+from selection_loop import AgentFailure, check_finite_arrays, env_call, start_run
 
 # dqn_shared_replay.py imports this file: run as a script, it is still one module
 sys.modules.setdefault("dqn_atari_modsel", sys.modules[__name__])
@@ -111,71 +112,10 @@ class Args(SelectionArgs):
     """run the networks' forward and backward passes in bfloat16 (CPUs with AMX or AVX-512 BF16, CUDA); weights, Adam and the TD loss stay float32"""
 
 
-ATARI_ARCHITECTURES = ("shallow", "nature", "tiny")
-MINATAR_ARCHITECTURES = ("minatar", "minatar_deep", "minatar_tiny")
-ARCHITECTURES = ATARI_ARCHITECTURES + MINATAR_ARCHITECTURES
-# What a flag left at None means, per kind of game: CleanRL's dqn_atari on Atari; on MinAtar, the
-# memory and learning start of Young & Tian's DQN (its 10x10 games need far fewer steps).
-FAMILY_DEFAULTS = {
-    "atari": {"architectures": list(ATARI_ARCHITECTURES), "architecture": "nature", "buffer_size": 1_000_000,
-              "learning_starts": 80_000},
-    "minatar": {"architectures": list(MINATAR_ARCHITECTURES), "architecture": "minatar", "buffer_size": 100_000,
-                "learning_starts": 5_000},
-}
 
 
 # --------------------------------------------------------------------------------------
-# Q-networks: the paper's appendix, Figure "base architectures"; on MinAtar, Young & Tian's
-# network and two that differ from it as the paper's three differ (depth, width)
-
-
-def build_q_layers(arch: str, num_actions: int, in_channels: int = 4) -> list[nn.Module]:
-    """`in_channels`: the stack of 4 frames on Atari, a MinAtar game's channels otherwise."""
-    if arch == "shallow":  # B1
-        return [
-            nn.Conv2d(4, 16, 8, stride=4), nn.ReLU(), nn.Flatten(),
-            nn.Linear(6400, 256), nn.ReLU(),
-            nn.Linear(256, num_actions),
-        ]
-    if arch == "nature":  # B2, the Nature-DQN network (CleanRL's QNetwork)
-        return [
-            nn.Conv2d(4, 32, 8, stride=4), nn.ReLU(),
-            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(3136, 512), nn.ReLU(),
-            nn.Linear(512, num_actions),
-        ]
-    if arch == "tiny":  # B3
-        return [
-            nn.Conv2d(4, 8, 8, stride=4), nn.ReLU(),
-            nn.Conv2d(8, 8, 4, stride=2), nn.ReLU(),
-            nn.Conv2d(8, 8, 3, stride=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(392, 32), nn.ReLU(),
-            nn.Linear(32, num_actions),
-        ]
-    if arch == "minatar":  # MinAtar's reference DQN network (10x10 -> 8x8)
-        return [
-            nn.Conv2d(in_channels, 16, 3, stride=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(1024, 128), nn.ReLU(),
-            nn.Linear(128, num_actions),
-        ]
-    if arch == "minatar_deep":  # deeper, with a wider hidden layer, as nature is beside shallow
-        return [
-            nn.Conv2d(in_channels, 16, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(16, 32, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(32, 32, 3, stride=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(512, 256), nn.ReLU(),
-            nn.Linear(256, num_actions),
-        ]
-    if arch == "minatar_tiny":  # as deep, far narrower, as tiny is beside nature
-        return [
-            nn.Conv2d(in_channels, 8, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(8, 8, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(8, 8, 3, stride=1), nn.ReLU(), nn.Flatten(),
-            nn.Linear(128, 32), nn.ReLU(),
-            nn.Linear(32, num_actions),
-        ]
-    raise ValueError(f"unknown architecture {arch!r}; valid: {', '.join(ARCHITECTURES)}")
+# Q-network: one of q_networks.py's architectures
 
 
 class QNetwork(nn.Module):
@@ -211,12 +151,8 @@ def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_e
     per game) follow gymnasium's schedule (games 0, 1, 8, 27, ...) or, for evaluation, every game."""
     if env_id.startswith("MinAtar/"):
         return make_minatar_env(env_id, seed)
-    if video_folder is not None:
-        env = gym.make(env_id, obs_type="grayscale", render_mode="rgb_array", **make_kwargs)
-        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True,
-                                       episode_trigger=(lambda _: True) if video_every_episode else None)
-    else:
-        env = gym.make(env_id, obs_type="grayscale", disable_env_checker=True, **make_kwargs)
+    env = make_with_video(env_id, video_folder, video_every_episode, obs_type="grayscale", disable_env_checker=True,
+                          **make_kwargs)
     env = GameStats(env)
     env = NoopReset(env, noop_max=30)
     env = MaxAndSkip(env, skip=4)
@@ -293,26 +229,17 @@ class DQNBaseAgent(DQNAgentState):
         # the wall time of this process's gradient steps (not saved: a resumed run counts its own)
         self.train_seconds, self.timed_updates = 0.0, 0
 
-    def epsilon(self) -> float:
-        a = self.args
-        clock = self.steps if self.shared is None else self.shared.clock(self)
-        return linear_schedule(a.start_e, a.end_e, self.eps_duration, clock)
-
     def play_round(self, global_step: int, max_steps: int, writer: SummaryWriter, tick) -> tuple[bool, float, int, int]:
-        """Play one whole game (all lives) from a real reset, at most `max_steps` steps.
-
-        Returns (finished, unclipped game score, game length, steps taken).  Learning
-        happens inside, on this agent's own step count.
-        """
+        """Play one whole game (all lives) from a real reset, at most `max_steps` steps, learning as it
+        plays; returns (finished, unclipped game score, game length, steps taken)."""
         args, env, rb, stats = self.args, self.env, self.rb, self.stats_env
-        obs, _ = self._env_call("reset", seed=self.env_seed) if self.games == 0 else self._env_call("reset")
+        obs, _ = env_call(env.reset, seed=self.env_seed) if self.games == 0 else env_call(env.reset)
         self.games += 1
         resets = stats.resets
         stacked = self.stack > 1  # the replay memory stores each frame once: the newest of a stack
         rb.start_episode(obs[-1] if stacked else obs)
         q = self.q_network if self.q_bf16 is None else self.q_bf16
         dev, rng, n_act = self.device, self.rng, self.num_actions
-        env_step = env.step
         i = self.index
         for t in range(max_steps):
             s = self.steps
@@ -322,10 +249,7 @@ class DQNBaseAgent(DQNAgentState):
             else:
                 with torch.inference_mode():
                     action = int(q(torch.from_numpy(obs).to(dev).unsqueeze(0)).argmax(1).item())
-            try:
-                next_obs, reward, terminated, truncated, _ = env_step(action)
-            except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
-                raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
+            next_obs, reward, terminated, truncated, _ = env_call(env.step, action)
             rb.add(next_obs[-1] if stacked else next_obs, action, float(np.sign(reward)), terminated, truncated)
             self.steps = s + 1
             if self.shared is not None:
@@ -339,7 +263,7 @@ class DQNBaseAgent(DQNAgentState):
             if terminated or truncated:
                 if stats.over:  # the real game over (or ALE's time limit)
                     return self._game_over(t + 1)
-                obs, _ = self._env_call("reset")  # soft reset after a lost life: a new learning episode
+                obs, _ = env_call(env.reset)  # soft reset after a lost life: a new learning episode
                 if stats.resets != resets or stats.over:  # the game ended inside the soft reset
                     return self._game_over(t + 1)
                 rb.start_episode(obs[-1] if stacked else obs)
@@ -347,11 +271,10 @@ class DQNBaseAgent(DQNAgentState):
                 obs = next_obs
         return False, float("nan"), max_steps, max_steps
 
-    def _env_call(self, method: str, **kwargs):
-        try:
-            return getattr(self.env, method)(**kwargs)
-        except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
-            raise AgentFailure(f"its env raised on {method}: {type(e).__name__}: {one_line(e)}") from e
+    def epsilon(self) -> float:
+        a = self.args
+        clock = self.steps if self.shared is None else self.shared.clock(self)
+        return linear_schedule(a.start_e, a.end_e, self.eps_duration, clock)
 
     def _game_over(self, length: int) -> tuple[bool, float, int, int]:
         # once per game: a diverged network plays on with NaN Q-values (argmax = action 0)
@@ -364,14 +287,8 @@ class DQNBaseAgent(DQNAgentState):
         target_network_frequency steps. The clock is its own steps, or the run's with
         --share-replay --train-agents all (SharedReplay.clock)."""
         if s % self.args.train_frequency == 0:
-            self.timed_gradient_step(global_step, writer, log=(s % 100 == 0))
+            self.gradient_step(global_step, writer, log=(s % 100 == 0))
         self.refresh_if_due(s, global_step, writer)
-
-    def timed_gradient_step(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
-        started = time.perf_counter()
-        self.gradient_step(global_step, writer, log)
-        self.train_seconds += time.perf_counter() - started
-        self.timed_updates += 1
 
     def refresh_if_due(self, s: int, global_step: int, writer: SummaryWriter) -> None:
         if s % self.args.target_network_frequency == 0:
@@ -380,6 +297,7 @@ class DQNBaseAgent(DQNAgentState):
             writer.add_scalar(f"agents/{self.index}/target_updates", self.target_updates, global_step)
 
     def gradient_step(self, global_step: int, writer: SummaryWriter, log: bool) -> None:
+        started = time.perf_counter()
         args, dev = self.args, self.device
         frames, actions, rewards, dones = self.rb.sample(args.batch_size, self.replay_rng)
         x = torch.from_numpy(frames).to(dev)
@@ -420,6 +338,8 @@ class DQNBaseAgent(DQNAgentState):
                                    f"mean Q {q_mean}")
             writer.add_scalar(f"agents/{i}/losses/td_loss", td_loss, global_step)
             writer.add_scalar(f"agents/{i}/q_values", q_mean, global_step)
+        self.train_seconds += time.perf_counter() - started  # with its minibatch draw, as the host sees it
+        self.timed_updates += 1
 
     def update_target(self) -> None:
         tau = self.args.tau
@@ -442,94 +362,12 @@ class DQNBaseAgent(DQNAgentState):
 
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
-# The Args fields that belong to one base agent (what --agents may override).
-AGENT_KEYS = ("architecture", "learning_rate", "buffer_size", "gamma", "tau", "target_network_frequency", "batch_size",
-              "start_e", "end_e", "exploration_fraction", "learning_starts", "train_frequency")
-
-
-def check_agent_args(args: Args, where: str, family: str) -> None:
-    """One line and exit on a bad per-agent hyperparameter; `family`: atari or minatar."""
-    fits = FAMILY_DEFAULTS[family]["architectures"]
-    if args.architecture not in fits:
-        if args.architecture in ARCHITECTURES:
-            game = "a MinAtar game" if family == "minatar" else "an Atari game"
-            fail(f"{where}architecture {args.architecture!r} is not for {args.env_id}, {game}; valid there: "
-                 f"{', '.join(fits)}")
-        fail(f"{where}unknown architecture {args.architecture!r}; valid: {', '.join(fits)}")
-    require_positive(args, ("buffer_size", "batch_size", "target_network_frequency", "train_frequency"), where)
-    if args.learning_starts < 0:
-        fail(f"{where}learning_starts must be >= 0, got {args.learning_starts}")
-    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
-        fail(f"{where}learning_rate must be positive and finite, got {args.learning_rate}")
-    require_positive(args, ("exploration_fraction",), where)
-    if not 0.0 < args.tau <= 1.0:
-        fail(f"{where}tau must be in (0, 1], got {args.tau}")
-
-
-TRAIN_AGENTS = ("acting", "all")
-
-
-# what every agent must have alike for --shared-target: one refresh clock, one gradient clock
-SHARED_TARGET_ALIKE = ("target_network_frequency", "train_frequency", "learning_starts")
-
-
-def check_sharing(args: Args, agents: list) -> None:
-    """--share-replay, --train-agents and --shared-target: one line and exit on a combination
-    that cannot run. Fills --train-agents left at None: all with a shared memory."""
-    if args.train_agents == "acting" and not args.share_replay and args.resume is None:  # a resumed run's is filled
-        fail("--train-agents acting chooses who learns from the shared memory, and --no-share-replay gives each agent "
-             "a memory of its own that only it learns from: drop --train-agents acting")
-    if args.train_agents is None:
-        args.train_agents = "all" if args.share_replay else "acting"
-    if args.train_agents not in TRAIN_AGENTS:
-        fail(f"unknown --train-agents {args.train_agents!r}; valid: {', '.join(TRAIN_AGENTS)}")
-    if args.train_agents != "acting" and not args.share_replay:
-        fail(f"--train-agents {args.train_agents} needs the shared memory: drop --no-share-replay (without it "
-             f"each agent learns only from its own memory)")
-    if args.learner_threads is not None and args.learner_threads < 1:
-        fail(f"--learner-threads must be >= 1, got {args.learner_threads}")
-    if args.shared_target and not (args.share_replay and args.train_agents == "all"):
-        fail("--shared-target needs the shared memory with --train-agents all (the default): one target is chosen "
-             "among agents that all learn from one memory at every step")
-    if args.shared_target:
-        for name in SHARED_TARGET_ALIKE:
-            values = {getattr(agent_args, name) for _, _, agent_args in agents}
-            if len(values) > 1:
-                fail(f"--shared-target refreshes one target for all agents, but they differ in {name} "
-                     f"({', '.join(str(v) for v in sorted(values))}); drop it from --agents")
-    if args.share_replay:
-        sized = [f"agent {i} ({label})" for i, (label, overrides, _) in enumerate(agents) if "buffer_size" in overrides]
-        if sized:
-            fail(f"the shared replay memory holds --buffer-size transitions for all agents, but {sized[0]} sets "
-                 f"its own buffer_size; drop it from --agents, or give --no-share-replay for one memory per agent")
-
-
-def resolve_family_defaults(args: Args) -> str:
-    """Fill the flags left at None with the defaults of the env's kind of game; returns the kind."""
-    family = game_family(args.env_id)
-    for name, value in FAMILY_DEFAULTS[family].items():
-        if name != "architectures" and getattr(args, name) is None:
-            setattr(args, name, value)
-    if family == "minatar" and args.capture_video:
-        fail(f"--capture-video records Atari screens; {args.env_id}'s 10x10 grids are not recorded: leave the flag out")
-    return family
 
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
-    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
-    if args.architecture is not None and args.agents is None and args.resume is None:
-        fail("--architecture is the network of --agents entries that name none, and the candidates here "
-             "(--architectures, or the default ones) each name theirs; give --architectures "
-             f"{args.architecture}, or --agents")
-    family = resolve_family_defaults(args)
-    agents = base_agents(args, AGENT_KEYS, "architectures", "architecture", FAMILY_DEFAULTS[family]["architectures"])
-    check_sharing(args, agents)
-    check_selection_args(args, len(agents))
-    check_agent_args(args, "", family)
-    for i, (label, _, agent_args) in enumerate(agents):
-        check_agent_args(agent_args, f"agent {i} ({label}): ", family)
-    return args, agents
+    """The run's flags and its base agents, [(label, overrides, agent args)], all checked
+    (dqn_command_line.py, which also says what a flag left at None means on each kind of game)."""
+    return dqn_command_line.parse_args(Args, argv, SCRIPT)
 
 
 def agent_classes(args: Args, agent_specs: list, num_actions: int, frame_shape: tuple[int, ...]):

@@ -104,7 +104,7 @@ class SharedReplay(SharedLearning):
     def train_side_by_side(self, due: list[DQNBaseAgent], actor: DQNBaseAgent, global_step: int,
                            writer: SummaryWriter, log: bool) -> None:
         """One gradient step of each agent in `due`, in the learner threads."""
-        running = [(agent, self.pool.submit(agent.timed_gradient_step, global_step, writer, log)) for agent in due]
+        running = [(agent, self.pool.submit(agent.gradient_step, global_step, writer, log)) for agent in due]
         actor_failure = None
         for agent, future in running:
             try:

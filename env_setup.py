@@ -77,6 +77,18 @@ def find_wrapper(env, cls: type):
     raise LookupError(f"{cls.__name__} not found in the wrapper stack")
 
 
+def make_with_video(env_id: str, video_folder: str | None = None, every_episode: bool = False, **make_kwargs):
+    """gym.make(env_id, **make_kwargs), recording its episodes into `video_folder` where one is
+    given: on gymnasium's schedule (episodes 0, 1, 8, 27, ...), or every one for an evaluation."""
+    import gymnasium as gym
+
+    if video_folder is None:
+        return gym.make(env_id, **make_kwargs)
+    env = gym.make(env_id, render_mode="rgb_array", **make_kwargs)
+    return gym.wrappers.RecordVideo(env, video_folder, disable_logger=True,
+                                   episode_trigger=(lambda _: True) if every_episode else None)
+
+
 def make_minatar_env(env_id: str, seed: int):
     """A MinAtar game as MinAtar's DQN sees it (sticky actions 0.1, the minimal action set of the
     -v1 ids), with a time limit of MINATAR_GAME_STEPS and GameStats for its score."""

@@ -10,8 +10,10 @@
 - The KL-adaptive step size rule (`kl_adaptive_lr`, `gaussian_kl`), which both learners use.
 - gymnasium's ClipAction, NormalizeObservation and NormalizeReward with their single-sample
   work written out: the same operations in the same order, so bit-identical (tested).
-- MuJoCo's set-up, done on import, before mujoco is: EGL rendering without a display, and each
-  distinct MuJoCo warning printed once instead of once per agent.
+- The set-up done on import, before numpy and mujoco are (the script imports this module
+  first): one BLAS thread, EGL rendering without a display, each distinct MuJoCo warning printed
+  once instead of once per agent, and gymnasium's "is out of date" warning for the v4 tasks
+  silenced (they are the paper's choice; the warning would break the one-line error contract).
 """
 
 from __future__ import annotations
@@ -20,6 +22,11 @@ import ctypes.util
 import math
 import os
 import sys
+import warnings
+
+# One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 # Videos without a display: MuJoCo's default GLFW needs one, EGL renders off-screen. It must be
 # chosen before mujoco is imported, and only where libEGL exists (else the import would fail).
@@ -44,6 +51,9 @@ except Exception:  # noqa: BLE001 - a missing mujoco is reported when the env is
     _mujoco_quiet = [False]
 
 import gymnasium as gym  # noqa: E402
+
+# after gymnasium's import, whose own filter for its deprecation warnings would come first
+warnings.filterwarnings("ignore", message=r".*is out of date.*")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 

@@ -21,44 +21,38 @@ from __future__ import annotations
 import math
 import os
 import sys
-import warnings
 from dataclasses import dataclass
 from typing import Optional
 
-# One BLAS thread: the matrices are tiny, and several runs often share the CPU cores.
-for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# first, before numpy and mujoco: one BLAS thread, MuJoCo's set-up (ppo_fast.py)
+from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward,
+                      NumpyPPOLearner, _clip10, gaussian_kl, kl_adaptive_lr)
 import numpy as np
-
-import ppo_fast  # noqa: F401  (before mujoco is imported: MuJoCo's off-screen rendering and warnings)
 import gymnasium as gym
 import torch
 import torch.nn as nn
 import torch.optim as optim
 import tyro
 
-import ppo_presets
-from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward, NumpyPPOLearner, _clip10,
-                      gaussian_kl, kl_adaptive_lr)
-from command_line import (SelectionArgs, apply_resume, base_agents, parse_command_line, check_selection_args,
-                          exit_on_error, fail, one_line, raising_errors, require_positive)
-from env_setup import check_mujoco_env
+import ppo_command_line
+from command_line import SelectionArgs, exit_on_error, one_line, raising_errors
+from env_setup import check_mujoco_env, make_with_video
 from agent_state import PPOAgentState
 from saved_agents import PPOPolicy
-from selection_loop import AgentFailure, check_finite_arrays, start_run
+from selection_loop import AgentFailure, check_finite_arrays, env_call, start_run
 
 # ppo_sharing.py and ppo_shared_policy.py import this file: run as a script, it is still one module
 sys.modules.setdefault("ppo_mujoco_modsel", sys.modules[__name__])
-
-# The v4 MuJoCo tasks are the paper's choice; gymnasium's "is out of date" warning
-# for them is noise here (and would break the one-line error contract).
-warnings.filterwarnings("ignore", message=r".*is out of date.*")
 
 
 @dataclass
 class Args(SelectionArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
+    env_id: str = "HalfCheetah-v4"
+    """the id of the environment"""
+    total_timesteps: int = 1000000
+    """total environment steps of all agents together"""
 
     # the base agents
     learning_rates: Optional[list[float]] = None
@@ -66,13 +60,9 @@ class Args(SelectionArgs):
     agents: Optional[list[str]] = None
     """one "key=value,..." per base agent over the per-agent flags below, or a preset first (cleanrl, zoo:HalfCheetah ...); default: CleanRL's config, a KL-adaptive step size and lr 1e-4"""
 
-    # algorithm specific arguments: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
+    # each agent's algorithm: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
     # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
     # schedule set by the whole budget)
-    env_id: str = "HalfCheetah-v4"
-    """the id of the environment"""
-    total_timesteps: int = 1000000
-    """total environment steps of all agents together"""
     learning_rate: float = 3e-4
     """each agent's learning rate, where neither --learning-rates nor --agents sets it"""
     anneal_lr: bool = False
@@ -138,24 +128,14 @@ class Args(SelectionArgs):
     minibatch_size: tyro.conf.Suppress[int] = 0
 
 
-# --------------------------------------------------------------------------------------
 # environment
 
 
 def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] = None,
              video_every_episode: bool = False) -> gym.Env:
-    """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment.
-
-    RecordEpisodeStatistics sits innermost, so info["episode"]["r"] is the raw
-    undiscounted return of the environment's rewards, before reward scaling. Videos follow
-    gymnasium's schedule (episodes 0, 1, 8, 27, ...) or, for evaluation, every episode.
-    """
-    if video_folder is not None:
-        env = gym.make(env_id, render_mode="rgb_array")
-        env = gym.wrappers.RecordVideo(env, video_folder, disable_logger=True,
-                                       episode_trigger=(lambda _: True) if video_every_episode else None)
-    else:
-        env = gym.make(env_id)
+    """CleanRL's ppo_continuous_action wrapper stack for ONE (non-vector) environment. Innermost,
+    RecordEpisodeStatistics's info["episode"]["r"] is the raw return, before reward scaling."""
+    env = make_with_video(env_id, video_folder, video_every_episode)
     if not (isinstance(env.observation_space, gym.spaces.Box) and len(env.observation_space.shape) == 1):
         env = gym.wrappers.FlattenObservation(env)
     env = gym.wrappers.RecordEpisodeStatistics(env)
@@ -168,18 +148,12 @@ def make_env(env_id: str, gamma: float, seed: int, video_folder: Optional[str] =
     return env
 
 
-# --------------------------------------------------------------------------------------
 # network (CleanRL's Agent)
 
 
 def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
     torch.nn.init.orthogonal_(layer.weight, std)
     torch.nn.init.constant_(layer.bias, bias_const)
-    return layer
-
-
-def default_init(layer: nn.Linear, std: float = 0.0) -> nn.Linear:
-    """PyTorch's own initialisation, as nn.Linear made it (SB3 with ortho_init=False)."""
     return layer
 
 
@@ -190,7 +164,8 @@ class Agent(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64, activation: str = "tanh",
                  ortho_init: bool = True, log_std_init: float = 0.0):
         super().__init__()
-        act, init = ACTIVATIONS[activation], layer_init if ortho_init else default_init
+        act = ACTIVATIONS[activation]
+        init = layer_init if ortho_init else (lambda layer, std=0.0: layer)  # PyTorch's own (SB3's ortho_init=False)
         self.critic = nn.Sequential(
             init(nn.Linear(obs_dim, hidden)),
             act(),
@@ -211,11 +186,8 @@ class Agent(nn.Module):
         return self.critic(x)
 
     def get_logprob_entropy_value(self, x: torch.Tensor, action: torch.Tensor):
-        """log pi(a|x), entropy and V(x) of the diagonal Gaussian policy.
-
-        The same numbers as torch.distributions.Normal(mean, std).log_prob(a).sum(1)
-        and .entropy().sum(1), written out to skip the distribution object overhead.
-        """
+        """log pi(a|x), entropy and V(x) of the diagonal Gaussian policy: torch.distributions.Normal's
+        log_prob(a).sum(1) and entropy().sum(1), written out to skip the distribution object."""
         action_mean = self.actor_mean(x)
         logstd = self.actor_logstd.expand_as(action_mean)
         z = (action - action_mean) * torch.exp(-logstd)
@@ -224,7 +196,6 @@ class Agent(nn.Module):
         return logprob, entropy, self.critic(x)
 
 
-# --------------------------------------------------------------------------------------
 # one PPO base agent
 
 
@@ -233,9 +204,8 @@ class PPOBaseAgent(PPOAgentState):
 
     def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
         """`args` are this agent's own: the run's flags with its --agents overrides."""
-        self.index = index
+        self.index, self.args = index, args
         self.lr = lr = args.learning_rate
-        self.args = args
         # All of this agent's randomness comes from (seed, index).
         net_seed, env_seed, noise_seed, shuffle_seed = np.random.SeedSequence(
             entropy=args.seed, spawn_key=(index,)
@@ -244,10 +214,8 @@ class PPOBaseAgent(PPOAgentState):
         self.env = make_env(args.env_id, args.gamma, self.env_seed, video_folder)
         self.obs_dim = int(np.prod(self.env.observation_space.shape))
         self.act_dim = int(np.prod(self.env.action_space.shape))
-
         with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(net_seed))
-            # one init, whichever learner runs it
+            torch.manual_seed(int(net_seed))  # one init, whichever learner runs it
             net = Agent(self.obs_dim, self.act_dim, args.hidden_size, args.activation, args.ortho_init,
                         args.log_std_init)
         self._hidden = HIDDEN_ACTIVATIONS[args.activation]
@@ -257,9 +225,7 @@ class PPOBaseAgent(PPOAgentState):
             self.learner = TorchPPOLearner(net, lr, args, device)
         self.noise_rng = np.random.default_rng(int(noise_seed))
         self.shuffle_rng = np.random.default_rng(int(shuffle_seed))
-
-        n = args.num_steps
-        # rollout buffer (numpy, preallocated)
+        n = args.num_steps  # the rollout buffer: numpy, preallocated
         self.obs = np.zeros((n, self.obs_dim), dtype=np.float32)
         self.actions = np.zeros((n, self.act_dim), dtype=np.float32)
         self.rewards = np.zeros(n, dtype=np.float32)
@@ -277,27 +243,10 @@ class PPOBaseAgent(PPOAgentState):
         self.shared_updates = 0  # updates on other agents' rollouts
         self.learned_steps = 0  # the transitions that went into this agent's updates, its own and shared
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
-        w, b, logstd = self.learner.actor_arrays()
-        h = self._hidden(obs @ w[0] + b[0])
-        h = self._hidden(h @ w[1] + b[1])
-        mean = h @ w[2] + b[2]
-        return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
-
     def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
-        """Play one episode from a fresh reset, at most `max_steps` steps.
-
-        Returns (finished, raw episodic return, episode length, steps taken).  PPO
-        updates happen inside, whenever the buffer is full.
-        """
-        try:
-            if self.episodes == 0:
-                obs, _ = self.env.reset(seed=self.env_seed)
-            else:
-                obs, _ = self.env.reset()
-        except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
-            raise AgentFailure(f"its env raised on reset: {type(e).__name__}: {one_line(e)}") from e
+        """Play one episode from a fresh reset, at most `max_steps` steps, with a PPO update whenever
+        the buffer is full; returns (finished, raw episodic return, episode length, steps taken)."""
+        obs, _ = env_call(self.env.reset, seed=self.env_seed) if self.episodes == 0 else env_call(self.env.reset)
         self.episodes += 1
         n = self.args.num_steps
         for t in range(max_steps):
@@ -305,10 +254,7 @@ class PPOBaseAgent(PPOAgentState):
             p = self.pos
             self.obs[p] = obs
             self.actions[p] = action
-            try:
-                obs, reward, terminated, truncated, info = self.env.step(action)
-            except Exception as e:  # noqa: BLE001 - whatever the env raises, this agent cannot go on
-                raise AgentFailure(f"its env raised on step: {type(e).__name__}: {one_line(e)}") from e
+            obs, reward, terminated, truncated, info = env_call(self.env.step, action)
             self.rewards[p] = reward
             self.terminated[p] = terminated
             self.truncated[p] = truncated
@@ -325,6 +271,14 @@ class PPOBaseAgent(PPOAgentState):
                 ep = info["episode"]
                 return True, float(ep["r"]), int(ep["l"]), t + 1
         return False, float("nan"), max_steps, max_steps
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
+        w, b, logstd = self.learner.actor_arrays()
+        h = self._hidden(obs @ w[0] + b[0])
+        h = self._hidden(h @ w[1] + b[1])
+        mean = h @ w[2] + b[2]
+        return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
 
     def compute_gae(self, next_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advantages and returns of the full buffer; returns (values, advantages, returns)."""
@@ -580,71 +534,12 @@ class TorchPPOLearner:
 
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
-PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
-# The default candidates: the single runs a PPO user would make instead (CleanRL's default config,
-# rsl_rl's KL-adaptive step size) and the paper's rate that is best alone on most benchmark envs.
-DEFAULT_AGENTS = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,desired_kl=0.01", "learning_rate=0.0001"]
-# The Args fields that belong to one base agent (what --agents may override).
-AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
-              "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "desired_kl",
-              "hidden_size", "activation", "ortho_init", "log_std_init")
-
-
-SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
-
-
-def check_agent_args(args: Args, label: str) -> None:
-    """One line and exit on a bad per-agent hyperparameter; sets the sizes derived from them."""
-    where = "" if label is None else f"agent {label}: "
-    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
-        fail(f"{where}the learning rate must be positive and finite, got {args.learning_rate}")
-    if args.num_steps <= 0 or args.num_minibatches <= 0 or args.num_steps % args.num_minibatches != 0:
-        fail(f"{where}num_steps ({args.num_steps}) must be a positive multiple of num_minibatches "
-             f"({args.num_minibatches})")
-    require_positive(args, ("update_epochs", "hidden_size"), where)
-    if args.activation not in ACTIVATIONS:
-        fail(f"{where}unknown activation {args.activation!r}; valid: {', '.join(ACTIVATIONS)}")
-    if not math.isfinite(args.log_std_init):
-        fail(f"{where}log_std_init must be finite, got {args.log_std_init}")
-    if args.desired_kl is not None:
-        if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
-            fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
-        if args.anneal_lr:
-            fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
-    args.minibatch_size = args.num_steps // args.num_minibatches
 
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, list]:
-    """The run's flags and its base agents, [(label, overrides, agent args)], all checked."""
-    args = apply_resume(parse_command_line(Args, argv), argv, SCRIPT)
-    if args.agents is None and args.learning_rates is None and args.resume is None:
-        args.agents = list(DEFAULT_AGENTS)  # recorded so; a run checkpointed with neither had the paper's rates
-    agents = base_agents(args, AGENT_KEYS, "learning_rates", "learning_rate", PAPER_LEARNING_RATES,
-                         presets=ppo_presets.PRESETS, find_preset=ppo_presets.preset_name)
-    check_selection_args(args, len(agents), holdout_refusal=None if args.shared_policy else
-                         "--no-shared-policy trains independent agents: drop it")
-    from ppo_shared_policy import check_holdout_args, check_shared_policy
-
-    check_holdout_args(args)
-    if args.share_correction not in SHARE_CORRECTIONS:
-        fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
-    if args.share_epochs is not None and args.share_epochs <= 0:
-        fail(f"--share-epochs must be positive, got {args.share_epochs}")
-    shaping = [flag for flag, given in (("--share-epochs", args.share_epochs is not None),
-                                        ("--share-correction", args.share_correction != Args.share_correction),
-                                        ("--share-dual-clip", args.share_dual_clip != Args.share_dual_clip)) if given]
-    if shaping and not args.share_rollouts:
-        fail(f"{', '.join(shaping)} shape{'s' if len(shaping) == 1 else ''} --share-rollouts, which is off; add "
-             f"--no-shared-policy --share-rollouts, or drop {', '.join(shaping)}")
-    check_agent_args(args, None)
-    if args.shared_policy:
-        check_shared_policy(args, agents)
-    for i, (label, _, agent_args) in enumerate(agents):
-        check_agent_args(agent_args, f"{i} ({label})")
-        if args.share_correction == "dual_clip" and not args.share_dual_clip > 1 + agent_args.clip_coef:
-            fail(f"--share-dual-clip must exceed 1 + agent {i}'s clip_coef ({1 + agent_args.clip_coef:g}), "
-                 f"got {args.share_dual_clip:g}")
-    return args, agents
+    """The run's flags and its base agents, [(label, overrides, agent args)], all checked
+    (ppo_command_line.py; the default candidates are its DEFAULT_AGENTS)."""
+    return ppo_command_line.parse_args(Args, argv, SCRIPT)
 
 
 def agent_classes(args: Args):

@@ -1,20 +1,15 @@
 """The selection loop both experiment scripts run (arXiv 2512.02214, Algorithm 2).
 
 - `BaseAgent`: what a base agent is (docs/your_agent.md); `AgentFailure`, what it raises when
-  it cannot go on; `SharedLearning`, what connects agents that learn from each other's data;
-- `run_selection`: the loop itself. Each round the selector picks an agent, that agent plays
-  one whole episode and learns from it, and the episode's normalised return updates the
-  selector;
-- `run_experiment`: one whole run of a script around the loop, in four steps: `set_up_run`,
-  `resume_run` (with --resume), `play_run` (checkpoints, preemption) and `finish_run`.
-
-A base agent that fails (a non-finite return, loss, parameter or action, an env that raises,
-a floating-point error in its update) raises `AgentFailure` from its episode; the loop retires
-it and goes on with the others. When no agent is left to play, the run ends with exit status
-`NO_AGENT_LEFT_EXIT` after writing its summary.
-
-The flags and their checks live in `command_line.py`, what the loop logs in `run_logging.py`,
-the agents in the scripts.
+  it cannot go on (an env that raises, through `env_call`; a non-finite return, loss or
+  parameter; a floating-point error in its update): the loop retires it and goes on;
+  `SharedLearning`, what connects agents that learn from each other's data;
+- `SelectionLoop`: the loop itself: the selector picks an agent, it plays one whole episode and
+  learns from it, and the episode's normalised return updates the selector;
+- `start_run` and `SelectionRun`: one run of a script around the loop (set-up, --resume,
+  checkpoints, preemption, the end), as each script's `main` uses them; `run_experiment` is the
+  same for a learner of your own. When no agent is left, the run ends with `NO_AGENT_LEFT_EXIT`
+  after writing its summary.
 """
 
 from __future__ import annotations
@@ -104,6 +99,15 @@ class SharedLearning:
     def restore(self, state: dict) -> None:
         self._failed = {int(j): reason for j, reason in state["failed"].items()}
         self._reported = set(self._failed)
+
+
+def env_call(method, *args, **kwargs):
+    """`method(*args, **kwargs)`, a call of an agent's env (its reset or step): whatever the env
+    raises, this agent cannot go on, and is retired (AgentFailure) while the run goes on."""
+    try:
+        return method(*args, **kwargs)
+    except Exception as e:  # noqa: BLE001 - whatever the env raises
+        raise AgentFailure(f"its env raised on {method.__name__}: {type(e).__name__}: {one_line(e)}") from e
 
 
 def check_finite_arrays(what: str, arrays) -> None:

@@ -80,10 +80,11 @@ def dqn_agents(num_agents: int, transitions: int):
 
 
 def ppo_agents(num_agents: int, env_id: str, episodes: int):
+    import ppo_command_line
     import ppo_mujoco_modsel as ppo
 
     args = ppo.Args(env_id=env_id, cuda=False)
-    ppo.check_agent_args(args, None)
+    ppo_command_line.check_agent_args(args, None)
     agents = [ppo.PPOBaseAgent(i, args, torch.device("cpu")) for i in range(num_agents)]
 
     class NoWriter:

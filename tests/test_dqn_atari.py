@@ -18,6 +18,7 @@ import pytest
 import dqn_atari_modsel as dqn
 import dqn_bf16
 import env_setup
+import q_networks
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "dqn_atari_modsel.py")
@@ -39,7 +40,7 @@ def test_architectures_match_the_paper():
         out = net(torch.zeros((2, 4, 84, 84), dtype=torch.uint8))
         assert out.shape == (2, 4)
     with pytest.raises(ValueError, match="shallow, nature, tiny"):
-        dqn.build_q_layers("resnet", 4)
+        q_networks.build_q_layers("resnet", 4)
 
 
 def _play_and_check(capacity, chunk_size, steps, seed):
@@ -458,6 +459,7 @@ def test_the_family_defaults_the_help_names_are_the_ones_the_script_uses():
     import re
 
     import dqn_atari_modsel as script
+    from dqn_command_line import FAMILY_DEFAULTS
 
     tree = ast.parse(open(script.__file__).read())
     (args_class,) = [node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"]
@@ -465,7 +467,7 @@ def test_the_family_defaults_the_help_names_are_the_ones_the_script_uses():
              if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr)}
     for key in ("buffer_size", "learning_starts"):
         atari, minatar = re.search(r"\(None: (\d+); on MinAtar (\d+)\)", helps[key]).groups()
-        assert (int(atari), int(minatar)) == (script.FAMILY_DEFAULTS["atari"][key], script.FAMILY_DEFAULTS["minatar"][key])
+        assert (int(atari), int(minatar)) == (FAMILY_DEFAULTS["atari"][key], FAMILY_DEFAULTS["minatar"][key])
     atari, minatar = re.search(r"\(None: ([\w ]+), on MinAtar ([\w ]+)\)", helps["architectures"]).groups()
-    assert atari.split() == script.FAMILY_DEFAULTS["atari"]["architectures"]
-    assert minatar.split() == script.FAMILY_DEFAULTS["minatar"]["architectures"]
+    assert atari.split() == FAMILY_DEFAULTS["atari"]["architectures"]
+    assert minatar.split() == FAMILY_DEFAULTS["minatar"]["architectures"]

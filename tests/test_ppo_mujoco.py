@@ -26,6 +26,7 @@ pytest.importorskip("mujoco")
 torch = pytest.importorskip("torch")
 ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
+import ppo_command_line  # noqa: E402
 import ppo_mujoco_modsel as ppo  # noqa: E402
 from model_selectors import make_selector  # noqa: E402
 
@@ -461,10 +462,10 @@ def test_a_preset_is_the_published_config_and_overrides_follow_it():
     assert (hopper.learning_rate, hopper.num_steps, hopper.num_minibatches) == (3e-4, 512, 16)
     # CleanRL's preset is this script's defaults as they stand (with its annealed step size)
     plain = ppo.Args()
-    assert all(getattr(cleanrl, key) == getattr(plain, key) for key in ppo.AGENT_KEYS if key != "anneal_lr")
+    assert all(getattr(cleanrl, key) == getattr(plain, key) for key in ppo_command_line.AGENT_KEYS if key != "anneal_lr")
     assert cleanrl.anneal_lr
     # every preset sets every per-agent key, and none is a held-out env's
-    assert all(set(values) == set(ppo.AGENT_KEYS) for values in ppo_presets.PRESETS.values())
+    assert all(set(values) == set(ppo_command_line.AGENT_KEYS) for values in ppo_presets.PRESETS.values())
     assert not any(name.lower().startswith(("zoo:walker", "zoo:ant")) for name in ppo_presets.PRESETS)
 
 
