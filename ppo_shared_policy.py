@@ -330,16 +330,27 @@ class HeldOutComparison:
         if not trials:
             policy.pos = 0
             raise AgentFailure(f"every live rule's update {policy.updates + 1} failed; the policy is as it was")
-        best, separated = self.choose(trials)
-        applied, learned = best, len(train)
-        if self.refit:  # the same rule's update again, from the same start, on every step of the rollout
+        scored = trials
+        while True:
+            best, separated = self.choose(trials)
+            if not self.refit:
+                applied, learned = best, len(train)
+                break
+            # the same rule's update again, from the same start, on every step of the rollout
             everything = np.arange(len(policy.obs))
             refit = self._try(policy, best.rule, next_obs, gae, everything, held[:0], old_logprobs, yardstick,
                               before, shuffle_state)
             if refit is not None:
                 applied, learned = refit, len(everything)
+                break
+            # its refit diverged, so _try retired it: the next best live rule is chosen and refitted
+            trials = [t for t in trials if t is not best]
+            if not trials:
+                policy.pos = 0
+                raise AgentFailure(f"every live rule's refit in update {policy.updates + 1} failed; the policy is "
+                                   f"as it was")
         self._apply(policy, applied, learned, global_step, writer)
-        self._record(best, trials, separated, global_step, writer)
+        self._record(best, scored, separated, global_step, writer)
 
     def is_live(self, rule: int) -> bool:
         return self.policy.is_live(rule) and not self.policy.has_failed(rule)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 
 import numpy as np
@@ -165,6 +166,29 @@ def test_refit_applies_the_same_rules_as_without_it_on_the_first_update(tmp_path
     first, again = plain["rule_choice"]["decisions"][0], refit["rule_choice"]["decisions"][0]
     assert first == again  # the comparison is made before the refit
     assert plain["agent_learned_steps"][0] == 2 * (ROLLOUT - HELD) and refit["agent_learned_steps"][0] == 2 * ROLLOUT
+
+
+def test_a_rule_whose_refit_diverges_is_retired_and_the_next_best_is_refitted(tmp_path, monkeypatch):
+    """The first refit is made at an infinite step size, so it diverges: that rule is retired, the
+    next best rule's update is refitted and applied instead, and no step of the rollout is lost."""
+    import ppo_shared_policy
+
+    original, diverged = ppo_shared_policy.HeldOutComparison._try, []
+
+    def diverging_first_refit(self, policy, rule, next_obs, gae, train, held, *rest):
+        if len(held) == 0 and not diverged:
+            diverged.append(rule.index)
+            rule._rate = math.inf
+        return original(self, policy, rule, next_obs, gae, train, held, *rest)
+
+    monkeypatch.setattr(ppo_shared_policy.HeldOutComparison, "_try", diverging_first_refit)
+    summary = run(tmp_path, "run", "--total-timesteps", "3000", "--holdout-refit")
+    (failed,) = diverged
+    assert [r["agent"] for r in summary["retired"]] == [failed] and "held-out comparison" in summary["retired"][0]["reason"]
+    decisions = summary["rule_choice"]["decisions"]
+    assert decisions[0]["estimate"][failed] is not None  # it was scored, and chosen, before its refit diverged
+    assert all(d["chosen"] != failed for d in decisions) and summary["agent_updates"][failed] == 0
+    assert summary["agent_learned_steps"] == [len(decisions) * ROLLOUT] * 3
 
 
 def test_the_torch_learner_makes_the_same_comparison(tmp_path):
