@@ -6,7 +6,10 @@ Set-ups, each a real 1M-step run per env and seed (`--setups`):
   10` (the mean action, as the zoo reports its figures): the run of a user who copies a tuned config;
 - `loeo`: leave-one-env-out selection, independent agents (`--no-shared-policy`) under the default
   selector over CleanRL's default and the zoo configs of the *other* envs, never the env's own;
-- `loeo_rr`: round robin over the same candidates (the grid at equal compute).
+- `loeo_rr`: round robin over the same candidates (the grid at equal compute);
+- `loeo_shared`: leave-one-env-out selection as `loeo`, with every candidate also learning from
+  every other one's rollouts (`--share-rollouts`: off-policy, V-trace and the dual clip), so that
+  candidates of other network and rollout shapes learn from the whole budget.
 The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
 and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
 refused here, and their zoo configs are not presets.
@@ -52,7 +55,7 @@ class Args:
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
     setups: list[str] = field(default_factory=lambda: ["own"])
-    """the set-ups to run: own, loeo, loeo_rr (scoring reads every traced one)"""
+    """the set-ups to run: own, loeo, loeo_rr, loeo_shared (scoring reads every traced one)"""
     runs: bool = False
     """make the missing real runs first (otherwise only score the traces there are)"""
     jobs: int = 2
@@ -73,7 +76,10 @@ class Args:
     """the scores, per cell and summarised"""
 
 
-SETUPS = ("own", "loeo", "loeo_rr")
+SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared")
+# the selection set-ups: their row in the tables
+SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-one-env-out, sharing rollouts",
+                  "loeo_rr": "round robin over them"}
 
 
 def preset(env_id: str) -> str:
@@ -89,7 +95,7 @@ def setup_flags(setup: str, env_id: str, eval_episodes: int) -> list[str]:
     if setup == "own":
         return ["--agents", preset(env_id), "--eval-episodes", str(eval_episodes)]
     flags = ["--no-shared-policy", "--agents", *loeo_candidates(env_id)]
-    return flags + (["--selector", "round_robin"] if setup == "loeo_rr" else [])
+    return flags + {"loeo": [], "loeo_rr": ["--selector", "round_robin"], "loeo_shared": ["--share-rollouts"]}[setup]
 
 
 def trace_file(args: Args, env_id: str, seed: int, setup: str = "own") -> str:
@@ -107,7 +113,8 @@ def keep_trace(args: Args, env_id: str, seed: int, folder: str, setup: str = "ow
     figures = {"preset": preset(env_id) if setup == "own" else None, "setup": setup,
                "agent_labels": summary["agent_labels"], "recommended_label": summary["recommended_label"],
                "fractions": [a["fraction"] for a in summary["agents"]], "total_timesteps": args.total_timesteps,
-               "wall_time_s": summary["wall_time_s"], "eval": summary.get("eval")}
+               "wall_time_s": summary["wall_time_s"], "eval": summary.get("eval"),
+               "shared_updates": summary.get("agent_shared_updates")}
     grid.keep_run_trace(trace_file(args, env_id, seed, setup), folder, figures)
 
 
@@ -140,14 +147,13 @@ def score(args: Args) -> dict:
                     "final_return"]
             if (env_id, seed) in shared:
                 cell["the default command"] = shared[(env_id, seed)]["raw"]["shared policy"]
-            for setup, row in (("loeo", "leave-one-env-out selection"), ("loeo_rr", "round robin over them")):
+            for setup, row in SELECTION_ROWS.items():
                 if os.path.exists(trace_file(args, env_id, seed, setup)):
                     other_figures, other_rounds = grid.read_run_trace(trace_file(args, env_id, seed, setup))
                     cell[row] = grid.final_return(other_rounds, args.total_timesteps)
                     cell[f"{row}, kept"] = other_figures["recommended_label"]
             cells.append(cell)
-    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command",
-            "leave-one-env-out selection", "round robin over them")
+    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command", *SELECTION_ROWS.values())
     means = {}
     for env_id in dict.fromkeys(c["env"] for c in cells):
         mine = [c for c in cells if c["env"] == env_id]
@@ -176,16 +182,15 @@ def markdown(result: dict) -> str:
         return show(entry) if entry is None or entry["n"] == seeds else f"{show(entry)} ({entry['n']} seed{'s' * (entry['n'] > 1)})"
 
     lines = ["| env (seeds) | zoo config alone | its evaluation (mean action) | rl-zoo3 published | "
-             "CleanRL's default alone | the default command | leave-one-env-out selection | round robin over "
-             "them |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "CleanRL's default alone | the default command | " + " | ".join(SELECTION_ROWS.values()) + " |",
+             "|---|---:|---:|---:|---:|---:|" + "---:|" * len(SELECTION_ROWS)]
     for env_id, m in result["means"].items():
         published = m["zoo published"]
         lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['zoo alone'])} | "
                      f"{show(m['zoo alone, eval'])} | "
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
                      f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
-                     f"{show_with_seeds(m['leave-one-env-out selection'], len(m['seeds']))} | "
-                     f"{show_with_seeds(m['round robin over them'], len(m['seeds']))} |")
+                     + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in SELECTION_ROWS.values()) + " |")
     return "\n".join(lines)
 
 

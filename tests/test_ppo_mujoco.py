@@ -548,18 +548,21 @@ def test_the_default_candidates_are_the_runs_a_user_would_make_instead():
 def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(tmp_path, capsys):
     import zoo_benchmark as bench
 
-    common = ["--envs", "Reacher-v4", "--seeds", "1", "--total-timesteps", "2500", "--eval-episodes", "1",
+    common = ["--envs", "Reacher-v4", "--seeds", "1", "--total-timesteps", "6000", "--eval-episodes", "1",
               "--runs-dir", str(tmp_path / "runs"), "--traces-dir", str(tmp_path / "traces"), "--out",
               str(tmp_path / "out.json")]
-    bench.main([*common, "--runs", "--setups", "own", "loeo"])
+    bench.main([*common, "--runs", "--setups", "own", "loeo", "loeo_shared"])
     own_figures, _ = bench.grid.read_run_trace(bench.trace_file(bench.Args(traces_dir=str(tmp_path / "traces")),
                                                                 "Reacher-v4", 1))
     assert own_figures["agent_labels"] == ["zoo:Reacher"] and own_figures["eval"]["episodes"] == 1
     loeo, _ = bench.grid.read_run_trace(str(tmp_path / "traces" / "Reacher-v4" / "loeo_seed1.csv.gz"))
     assert loeo["agent_labels"][0] == "cleanrl" and "zoo:Reacher" not in loeo["agent_labels"]
     assert len(loeo["agent_labels"]) == 1 + len(bench.zoo_envs()) - 1
+    shared, _ = bench.grid.read_run_trace(str(tmp_path / "traces" / "Reacher-v4" / "loeo_shared_seed1.csv.gz"))
+    assert shared["agent_labels"] == loeo["agent_labels"] and loeo["shared_updates"] is None
+    assert sum(shared["shared_updates"]) > 0  # the candidates also learned from each other's rollouts
     (cell,) = json.loads((tmp_path / "out.json").read_text())["cells"]
-    assert "zoo alone" in cell and "leave-one-env-out selection" in cell
+    assert "zoo alone" in cell and "leave-one-env-out selection" in cell and "leave-one-env-out, sharing rollouts" in cell
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"), (["--envs", "Pusher-v5"], "has no zoo preset"),
                          (["--setups", "grid"], "unknown set-up 'grid'")):
         with pytest.raises(SystemExit) as refused:
