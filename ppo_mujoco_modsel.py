@@ -559,7 +559,7 @@ def summary_extra(args: Args, agents: list) -> dict:
     """This script's own summary.json entries."""
     extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
     if args.selector == "holdout":
-        extra["rule_choice"] = agents[0].learner.comparison.summary()
+        extra["rule_choice"] = agents[0].shared_agent.comparison.summary()
     if args.share_rollouts:
         extra["agent_shared_updates"] = [a.shared_updates for a in agents]
     return extra

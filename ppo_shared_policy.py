@@ -121,33 +121,33 @@ class SharedPolicy(SharedLearning):
         super().__init__()
         first = candidates[0]
         self.candidates, self.is_live = candidates, is_live
-        self.learner = SharedPolicyAgent(0, first.args, first.device, first.video_folder)
+        self.agent = SharedPolicyAgent(0, first.args, first.device, first.video_folder)
         for candidate in candidates:
-            candidate.attach(self.learner)
+            candidate.attach(self.agent)
 
     def report_choices_to(self, selector) -> None:
         """--selector holdout (model_selectors.HeldOutChoice): every update compares the live
         rules on held-out data, and each decision is reported to `selector`."""
-        self.learner.comparison = HeldOutComparison(self, selector)
+        self.agent.comparison = HeldOutComparison(self, selector)
 
     def progress_note(self) -> str:
-        comparison = self.learner.comparison
+        comparison = self.agent.comparison
         return "" if comparison is None else comparison.progress_note()
 
     def verdict_note(self) -> str:
-        return self.learner.comparison.verdict_note()
+        return self.agent.comparison.verdict_note()
 
     def checkpoint_state(self) -> dict:
-        state = {**super().checkpoint_state(), "learner": self.learner.checkpoint_state()}
-        if self.learner.comparison is not None:
-            state["comparison"] = self.learner.comparison.checkpoint_state()
+        state = {**super().checkpoint_state(), "learner": self.agent.checkpoint_state()}
+        if self.agent.comparison is not None:
+            state["comparison"] = self.agent.comparison.checkpoint_state()
         return state
 
     def restore(self, state: dict) -> None:
         super().restore(state)
-        self.learner.restore(state["learner"])
-        if self.learner.comparison is not None:
-            self.learner.comparison.restore(state["comparison"])
+        self.agent.restore(state["learner"])
+        if self.agent.comparison is not None:
+            self.agent.comparison.restore(state["comparison"])
 
 
 class SharedPolicyCandidate:
@@ -167,19 +167,19 @@ class SharedPolicyCandidate:
         self.lr = args.learning_rate  # the rate it starts from (summary.json's learning_rates)
         self.steps = 0  # the steps of its rounds
         self.updates = 0  # the updates it made to the shared policy
-        self.learner: SharedPolicyAgent | None = None
+        self.shared_agent: SharedPolicyAgent | None = None  # the one agent it trains
         self._numpy = device.type == "cpu" and args.numpy_update
         self._moments: list | None = None  # its Adam state for the numpy learner: [exp_avg, exp_avg_sq, step]
         self._optimizer: optim.Adam | None = None  # its Adam for the torch learner
         self._rate = args.learning_rate  # its current step size (the KL rule moves it)
 
-    def attach(self, learner: SharedPolicyAgent) -> None:
-        self.learner = learner
+    def attach(self, shared_agent: SharedPolicyAgent) -> None:
+        self.shared_agent = shared_agent
         if self._numpy:
-            theta = learner.learner.theta
+            theta = shared_agent.learner.theta
             self._moments = [np.zeros_like(theta), np.zeros_like(theta), 0]
         else:
-            self._optimizer = optim.Adam(learner.learner.params, lr=self._rate, eps=1e-5)
+            self._optimizer = optim.Adam(shared_agent.learner.params, lr=self._rate, eps=1e-5)
 
     def lend_optimizer(self, learner) -> None:
         if self._numpy:
@@ -196,32 +196,32 @@ class SharedPolicyCandidate:
     @property
     def learned_steps(self) -> int:
         """The transitions that went into the updates of the policy this agent plays."""
-        return self.learner.learned_steps
+        return self.shared_agent.learned_steps
 
     def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
-        learner = self.learner
-        learner.rule = self
-        updates_before, steps_before = self.updates, learner.steps
+        agent = self.shared_agent
+        agent.rule = self
+        updates_before, steps_before = self.updates, agent.steps
         try:
-            if learner.comparison is not None:
+            if agent.comparison is not None:
                 # a round is one episode, credited to the rule whose update made the policy it starts with
-                finished, ep_return, ep_len, _ = learner.play_round(global_step, max_steps, writer, tick)
-                return finished, ep_return, ep_len, learner.steps - steps_before
+                finished, ep_return, ep_len, _ = agent.play_round(global_step, max_steps, writer, tick)
+                return finished, ep_return, ep_len, agent.steps - steps_before
             while True:
-                taken = learner.steps - steps_before
+                taken = agent.steps - steps_before
                 after_my_update = self.updates > updates_before  # this episode starts from i's update
-                finished, ep_return, ep_len, _ = learner.play_round(global_step + taken, max_steps - taken, writer,
+                finished, ep_return, ep_len, _ = agent.play_round(global_step + taken, max_steps - taken, writer,
                                                                     tick)
-                taken = learner.steps - steps_before
+                taken = agent.steps - steps_before
                 if not finished:
                     return False, float("nan"), ep_len, taken
                 if after_my_update:
                     return True, ep_return, ep_len, taken
         finally:
-            self.steps += learner.steps - steps_before
+            self.steps += agent.steps - steps_before
 
     def state_dict(self) -> dict:
-        return {**self.learner.state_dict(), "index": self.index, "learning_rate": self.lr,
+        return {**self.shared_agent.state_dict(), "index": self.index, "learning_rate": self.lr,
                 "agent_args": dataclasses.asdict(self.args)}
 
     def checkpoint_state(self) -> dict:
@@ -239,7 +239,7 @@ class SharedPolicyCandidate:
 
     def close(self) -> None:
         if self.index == 0:  # the learner's env, closed once
-            self.learner.env.close()
+            self.shared_agent.env.close()
 
 
 @dataclass
