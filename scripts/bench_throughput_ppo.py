@@ -4,6 +4,9 @@ Measures, side by side in one run on this machine (HalfCheetah-v4, 40,960 steps 
   (a) the script with 5 rates and d3rb,
   (b) the script with one rate (plain PPO),
   (s) with --with-sharing: (a) with --share-rollouts (every rollout also updates the 4 others),
+  (z) with --with-presets: each of rl-zoo3's tuned configs alone (`--agents zoo:<Env>`; the
+      256-wide networks, longer epochs), and zoo:HalfCheetah with the torch update, beside CleanRL's
+      config alone, by wall and CPU time,
   (c) for reference, CleanRL's ppo_continuous_action.py on this machine, as a reference figure given to the script:
       about 1,150-1,190 SPS (its own steady-state SPS print, 40,960 steps, torch 2.13 CPU,
       gymnasium 1.4); Stable-Baselines3 PPO about 1,380-1,510 steps/s on the same work.
@@ -102,6 +105,9 @@ def main(argv: list[str] | None = None) -> dict:
                     help="also time (a) with --share-rollouts, the cost of every agent learning from every rollout")
     ap.add_argument("--with-shared-policy", action="store_true",
                     help="also time the default candidates with and without --shared-policy beside CleanRL's config alone")
+    ap.add_argument("--with-presets", action="store_true",
+                    help="also time each rl-zoo3 preset alone (and zoo:HalfCheetah with the torch update) beside "
+                         "CleanRL's config alone")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
 
@@ -115,11 +121,21 @@ def main(argv: list[str] | None = None) -> dict:
         configs["b_torch"] = ("(b') 1 rate, torch autograd update", [*configs["b"][1], "--no-numpy-update"])
     if args.with_sharing:
         configs["s"] = ("(s) 5 rates, d3rb, --share-rollouts", [*configs["a"][1], "--share-rollouts"])
+    if args.with_presets or args.with_shared_policy:
+        configs["c1"] = ("(c1) CleanRL's default config alone", ["--no-shared-policy", "--agents",
+                                                                "learning_rate=0.0003,anneal_lr=True"])
+    if args.with_presets:
+        sys.path.insert(0, ROOT)
+        import ppo_presets
+
+        for name in ppo_presets.PRESETS:
+            if name.startswith("zoo:"):
+                configs[name] = (f"(z) {name} alone", ["--no-shared-policy", "--agents", name])
+        configs["zoo:HalfCheetah torch"] = ("(z') zoo:HalfCheetah, torch update",
+                                            ["--no-shared-policy", "--agents", "zoo:HalfCheetah", "--no-numpy-update"])
     if args.with_shared_policy:
         configs["p"] = ("(p) the default candidates, --shared-policy", ["--shared-policy"])
         configs["d"] = ("(d) the default candidates, independent", ["--no-shared-policy"])
-        configs["c1"] = ("(c1) CleanRL's default config alone", ["--no-shared-policy", "--agents",
-                                                                "learning_rate=0.0003,anneal_lr=True"])
 
     print(f"PPO throughput, {args.env_id}, {args.steps:,} steps per run, {args.repeats} run(s) each, "
           f"{os.cpu_count()} CPU(s); load average at start {os.getloadavg()[0]:.2f}", flush=True)
@@ -182,6 +198,15 @@ def main(argv: list[str] | None = None) -> dict:
                    p_cpu_over_c1=(c1["steps"] / c1["cpu_s"]) / (p_["steps"] / p_["cpu_s"]),
                    d_wall_over_c1=c1["sps"] / d_["sps"])
 
+    presets = [k for k in results if k.startswith("zoo:")]
+    if presets:
+        c1 = best("c1")
+        out["presets"] = {k: {"sps": best(k)["sps"], "cpu_sps": best(k)["steps"] / best(k)["cpu_s"],
+                              "wall_over_c1": c1["sps"] / best(k)["sps"],
+                              "cpu_over_c1": (c1["steps"] / c1["cpu_s"]) / (best(k)["steps"] / best(k)["cpu_s"]),
+                              "cpu_ms_per_update": per_update_ms(best(k)), "updates": best(k)["updates"]}
+                          for k in presets}
+
     ok = lambda cond: "ok" if cond else "MISSED"  # noqa: E731
     print()
     print(f"PPO, {args.env_id}, {args.steps:,} steps (best of {args.repeats}):")
@@ -198,6 +223,9 @@ def main(argv: list[str] | None = None) -> dict:
               f"{out['d_sps']:7.0f} SPS; (c1) CleanRL's config alone: {out['c1_sps']:7.0f} SPS")
         print(f"  wall time over (c1)'s: (p) {out['p_wall_over_c1']:.2f}x (target <= 1.5: "
               f"{ok(out['p_wall_over_c1'] <= 1.5)}), by CPU time {out['p_cpu_over_c1']:.2f}x; (d) {out['d_wall_over_c1']:.2f}x")
+    for k, p in out.get("presets", {}).items():
+        print(f"  {k:38s}: {p['sps']:7.0f} SPS, {p['wall_over_c1']:.2f}x (c1)'s wall time, {p['cpu_over_c1']:.2f}x "
+              f"its CPU time; {p['updates']} updates, {p['cpu_ms_per_update']:.0f} ms of CPU each")
     print(f"  (c) CleanRL ppo_continuous_action.py    : about {CLEANRL_REFERENCE_SPS[0]:,}-{CLEANRL_REFERENCE_SPS[1]:,} SPS "
           f"(reference figure for this machine); SB3 PPO about "
           f"{SB3_REFERENCE_SPS[0]:,}-{SB3_REFERENCE_SPS[1]:,}")
