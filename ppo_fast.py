@@ -58,6 +58,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 LOG_2PI = math.log(2.0 * math.pi)
+# The surrogate's log-ratio is capped here before exp. On its own rollout a policy's ratios stay
+# near 1; on another policy's (--share-rollouts) an action can be e^100 times likelier under this
+# one, and exp would overflow float32. A ratio past e^20 lies far outside any trust region, where
+# PPO's clip (advantage > 0) and the dual clip (advantage < 0) already give it no gradient.
+LOG_RATIO_CAP = 20.0
 
 
 def _clip10(x):
@@ -263,7 +268,7 @@ class NumpyPPOLearner:
         # overhead that adds up over the update's hundreds of minibatches)
         inv_b = np.float32(1.0 / B)
         logratio = newlogprob - b_logp[idx]
-        ratio = np.exp(logratio)
+        ratio = np.exp(np.minimum(logratio, np.float32(LOG_RATIO_CAP)))
         clipfrac = np.count_nonzero(np.abs(ratio - 1.0) > eps_c) / B
         if self.desired_kl is not None:
             kl = gaussian_kl(self.old_mu[idx], self.old_logstd, mu, logstd)
@@ -294,6 +299,9 @@ class NumpyPPOLearner:
             d_ratio[capped] = 0.0
         pg_loss = float(np.add.reduce(pg) * inv_b)
         d_logp = d_ratio * ratio
+        past_cap = logratio > LOG_RATIO_CAP
+        if past_cap.any():  # as torch's clamp: no gradient through a capped ratio
+            d_logp[past_cap] = 0.0
         v_loss, d_v = self._value_loss(newvalue, b_ret[idx], b_val[idx])
         # ---- backward (actor)
         d_mu = (d_logp[:, None] * z) * inv_std

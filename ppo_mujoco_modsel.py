@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 # first, before numpy and mujoco: one BLAS thread, MuJoCo's set-up (ppo_fast.py)
-from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, FastClipAction, FastNormalizeObservation, FastNormalizeReward,
-                      NumpyPPOLearner, _clip10, gaussian_kl, kl_adaptive_lr)
+from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, LOG_RATIO_CAP, FastClipAction, FastNormalizeObservation,
+                      FastNormalizeReward, NumpyPPOLearner, _clip10, gaussian_kl, kl_adaptive_lr)
 import numpy as np
 import gymnasium as gym
 import torch
@@ -415,7 +415,7 @@ def ppo_loss(net: Agent, batch: tuple, mb_inds: torch.Tensor, args: Args, norm_a
     b_obs, b_actions, b_logprobs, b_advantages, b_returns, b_values = batch
     newlogprob, entropy, newvalue = net.get_logprob_entropy_value(b_obs[mb_inds], b_actions[mb_inds])
     logratio = newlogprob - b_logprobs[mb_inds]
-    ratio = logratio.exp()
+    ratio = logratio.clamp(max=LOG_RATIO_CAP).exp()  # why the cap: ppo_fast.LOG_RATIO_CAP
     with torch.no_grad():
         old_approx_kl = (-logratio).mean()
         approx_kl = ((ratio - 1) - logratio).mean()

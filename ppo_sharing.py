@@ -123,7 +123,8 @@ def learn_from(agent: PPOBaseAgent, rollout: tuple, behaviour_logprobs: np.ndarr
             boot_v = learner.value(np.concatenate([normalise(raw_final_obs[trunc_idx]),
                                                    normalise(raw_next_obs)[None]])).astype(np.float64)
             proximal = learner.logprob(obs, actions)  # this agent's policy before the update
-            truncated_ratio = np.minimum(1.0, np.exp(proximal.astype(np.float64) - behaviour_logprobs))
+            # min(1, ratio), from a log-ratio capped at 0: another policy's log-ratio can pass exp's range
+            truncated_ratio = np.exp(np.minimum(proximal.astype(np.float64) - behaviour_logprobs, 0.0))
             adv, targets = vtrace_advantages(rewards, v, boot_v, terminated, truncated, truncated_ratio,
                                              args.gamma, args.gae_lambda)
             if args.share_correction == "decoupled":

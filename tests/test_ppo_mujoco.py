@@ -356,6 +356,38 @@ def test_numpy_learner_matches_torch_autograd(ent_coef, clip_vloss, norm_adv, ma
         np.testing.assert_allclose(sd[key].numpy(), value.numpy(), atol=1e-5, err_msg=key)
 
 
+@pytest.mark.parametrize("dual_clip", [None, 3.0])
+def test_far_off_policy_samples_give_finite_updates_and_the_same_in_both_learners(dual_clip):
+    """Another policy's rollout (--share-rollouts) can hold actions e^100 times likelier under this
+    policy than under the one that took them: the ratio is capped before exp, with no gradient
+    through the cap, in both learners, and the update stays finite."""
+    args = _toy_args(num_steps=256, num_minibatches=4)
+    torch.manual_seed(0)
+    net = ppo.Agent(11, 3)
+    nl = ppo.NumpyPPOLearner(copy.deepcopy(net), 3e-4, args)
+    tl = ppo.TorchPPOLearner(copy.deepcopy(net), 3e-4, args, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    f32 = lambda *s: rng.standard_normal(s).astype(np.float32)  # noqa: E731
+    obs, act = f32(256, 11), f32(256, 3)
+    behaviour_lp = tl.logprob(obs, act) + 0.2 * f32(256)
+    behaviour_lp[::4] -= 150.0  # a quarter of the samples far less likely under the behaviour policy
+    adv, ret, old_v = f32(256), f32(256), tl.value(obs)
+    for learner in (nl, tl):
+        learner.begin_update(obs, act, behaviour_lp, adv, ret, old_v, dual_clip=dual_clip)
+    for _ in range(3):
+        idx = rng.permutation(256)[:64]
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            sn = nl.train_minibatch(idx)
+        st = tl.train_minibatch(idx)
+        assert all(math.isfinite(float(sn[k])) for k in ("pg_loss", "v_loss", "approx_kl"))
+        for key in ("pg_loss", "v_loss", "clipfrac"):
+            assert sn[key] == pytest.approx(float(torch.as_tensor(st[key]).detach()), rel=1e-4, abs=1e-6), key
+    sd = nl.torch_state_dict()
+    for key, value in tl.net.state_dict().items():
+        assert np.isfinite(sd[key].numpy()).all()
+        np.testing.assert_allclose(sd[key].numpy(), value.numpy(), atol=1e-5, err_msg=key)
+
+
 def test_fast_wrappers_bit_identical_to_gymnasium():
     def reference():
         env = gym.make("HalfCheetah-v4")
