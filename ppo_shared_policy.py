@@ -312,8 +312,9 @@ class HeldOutComparison:
         policy.args = net.args = self.reference_args
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
-                gae = {(self.reference_args.gamma, self.reference_args.gae_lambda): policy.compute_gae(next_obs)}
-                _, adv, _ = next(iter(gae.values()))
+                reference = policy.compute_gae(next_obs)
+                gae = {(self.reference_args.gamma, self.reference_args.gae_lambda): reference}
+                _, adv, _ = reference
                 old_logprobs = net.logprob(policy.obs, policy.actions)
         except ArithmeticError as e:
             policy.pos = 0
