@@ -76,6 +76,24 @@ class PPOAgentState:
         checkpoints.restore_env_state(env, state["env"])
 
 
+class TorchPPOLearnerState:
+    """For ppo_mujoco_modsel.TorchPPOLearner."""
+
+    def torch_state_dict(self) -> dict:
+        return self.net.state_dict()
+
+    def optimizer_state(self) -> dict:
+        return self.optimizer.state_dict()
+
+    def checkpoint_state(self) -> dict:
+        return {"model": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def restore(self, state: dict) -> None:
+        self.net.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._sync()
+
+
 class DQNAgentState:
     """For dqn_atari_modsel.DQNBaseAgent."""
 

@@ -166,7 +166,7 @@ def make_env(env_id: str, seed: int, video_folder: Optional[str] = None, video_e
 
 
 # --------------------------------------------------------------------------------------
-# one DQN base agent
+# one DQN base agent: its games (play_round) and its gradient step (the TD target, the loss, Adam)
 
 
 def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
@@ -356,9 +356,33 @@ class DQNBaseAgent(DQNAgentState):
         self.env.close()
 
 
+# --------------------------------------------------------------------------------------
+# the loop: the paper's Algorithm 2
+
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """One run: the paper's Algorithm 2 over DQN base agents; returns its summary. A typed error
+    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
+    exited with its status."""
+    with exit_on_error():
+        args, agent_specs = parse_args(argv)
+        precision = set_precision(args)
+        num_actions, max_game_steps, frame_shape = check_game_env(args.env_id)  # one clear line on a bad env
+        memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
+        replay_worst_case = preflight_memory(memories, args.total_timesteps, frame_shape)
+        make_agent, link_agents = agent_classes(args, agent_specs, num_actions, frame_shape)
+        with start_run(args, agent_specs, max_game_steps, make_agent, SCRIPT, link_agents,
+                       saved_policy=DQNPolicy) as run:
+            for i in run.rounds():  # the selector picks base agent i
+                try:  # i plays one whole game, all its lives, and learns as it plays
+                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
+                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
+                    run.end_round(i, failure)
+        return run.finish(summary_extra(args, run.agents, precision, replay_worst_case, frame_shape))
+
 
 # --------------------------------------------------------------------------------------
-# main
+# what `main` builds the run from
 
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
@@ -412,27 +436,6 @@ def summary_extra(args: Args, agents: list, precision: str, replay_worst_case: i
         "replay_worst_case_bytes": replay_worst_case,
         "bytes_per_transition": FrameReplayBuffer.bytes_per_transition(frame_shape),
     }
-
-
-def main(argv: Optional[list[str]] = None) -> dict:
-    """One run: the paper's Algorithm 2 over DQN base agents; returns its summary. A typed error
-    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
-    exited with its status."""
-    with exit_on_error():
-        args, agent_specs = parse_args(argv)
-        precision = set_precision(args)
-        num_actions, max_game_steps, frame_shape = check_game_env(args.env_id)  # one clear line on a bad env
-        memories = [args.buffer_size] if args.share_replay else [a.buffer_size for _, _, a in agent_specs]
-        replay_worst_case = preflight_memory(memories, args.total_timesteps, frame_shape)
-        make_agent, link_agents = agent_classes(args, agent_specs, num_actions, frame_shape)
-        with start_run(args, agent_specs, max_game_steps, make_agent, SCRIPT, link_agents,
-                       saved_policy=DQNPolicy) as run:
-            for i in run.rounds():  # the selector picks base agent i
-                try:  # i plays one whole game, all its lives, and learns as it plays
-                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
-                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
-                    run.end_round(i, failure)
-        return run.finish(summary_extra(args, run.agents, precision, replay_worst_case, frame_shape))
 
 
 def train(argv: Optional[list[str]] = None) -> dict:

@@ -161,6 +161,19 @@ HIDDEN_ACTIVATIONS = {"tanh": np.tanh, "relu": relu}
 _DERIVATIVES = {"tanh": lambda h: 1 - np.square(h), "relu": lambda h: h > 0}
 
 
+def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
+    """V of the state after each transition of a rollout. `boot_values` are V at the truncated
+    steps' final observations, then V after the rollout's last step. On time-limit truncation
+    this bootstraps from V(final observation) instead of treating it as terminal: this knowingly
+    differs from CleanRL, which treats truncation like termination."""
+    next_v = np.empty(len(values), dtype=np.float64)
+    next_v[:-1] = values[1:]
+    next_v[-1] = boot_values[-1]  # the episode goes on past the buffer (or ended right here)
+    next_v[np.flatnonzero(truncated & ~terminated)] = boot_values[:-1]
+    next_v[terminated] = 0.0
+    return next_v
+
+
 class NumpyPPOLearner:
     """CleanRL's Agent and Adam in float32 numpy; all parameters live in one flat vector."""
 

@@ -6,18 +6,19 @@
 #  - M agents on one step budget, one env each (no vector env); an agent's update runs whenever
 #    its own buffer holds num_steps transitions, also mid-episode. Defaults: --anneal-lr off,
 #    three candidates (CleanRL's config, a KL-adaptive step size, lr 1e-4);
-#  - time-limit truncation bootstraps from V(final observation) (next_state_values);
+#  - time-limit truncation bootstraps from V(final observation) (ppo_fast.next_state_values);
 #  - on a CPU the update runs in ppo_fast.NumpyPPOLearner, the same step in numpy, and acting
 #    uses the actor in numpy. To run an edited loss, pass --no-numpy-update (TorchPPOLearner
 #    below), or edit both: tests/test_ppo_mujoco.py requires them to agree;
 #  - --shared-policy: one policy for all, the selector picks whose update rule trains it;
-#    --share-rollouts: agents also update on each other's rollouts (after main, below).
+#    --share-rollouts: agents also update on each other's rollouts (ppo_sharing.py).
 #
 #   python ppo_mujoco_modsel.py --env-id HalfCheetah-v4                     # the default candidates
 #   python ppo_mujoco_modsel.py --learning-rates 1e-2 1e-3 1e-4 1e-5 1e-6 --selector d3rb   # the paper's
 #   python ppo_mujoco_modsel.py --agents "ent_coef=0" "ent_coef=0.01"
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -26,7 +27,7 @@ from typing import Optional
 
 # first, before numpy and mujoco: one BLAS thread, MuJoCo's set-up (ppo_fast.py)
 from ppo_fast import (HIDDEN_ACTIVATIONS, LOG_2PI, LOG_RATIO_CAP, FastClipAction, FastNormalizeObservation,
-                      FastNormalizeReward, NumpyPPOLearner, _clip10, gaussian_kl, kl_adaptive_lr)
+                      FastNormalizeReward, NumpyPPOLearner, _clip10, gaussian_kl, kl_adaptive_lr, next_state_values)
 import numpy as np
 import gymnasium as gym
 import torch
@@ -37,7 +38,7 @@ import tyro
 import ppo_command_line
 from command_line import SelectionArgs, exit_on_error, one_line, raising_errors
 from env_setup import check_mujoco_env, make_with_video
-from agent_state import PPOAgentState
+from agent_state import PPOAgentState, TorchPPOLearnerState
 from saved_agents import PPOPolicy
 from selection_loop import AgentFailure, check_finite_arrays, env_call, start_run
 
@@ -196,7 +197,8 @@ class Agent(nn.Module):
         return logprob, entropy, self.critic(x)
 
 
-# one PPO base agent
+# --------------------------------------------------------------------------------------
+# one PPO base agent: its rollout (play_round), GAE and its epochs of minibatches (update)
 
 
 class PPOBaseAgent(PPOAgentState):
@@ -244,10 +246,10 @@ class PPOBaseAgent(PPOAgentState):
         self.learned_steps = 0  # the transitions that went into this agent's updates, its own and shared
 
     def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
-        """Play one episode from a fresh reset, at most `max_steps` steps, with a PPO update whenever
-        the buffer is full; returns (finished, raw episodic return, episode length, steps taken)."""
-        obs, _ = env_call(self.env.reset, seed=self.env_seed) if self.episodes == 0 else env_call(self.env.reset)
-        self.episodes += 1
+        """Play one episode from a fresh reset (until `round_over`), at most `max_steps` steps, with a
+        PPO update whenever the buffer is full; returns (finished, raw episodic return of its last
+        episode, that episode's length, steps taken)."""
+        obs = self.start_episode()
         n = self.args.num_steps
         for t in range(max_steps):
             action = self._act(obs)
@@ -268,17 +270,37 @@ class PPOBaseAgent(PPOAgentState):
             if (t & 127) == 127:
                 tick(global_step + t + 1)
             if terminated or truncated:
-                ep = info["episode"]
-                return True, float(ep["r"]), int(ep["l"]), t + 1
+                if self.round_over():
+                    ep = info["episode"]
+                    return True, float(ep["r"]), int(ep["l"]), t + 1
+                obs = self.start_episode()
         return False, float("nan"), max_steps, max_steps
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
-        w, b, logstd = self.learner.actor_arrays()
-        h = self._hidden(obs @ w[0] + b[0])
-        h = self._hidden(h @ w[1] + b[1])
-        mean = h @ w[2] + b[2]
-        return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
+    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
+        args, learner = self.args, self.learner
+        with self.updating():
+            lr_now = self._set_rate()
+            # A diverging agent is caught here, once per update: its rollout (actions, observations,
+            # rewards), any overflow inside the numpy update, its losses and its parameters afterwards.
+            check_finite_arrays("actions, observations or rewards in the rollout",
+                                [self.actions, self.obs, self.rewards])
+            try:
+                with np.errstate(over="raise", invalid="raise", divide="raise"):
+                    values, adv, ret = self.compute_gae(next_obs)
+                    logprobs = learner.logprob(self.obs, self.actions)
+                    stats, clipfracs = self._optimise(self.obs, self.actions, logprobs, adv, ret, values,
+                                                      self.shuffle_rng, desired_kl=args.desired_kl)
+            except ArithmeticError as e:
+                raise AgentFailure(f"floating-point error in update {self.updates + 1}: {one_line(e)}") from e
+            self._check_update(stats, f"update {self.updates + 1}")
+        self.updates += 1
+        self.learned_steps += len(self.obs)
+        self.pos = 0
+        self._log_update(stats, clipfracs, values, ret, lr_now, global_step, writer)
+        if self.share is not None:
+            rollout = (self.raw_obs, self.actions, self.raw_rewards, self.terminated, self.truncated,
+                       self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
+            self.share.after_update(self, rollout, logprobs, global_step, writer)
 
     def compute_gae(self, next_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advantages and returns of the full buffer; returns (values, advantages, returns)."""
@@ -299,56 +321,6 @@ class PPOBaseAgent(PPOAgentState):
             last = deltas[t] + cont[t] * last
             adv[t] = last
         return v, adv, adv + v
-
-    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
-        args, learner = self.args, self.learner
-        lr_now = self._set_rate()
-        # A diverging agent is caught here, once per update: its rollout (actions, observations,
-        # rewards), any overflow inside the numpy update, its losses and its parameters afterwards.
-        check_finite_arrays("actions, observations or rewards in the rollout", [self.actions, self.obs, self.rewards])
-        try:
-            with np.errstate(over="raise", invalid="raise", divide="raise"):
-                values, adv, ret = self.compute_gae(next_obs)
-                logprobs = learner.logprob(self.obs, self.actions)
-                stats, clipfracs = self._optimise(self.obs, self.actions, logprobs, adv, ret, values, self.shuffle_rng,
-                                                  desired_kl=args.desired_kl)
-        except ArithmeticError as e:
-            raise AgentFailure(f"floating-point error in update {self.updates + 1}: {one_line(e)}") from e
-        self._check_update(stats, f"update {self.updates + 1}")
-        self.updates += 1
-        self.learned_steps += len(self.obs)
-        self.pos = 0
-        self._log_update(stats, clipfracs, values, ret, lr_now, global_step, writer)
-        if self.share is not None:
-            rollout = (self.raw_obs, self.actions, self.raw_rewards, self.terminated, self.truncated,
-                       self.raw_final_obs, np.array(self._obs_norm.raw, dtype=np.float64))
-            self.share.after_update(self, rollout, logprobs, global_step, writer)
-
-    def _set_rate(self) -> float:
-        """The step size this update starts from: --anneal-lr runs over this agent's own progress,
-        as in its solo run."""
-        if not self.args.anneal_lr:
-            return self.lr
-        frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
-        self.learner.set_lr(frac * self.lr)
-        return frac * self.lr
-
-    def _log_update(self, stats: dict, clipfracs: list, values, ret, lr_now: float, global_step: int, writer) -> None:
-        """CleanRL's per-update TensorBoard charts, under this agent's tags."""
-        var_y = np.var(ret)
-        explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
-        i = self.index
-        if self.args.desired_kl is not None:  # the rate the KL rule left after this update's minibatches
-            lr_now = self.learner.lr
-        writer.add_scalar(f"agents/{i}/charts/learning_rate", lr_now, global_step)
-        writer.add_scalar(f"agents/{i}/updates", self.updates, global_step)
-        writer.add_scalar(f"agents/{i}/losses/value_loss", float(stats["v_loss"]), global_step)
-        writer.add_scalar(f"agents/{i}/losses/policy_loss", float(stats["pg_loss"]), global_step)
-        writer.add_scalar(f"agents/{i}/losses/entropy", float(stats["entropy"]), global_step)
-        writer.add_scalar(f"agents/{i}/losses/old_approx_kl", float(stats["old_approx_kl"]), global_step)
-        writer.add_scalar(f"agents/{i}/losses/approx_kl", float(stats["approx_kl"]), global_step)
-        writer.add_scalar(f"agents/{i}/losses/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
-        writer.add_scalar(f"agents/{i}/losses/explained_variance", float(explained_var), global_step)
 
     def _optimise(self, obs, actions, logprobs, adv, ret, values, rng, norm_adv: bool | None = None,
                   epochs: int | None = None, dual_clip: float | None = None,
@@ -376,6 +348,56 @@ class PPOBaseAgent(PPOAgentState):
             learner.end_update()
         return stats, clipfracs
 
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """Sample a ~ N(mu(obs), std) with the numpy actor (no torch call per step)."""
+        w, b, logstd = self.learner.actor_arrays()
+        h = self._hidden(obs @ w[0] + b[0])
+        h = self._hidden(h @ w[1] + b[1])
+        mean = h @ w[2] + b[2]
+        return mean + np.exp(logstd) * self.noise_rng.standard_normal(self.act_dim, dtype=np.float32)
+
+    def start_episode(self) -> np.ndarray:
+        """Reset the env (seeded on its first episode); its first observation."""
+        obs, _ = env_call(self.env.reset, seed=self.env_seed) if self.episodes == 0 else env_call(self.env.reset)
+        self.episodes += 1
+        return obs
+
+    def round_over(self) -> bool:
+        """Whether the episode just ended closes the round: always for an agent of its own (a
+        shared policy's candidate plays on until an episode that follows its own update)."""
+        return True
+
+    def updating(self):
+        """What an update runs inside: nothing for an agent of its own (a shared policy's candidate
+        lends the policy its rule here, and puts the policy back if the update fails)."""
+        return contextlib.nullcontext()
+
+    def _set_rate(self) -> float:
+        """The step size this update starts from: --anneal-lr runs over this agent's own progress,
+        as in its solo run."""
+        if not self.args.anneal_lr:
+            return self.lr
+        frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
+        self.learner.set_lr(frac * self.lr)
+        return frac * self.lr
+
+    def _log_update(self, stats: dict, clipfracs: list, values, ret, lr_now: float, global_step: int, writer) -> None:
+        """CleanRL's per-update TensorBoard charts, under this agent's tags."""
+        var_y = np.var(ret)
+        explained_var = np.nan if var_y == 0 else 1 - np.var(ret - values) / var_y
+        i = self.index
+        if self.args.desired_kl is not None:  # the rate the KL rule left after this update's minibatches
+            lr_now = self.learner.lr
+        writer.add_scalar(f"agents/{i}/charts/learning_rate", lr_now, global_step)
+        writer.add_scalar(f"agents/{i}/updates", self.updates, global_step)
+        writer.add_scalar(f"agents/{i}/losses/value_loss", float(stats["v_loss"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/policy_loss", float(stats["pg_loss"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/entropy", float(stats["entropy"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/old_approx_kl", float(stats["old_approx_kl"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/approx_kl", float(stats["approx_kl"]), global_step)
+        writer.add_scalar(f"agents/{i}/losses/clipfrac", float(np.mean([float(c) for c in clipfracs])), global_step)
+        writer.add_scalar(f"agents/{i}/losses/explained_variance", float(explained_var), global_step)
+
     def _check_update(self, stats: dict, what: str) -> None:
         losses = {key: float(stats[key]) for key in ("v_loss", "pg_loss", "entropy")}
         if not all(math.isfinite(v) for v in losses.values()):
@@ -386,18 +408,26 @@ class PPOBaseAgent(PPOAgentState):
         self.env.close()
 
 
+# --------------------------------------------------------------------------------------
+# the loop: the paper's Algorithm 2
 
-def next_state_values(values, boot_values, terminated, truncated) -> np.ndarray:
-    """V of the state after each transition of a rollout. `boot_values` are V at the truncated
-    steps' final observations, then V after the rollout's last step. On time-limit truncation
-    this bootstraps from V(final observation) instead of treating it as terminal: this knowingly
-    differs from CleanRL, which treats truncation like termination."""
-    next_v = np.empty(len(values), dtype=np.float64)
-    next_v[:-1] = values[1:]
-    next_v[-1] = boot_values[-1]  # the episode goes on past the buffer (or ended right here)
-    next_v[np.flatnonzero(truncated & ~terminated)] = boot_values[:-1]
-    next_v[terminated] = 0.0
-    return next_v
+
+def main(argv: Optional[list[str]] = None) -> dict:
+    """One run: the paper's Algorithm 2 over PPO base agents; returns its summary. A typed error
+    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
+    exited with its status."""
+    with exit_on_error():
+        args, agent_specs = parse_args(argv)
+        _, max_episode_steps = check_mujoco_env(args.env_id)  # one clear line on a bad env, before any agent
+        make_agent, link_agents = agent_classes(args)
+        with start_run(args, agent_specs, max_episode_steps, make_agent, SCRIPT, link_agents,
+                       saved_policy=PPOPolicy) as run:
+            for i in run.rounds():  # the selector picks base agent i
+                try:  # i plays one episode from a reset, with a PPO update whenever its rollout buffer is full
+                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
+                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
+                    run.end_round(i, failure)
+        return run.finish(summary_extra(args, run.agents))
 
 
 # --------------------------------------------------------------------------------------
@@ -444,7 +474,7 @@ def ppo_loss(net: Agent, batch: tuple, mb_inds: torch.Tensor, args: Args, norm_a
                   "old_approx_kl": old_approx_kl, "approx_kl": approx_kl, "clipfrac": clipfrac}
 
 
-class TorchPPOLearner:
+class TorchPPOLearner(TorchPPOLearnerState):
     """CleanRL's update with torch autograd (used on CUDA, and as the numpy one's reference)."""
 
     def __init__(self, net: Agent, lr: float, args: Args, device: torch.device):
@@ -452,34 +482,6 @@ class TorchPPOLearner:
         self.optimizer = optim.Adam(self.net.parameters(), lr=lr, eps=1e-5)
         self.params = list(self.net.parameters())
         self._sync()
-
-    def _sync(self) -> None:
-        lin = [m for m in self.net.actor_mean if isinstance(m, nn.Linear)]
-        self._w = [m.weight.detach().cpu().numpy().T.copy() for m in lin]
-        self._b = [m.bias.detach().cpu().numpy().copy() for m in lin]
-        self._logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
-
-    def actor_arrays(self):
-        return self._w, self._b, self._logstd
-
-    def set_lr(self, lr: float) -> None:
-        self.optimizer.param_groups[0]["lr"] = lr
-
-    @property
-    def lr(self) -> float:
-        return float(self.optimizer.param_groups[0]["lr"])
-
-    def parameters(self) -> list:
-        return self.params
-
-    @torch.no_grad()
-    def value(self, x: np.ndarray) -> np.ndarray:
-        return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
-
-    @torch.no_grad()
-    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
-        t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
-        return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
 
     def begin_update(self, obs, actions, logprobs, advantages, returns, values, norm_adv: bool | None = None,
                      dual_clip: float | None = None, desired_kl: float | None = None):
@@ -514,23 +516,38 @@ class TorchPPOLearner:
     def end_update(self) -> None:
         self._sync()
 
-    def torch_state_dict(self) -> dict:
-        return self.net.state_dict()
+    def _sync(self) -> None:
+        lin = [m for m in self.net.actor_mean if isinstance(m, nn.Linear)]
+        self._w = [m.weight.detach().cpu().numpy().T.copy() for m in lin]
+        self._b = [m.bias.detach().cpu().numpy().copy() for m in lin]
+        self._logstd = self.net.actor_logstd.detach().cpu().numpy().reshape(-1).copy()
 
-    def optimizer_state(self) -> dict:
-        return self.optimizer.state_dict()
+    def actor_arrays(self):
+        return self._w, self._b, self._logstd
 
-    def checkpoint_state(self) -> dict:
-        return {"model": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
+    def set_lr(self, lr: float) -> None:
+        self.optimizer.param_groups[0]["lr"] = lr
 
-    def restore(self, state: dict) -> None:
-        self.net.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self._sync()
+    @property
+    def lr(self) -> float:
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def parameters(self) -> list:
+        return self.params
+
+    @torch.no_grad()
+    def value(self, x: np.ndarray) -> np.ndarray:
+        return self.net.get_value(torch.from_numpy(x).to(self.device)).view(-1).cpu().numpy()
+
+    @torch.no_grad()
+    def logprob(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
+        t = lambda arr: torch.from_numpy(arr).to(self.device)  # noqa: E731
+        return self.net.get_logprob_entropy_value(t(x), t(a))[0].cpu().numpy()
+
 
 
 # --------------------------------------------------------------------------------------
-# main
+# what `main` builds the run from
 
 
 SCRIPT = os.path.basename(__file__)[: -len(".py")]
@@ -547,9 +564,9 @@ def agent_classes(args: Args):
     candidates are update rules of one shared policy (ppo_shared_policy.py); with
     --no-shared-policy, independent PPO learners, linked by --share-rollouts (ppo_sharing.py)."""
     if args.shared_policy:
-        from ppo_shared_policy import SharedPolicy, SharedPolicyCandidate
+        from ppo_shared_policy import HeldOutCandidate, SharedPolicy, SharedPolicyCandidate
 
-        return SharedPolicyCandidate, SharedPolicy
+        return HeldOutCandidate if args.selector == "holdout" else SharedPolicyCandidate, SharedPolicy
     from ppo_sharing import SharedRollouts
 
     return PPOBaseAgent, SharedRollouts if args.share_rollouts else None
@@ -559,28 +576,10 @@ def summary_extra(args: Args, agents: list) -> dict:
     """This script's own summary.json entries."""
     extra = {"learning_rates": [a.lr for a in agents], "agent_updates": [a.updates for a in agents]}
     if args.selector == "holdout":
-        extra["rule_choice"] = agents[0].shared_agent.comparison.summary()
+        extra["rule_choice"] = agents[0].comparison.summary()
     if args.share_rollouts:
         extra["agent_shared_updates"] = [a.shared_updates for a in agents]
     return extra
-
-
-def main(argv: Optional[list[str]] = None) -> dict:
-    """One run: the paper's Algorithm 2 over PPO base agents; returns its summary. A typed error
-    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
-    exited with its status."""
-    with exit_on_error():
-        args, agent_specs = parse_args(argv)
-        _, max_episode_steps = check_mujoco_env(args.env_id)  # one clear line on a bad env, before any agent
-        make_agent, link_agents = agent_classes(args)
-        with start_run(args, agent_specs, max_episode_steps, make_agent, SCRIPT, link_agents,
-                       saved_policy=PPOPolicy) as run:
-            for i in run.rounds():  # the selector picks base agent i
-                try:  # i plays one episode from a reset, with a PPO update whenever its rollout buffer is full
-                    run.end_round(i, run.agents[i].play_round(run.global_step, run.steps_left, run.writer, run.tick))
-                except AgentFailure as failure:  # diverged or crashed: retired, and the run goes on
-                    run.end_round(i, failure)
-        return run.finish(summary_extra(args, run.agents))
 
 
 def train(argv: Optional[list[str]] = None) -> dict:

@@ -7,8 +7,8 @@ place of independent PPOBaseAgents."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -81,105 +81,143 @@ def _learner_rollback(learner, snapshot) -> None:
         learner._sync()
 
 
-class SharedPolicyAgent(PPOBaseAgent):
-    """The one PPO learner that every candidate trains under --shared-policy: the env and its
-    normalisation, the network, the rollout buffer and the generators, with agent 0's seeds, so
-    that a single candidate gives exactly that candidate's solo run. Each update is made by the
-    candidate `rule` that plays the round: its flags, its step size and its own Adam moments."""
-
-    rule: "SharedPolicyCandidate"
-    comparison: "HeldOutComparison | None" = None  # --selector holdout
-
-    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
-        if self.comparison is not None:
-            self.comparison.update(self, next_obs, global_step, writer)
-            return
-        rule, learner = self.rule, self.learner
-        self.args = learner.args = rule.args
-        self.index, self.lr = rule.index, rule.args.learning_rate  # its TensorBoard tags; its base rate
-        rule.lend_optimizer(learner)
-        before = _learner_snapshot(learner)
-        try:
-            # anneal_lr runs over self.updates, the policy's progress through the budget
-            super().update(next_obs, global_step, writer)
-        except AgentFailure:
-            # the policy goes on as it was before this rule's update; the rollout is dropped
-            _learner_rollback(learner, before)
-            self.pos = 0
-            raise
-        finally:
-            rule.take_back_optimizer(learner)
-        rule.updates += 1
-        writer.add_scalar("charts/learned_share", self.learned_steps / max(global_step, 1), global_step)
-
-
 class SharedPolicy(SharedLearning):
-    """--shared-policy (run_experiment's `link_agents`): builds the one learner and hands it to
-    every candidate; its checkpoint state is the learner's, saved once."""
+    """--shared-policy (run_experiment's `link_agents`): builds the one PPO agent that every
+    candidate trains (the env and its normalisation, the network, the rollout buffer and the
+    generators, with agent 0's seeds, so that a single candidate gives exactly that candidate's
+    solo run) and hands it to each; its checkpoint state is that agent's, saved once."""
 
     def __init__(self, candidates: list["SharedPolicyCandidate"], is_live):
         super().__init__()
         first = candidates[0]
         self.candidates, self.is_live = candidates, is_live
-        self.agent = SharedPolicyAgent(0, first.args, first.device, first.video_folder)
+        self.agent = PPOBaseAgent(0, first.args, first.device, first.video_folder)
+        self.comparison: HeldOutComparison | None = None  # --selector holdout
         for candidate in candidates:
             candidate.attach(self.agent)
 
     def report_choices_to(self, selector) -> None:
         """--selector holdout (model_selectors.HeldOutChoice): every update compares the live
         rules on held-out data, and each decision is reported to `selector`."""
-        self.agent.comparison = HeldOutComparison(self, selector)
+        self.comparison = HeldOutComparison(self, selector)
+        for candidate in self.candidates:
+            candidate.comparison = self.comparison
 
     def progress_note(self) -> str:
-        comparison = self.agent.comparison
-        return "" if comparison is None else comparison.progress_note()
+        return "" if self.comparison is None else self.comparison.progress_note()
 
     def verdict_note(self) -> str:
-        return self.agent.comparison.verdict_note()
+        return self.comparison.verdict_note()
 
     def checkpoint_state(self) -> dict:
         state = {**super().checkpoint_state(), "learner": self.agent.checkpoint_state()}
-        if self.agent.comparison is not None:
-            state["comparison"] = self.agent.comparison.checkpoint_state()
+        if self.comparison is not None:
+            state["comparison"] = self.comparison.checkpoint_state()
         return state
 
     def restore(self, state: dict) -> None:
         super().restore(state)
         self.agent.restore(state["learner"])
-        if self.agent.comparison is not None:
-            self.agent.comparison.restore(state["comparison"])
+        if self.comparison is not None:
+            self.comparison.restore(state["comparison"])
 
 
-class SharedPolicyCandidate:
-    """Base agent i under --shared-policy: an update rule of the one shared policy, not a learner.
+class OnSharedAgent:
+    """A counter that a candidate reads and writes on the one agent it trains."""
 
-    Candidate i owns what makes a PPO update: its flags (step size, annealing, KL rule, epochs,
-    clipping ...), its step size as the KL rule left it and its own Adam moments. Its round plays
-    whole episodes with the shared policy until the rollout buffer is full, where candidate i
-    makes the update, then one more whole episode: the return of that episode, played by the
-    policy i's update made, is the round's return, so the selector (any of them, unchanged) is
-    rewarded by what follows the rule it chose. Every transition goes into the policy's updates,
-    whoever is kept: selecting costs no samples (HOOF, Paul et al. 2019, selects among step sizes
-    on one policy too, by importance sampling instead of a bandit)."""
+    def __init__(self, name: str):
+        self.name = name
+
+    def __get__(self, candidate, owner=None):
+        return getattr(candidate.shared_agent, self.name)
+
+    def __set__(self, candidate, value) -> None:
+        setattr(candidate.shared_agent, self.name, value)
+
+
+class SharedPolicyCandidate(PPOBaseAgent):
+    """Base agent i under --shared-policy: PPO on the one shared policy, with an update rule of its own.
+
+    The env, the network, the rollout buffer, the generators and their counters are the shared
+    agent's (`attach`); candidate i owns what makes a PPO update: its flags (step size, annealing,
+    KL rule, epochs, clipping ...), its step size as the KL rule left it and its own Adam moments,
+    lent to the network for its update (`updating`). Its round plays whole episodes until the
+    rollout buffer is full, where candidate i makes the update, then one more whole episode
+    (`round_over`): the return of that episode, played by the policy i's update made, is the
+    round's return, so the selector (any of them, unchanged) is rewarded by what follows the
+    rule it chose. Every transition goes into the policy's updates, whoever is kept: selecting
+    costs no samples (HOOF, Paul et al. 2019, selects among step sizes on one policy too, by
+    importance sampling instead of a bandit)."""
+
+    # the shared agent's counters; its arrays and objects are the same objects here (`attach`)
+    pos, episodes, learned_steps = OnSharedAgent("pos"), OnSharedAgent("episodes"), OnSharedAgent("learned_steps")
+    SHARED_OBJECTS = ("env", "env_seed", "obs_dim", "act_dim", "learner", "_hidden", "noise_rng", "shuffle_rng",
+                      "obs", "actions", "rewards", "terminated", "truncated", "final_obs")
 
     def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
         self.index, self.args, self.device, self.video_folder = index, args, device, video_folder
         self.lr = args.learning_rate  # the rate it starts from (summary.json's learning_rates)
         self.steps = 0  # the steps of its rounds
         self.updates = 0  # the updates it made to the shared policy
-        self.shared_agent: SharedPolicyAgent | None = None  # the one agent it trains
+        self.num_updates_solo = max(1, args.total_timesteps // args.num_steps)
+        self.share, self.shared_updates = None, 0  # (--share-rollouts is for independent agents)
+        self.shared_agent: PPOBaseAgent | None = None  # the one agent it trains
+        self.comparison: HeldOutComparison | None = None
         self._numpy = device.type == "cpu" and args.numpy_update
         self._moments: list | None = None  # its Adam state for the numpy learner: [exp_avg, exp_avg_sq, step]
         self._optimizer: optim.Adam | None = None  # its Adam for the torch learner
         self._rate = args.learning_rate  # its current step size (the KL rule moves it)
+        self._updates_at_round_start = self._updates_at_episode_start = 0
 
-    def attach(self, shared_agent: SharedPolicyAgent) -> None:
+    def attach(self, shared_agent: PPOBaseAgent) -> None:
         self.shared_agent = shared_agent
+        for name in self.SHARED_OBJECTS:
+            setattr(self, name, getattr(shared_agent, name))
         if self._numpy:
             theta = shared_agent.learner.theta
             self._moments = [np.zeros_like(theta), np.zeros_like(theta), 0]
         else:
             self._optimizer = optim.Adam(shared_agent.learner.params, lr=self._rate, eps=1e-5)
+
+    def start_episode(self) -> np.ndarray:
+        self._updates_at_episode_start = self.updates
+        return super().start_episode()
+
+    def round_over(self) -> bool:
+        if self._updates_at_episode_start == self._updates_at_round_start:
+            return False  # the episode did not start from this rule's update: play on
+        self._updates_at_round_start = self.updates
+        return True
+
+    @contextlib.contextmanager
+    def updating(self):
+        """Lend the network this rule's flags, step size and Adam moments; if the update fails,
+        the policy goes on as it was before it and the rollout is dropped."""
+        learner = self.learner
+        learner.args = self.args
+        self.lend_optimizer(learner)
+        before = _learner_snapshot(learner)
+        try:
+            yield
+        except AgentFailure:
+            _learner_rollback(learner, before)
+            self.pos = 0
+            raise
+        finally:
+            self.take_back_optimizer(learner)
+        self.shared_agent.updates += 1
+
+    def _set_rate(self) -> float:
+        """--anneal-lr runs over the policy's progress through the budget, all rules' updates."""
+        if not self.args.anneal_lr:
+            return self.lr
+        frac = max(0.0, 1.0 - self.shared_agent.updates / self.num_updates_solo)
+        self.learner.set_lr(frac * self.lr)
+        return frac * self.lr
+
+    def _log_update(self, stats, clipfracs, values, ret, lr_now, global_step, writer) -> None:
+        super()._log_update(stats, clipfracs, values, ret, lr_now, global_step, writer)
+        writer.add_scalar("charts/learned_share", self.learned_steps / max(global_step, 1), global_step)
 
     def lend_optimizer(self, learner) -> None:
         if self._numpy:
@@ -193,37 +231,6 @@ class SharedPolicyCandidate:
             self._moments = [learner.exp_avg, learner.exp_avg_sq, learner.adam_step]
         self._rate = learner.lr
 
-    @property
-    def learned_steps(self) -> int:
-        """The transitions that went into the updates of the policy this agent plays."""
-        return self.shared_agent.learned_steps
-
-    def play_round(self, global_step: int, max_steps: int, writer, tick) -> tuple[bool, float, int, int]:
-        agent = self.shared_agent
-        agent.rule = self
-        updates_before, steps_before = self.updates, agent.steps
-        try:
-            if agent.comparison is not None:
-                # a round is one episode, credited to the rule whose update made the policy it starts with
-                finished, ep_return, ep_len, _ = agent.play_round(global_step, max_steps, writer, tick)
-                return finished, ep_return, ep_len, agent.steps - steps_before
-            while True:
-                taken = agent.steps - steps_before
-                after_my_update = self.updates > updates_before  # this episode starts from i's update
-                finished, ep_return, ep_len, _ = agent.play_round(global_step + taken, max_steps - taken, writer,
-                                                                    tick)
-                taken = agent.steps - steps_before
-                if not finished:
-                    return False, float("nan"), ep_len, taken
-                if after_my_update:
-                    return True, ep_return, ep_len, taken
-        finally:
-            self.steps += agent.steps - steps_before
-
-    def state_dict(self) -> dict:
-        return {**self.shared_agent.state_dict(), "index": self.index, "learning_rate": self.lr,
-                "agent_args": dataclasses.asdict(self.args)}
-
     def checkpoint_state(self) -> dict:
         adam = ({"exp_avg": self._moments[0].copy(), "exp_avg_sq": self._moments[1].copy(), "step": self._moments[2]}
                 if self._numpy else self._optimizer.state_dict())
@@ -231,6 +238,7 @@ class SharedPolicyCandidate:
 
     def restore(self, state: dict) -> None:
         self.steps, self.updates, self._rate = int(state["steps"]), int(state["updates"]), float(state["rate"])
+        self._updates_at_round_start = self._updates_at_episode_start = self.updates
         if self._numpy:
             self._moments = [np.array(state["adam"]["exp_avg"], dtype=np.float32),
                              np.array(state["adam"]["exp_avg_sq"], dtype=np.float32), int(state["adam"]["step"])]
@@ -238,8 +246,20 @@ class SharedPolicyCandidate:
             self._optimizer.load_state_dict(state["adam"])
 
     def close(self) -> None:
-        if self.index == 0:  # the learner's env, closed once
-            self.shared_agent.env.close()
+        if self.index == 0:  # the shared env, closed once
+            self.env.close()
+
+
+class HeldOutCandidate(SharedPolicyCandidate):
+    """A rule under --selector holdout: every update is the held-out comparison's (every live
+    rule's update tried on the same rollout, one applied), and a round is one episode,
+    credited to the rule whose update made the policy it starts with."""
+
+    def update(self, next_obs: np.ndarray, global_step: int, writer) -> None:
+        self.comparison.update(self.shared_agent, next_obs, global_step, writer)
+
+    def round_over(self) -> bool:
+        return True
 
 
 @dataclass
@@ -305,7 +325,7 @@ class HeldOutComparison:
             held[k * block:(k + 1) * block] = True
         return np.flatnonzero(~held), np.flatnonzero(held)
 
-    def update(self, policy: "SharedPolicyAgent", next_obs: np.ndarray, global_step: int, writer) -> None:
+    def update(self, policy: PPOBaseAgent, next_obs: np.ndarray, global_step: int, writer) -> None:
         net = policy.learner
         check_finite_arrays("actions, observations or rewards in the rollout", [policy.actions, policy.obs, policy.rewards])
         train, held = self.split(len(policy.obs))
@@ -449,14 +469,13 @@ class HeldOutComparison:
         rule.restore(best.optimizer)
         rule.lend_optimizer(net)  # the learner holds the applied rule's moments, as after a plain update
         policy.args = net.args = rule.args
-        policy.index, policy.lr, policy.rule = rule.index, rule.args.learning_rate, rule
+        policy.index, policy.lr = rule.index, rule.args.learning_rate
         policy.shuffle_rng.bit_generator.state = best.shuffle_state
         rule.updates += 1
         policy.updates += 1
         policy.learned_steps += learned
         policy.pos = 0
-        policy._log_update(best.stats, best.clipfracs, best.values, best.returns, best.lr_now, global_step, writer)
-        writer.add_scalar("charts/learned_share", policy.learned_steps / max(global_step, 1), global_step)
+        rule._log_update(best.stats, best.clipfracs, best.values, best.returns, best.lr_now, global_step, writer)
 
     def _record(self, best: RuleTrial, trials: list[RuleTrial], separated: bool, global_step: int, writer) -> None:
         m = len(self.policy.candidates)

@@ -10,8 +10,8 @@ import numpy as np
 
 from command_line import one_line
 from env_setup import find_wrapper
-from ppo_fast import FastNormalizeObservation, FastNormalizeReward, _clip10
-from ppo_mujoco_modsel import PPOBaseAgent, next_state_values
+from ppo_fast import FastNormalizeObservation, FastNormalizeReward, _clip10, next_state_values
+from ppo_mujoco_modsel import PPOBaseAgent
 from selection_loop import AgentFailure, SharedLearning
 
 
