@@ -51,7 +51,7 @@ def zoo_envs() -> list[str]:
 @dataclass
 class Args:
     envs: list[str] = field(default_factory=zoo_envs)
-    """environment ids with a zoo config (Walker2d and Ant are held out and refused)"""
+    """environment ids: the benchmark's (Walker2d and Ant are held out and refused); `own` needs one with a zoo config"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
     setups: list[str] = field(default_factory=lambda: ["own"])
@@ -87,7 +87,8 @@ def preset(env_id: str) -> str:
 
 
 def loeo_candidates(env_id: str) -> list[str]:
-    """CleanRL's default and every other benchmark env's zoo config: never the env's own."""
+    """CleanRL's default and every other benchmark env's zoo config: never the env's own (on an
+    env without one, Pusher, all of them)."""
     return ["cleanrl", *(preset(other) for other in zoo_envs() if other != env_id)]
 
 
@@ -160,7 +161,28 @@ def score(args: Args) -> dict:
         means[env_id] = {row: summary_of([c[row] for c in mine if c.get(row) is not None]) for row in rows}
         means[env_id]["seeds"] = [c["seed"] for c in mine]
         means[env_id]["zoo published"] = ZOO_PUBLISHED.get(env_id)
-    return {"cells": cells, "means": means}
+    return {"cells": cells, "means": means, "against CleanRL": against_cleanrl(means, rows)}
+
+
+def ratio_to_cleanrl(value: float, cleanrl: float) -> float:
+    """How many times CleanRL's default alone a mean return is; where returns are negative
+    (Reacher, Pusher: a cost) the ratio is taken the other way up, so above 1 is better."""
+    return value / cleanrl if cleanrl > 0 else cleanrl / value
+
+
+def against_cleanrl(means: dict, rows: tuple) -> dict:
+    """Per row: the geometric mean over the envs of its mean return's ratio to CleanRL's default
+    alone on the same env, the envs it covers, and on how many it is at least CleanRL's."""
+    summary = {}
+    for row in rows:
+        if row == "CleanRL default alone":
+            continue
+        ratios = {env: ratio_to_cleanrl(m[row]["mean"], m["CleanRL default alone"]["mean"])
+                  for env, m in means.items() if m.get(row) and m.get("CleanRL default alone")}
+        if ratios and all(r > 0 for r in ratios.values()):
+            summary[row] = {"geometric_mean": float(np.exp(np.mean(np.log(list(ratios.values()))))),
+                            "envs": sorted(ratios), "at_least_cleanrl": sum(r >= 1 for r in ratios.values())}
+    return summary
 
 
 def summary_of(values: list[float]) -> dict | None:
@@ -191,6 +213,10 @@ def markdown(result: dict) -> str:
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
                      f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
                      + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in SELECTION_ROWS.values()) + " |")
+    lines.append("")
+    for row, entry in result["against CleanRL"].items():
+        lines.append(f"- {row}: {entry['geometric_mean']:.2f}x CleanRL's default alone (geometric mean over "
+                     f"{len(entry['envs'])} envs), at least CleanRL's on {entry['at_least_cleanrl']} of them")
     return "\n".join(lines)
 
 
@@ -199,9 +225,13 @@ def main(argv: list[str] | None = None) -> None:
     held_out = [e for e in args.envs if e.lower().startswith(grid.HELD_OUT)]
     if held_out:
         sys.exit(f"error: {held_out[0]} is held out for verification (Walker2d, Ant): it is never benchmarked or tuned on")
+    unknown_envs = [e for e in args.envs if e not in grid.BROAD_ENVS]
+    if unknown_envs:
+        sys.exit(f"error: {unknown_envs[0]} is not a benchmark env; valid: {', '.join(grid.BROAD_ENVS)}")
     missing = [e for e in args.envs if preset(e) is None]
-    if missing:
-        sys.exit(f"error: {missing[0]} has no zoo preset; envs with one: {', '.join(zoo_envs())}")
+    if missing and "own" in args.setups:
+        sys.exit(f"error: {missing[0]} has no zoo preset, so --setups own cannot run on it (the selection set-ups "
+                 f"can); envs with one: {', '.join(zoo_envs())}")
     unknown = [s for s in args.setups if s not in SETUPS]
     if unknown:
         sys.exit(f"error: unknown set-up {unknown[0]!r}; valid: {', '.join(SETUPS)}")

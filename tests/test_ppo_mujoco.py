@@ -595,7 +595,15 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     assert sum(shared["shared_updates"]) > 0  # the candidates also learned from each other's rollouts
     (cell,) = json.loads((tmp_path / "out.json").read_text())["cells"]
     assert "zoo alone" in cell and "leave-one-env-out selection" in cell and "leave-one-env-out, sharing rollouts" in cell
-    for bad, message in ((["--envs", "Walker2d-v4"], "held out"), (["--envs", "Pusher-v5"], "has no zoo preset"),
+    result = json.loads((tmp_path / "out.json").read_text())
+    for row, entry in result["against CleanRL"].items():  # one env: the geometric mean is its own ratio
+        mean = result["means"]["Reacher-v4"]
+        assert entry["envs"] == ["Reacher-v4"]
+        assert entry["geometric_mean"] == pytest.approx(mean["CleanRL default alone"]["mean"] / mean[row]["mean"])
+    assert bench.loeo_candidates("Pusher-v5") == ["cleanrl", *map(bench.preset, bench.zoo_envs())]
+    for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
+                         (["--envs", "Pusher-v5", "--setups", "own", "loeo"], "has no zoo preset"),
+                         (["--envs", "CartPole-v1"], "not a benchmark env"),
                          (["--setups", "grid"], "unknown set-up 'grid'")):
         with pytest.raises(SystemExit) as refused:
             bench.main([*common, *bad])
