@@ -135,7 +135,8 @@ def score(args: Args) -> dict:
     cells = []
     for env_id in args.envs:
         for seed in args.seeds:
-            if not any(os.path.exists(trace_file(args, env_id, seed, setup)) for setup in SETUPS):
+            traced = any(os.path.exists(trace_file(args, env_id, seed, setup)) for setup in SETUPS)
+            if not (traced or (env_id, seed) in alternatives or (env_id, seed) in shared):
                 continue
             cell = {"env": env_id, "seed": seed}
             if os.path.exists(trace_file(args, env_id, seed)):
@@ -229,7 +230,7 @@ def main(argv: list[str] | None = None) -> None:
     if unknown_envs:
         sys.exit(f"error: {unknown_envs[0]} is not a benchmark env; valid: {', '.join(grid.BROAD_ENVS)}")
     missing = [e for e in args.envs if preset(e) is None]
-    if missing and "own" in args.setups:
+    if missing and args.runs and "own" in args.setups:
         sys.exit(f"error: {missing[0]} has no zoo preset, so --setups own cannot run on it (the selection set-ups "
                  f"can); envs with one: {', '.join(zoo_envs())}")
     unknown = [s for s in args.setups if s not in SETUPS]

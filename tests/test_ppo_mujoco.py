@@ -602,7 +602,7 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
         assert entry["geometric_mean"] == pytest.approx(mean["CleanRL default alone"]["mean"] / mean[row]["mean"])
     assert bench.loeo_candidates("Pusher-v5") == ["cleanrl", *map(bench.preset, bench.zoo_envs())]
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
-                         (["--envs", "Pusher-v5", "--setups", "own", "loeo"], "has no zoo preset"),
+                         (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),
                          (["--setups", "grid"], "unknown set-up 'grid'")):
         with pytest.raises(SystemExit) as refused:
