@@ -162,13 +162,40 @@ def score(args: Args) -> dict:
         means[env_id] = {row: summary_of([c[row] for c in mine if c.get(row) is not None]) for row in rows}
         means[env_id]["seeds"] = [c["seed"] for c in mine]
         means[env_id]["zoo published"] = ZOO_PUBLISHED.get(env_id)
-    return {"cells": cells, "means": means, "against CleanRL": against_cleanrl(means, rows)}
+    # the evaluation (the mean action) is not set against training returns
+    trained = tuple(row for row in rows if row != "zoo alone, eval")
+    return {"cells": cells, "means": means, "against CleanRL": against_cleanrl(means, trained),
+            "paired": {base: paired_ratios(cells, trained, base) for base in PAIRED_BASES}}
 
 
 def ratio_to_cleanrl(value: float, cleanrl: float) -> float:
     """How many times CleanRL's default alone a mean return is; where returns are negative
     (Reacher, Pusher: a cost) the ratio is taken the other way up, so above 1 is better."""
     return value / cleanrl if cleanrl > 0 else cleanrl / value
+
+
+# the runs each row is set against cell by cell (same env, same seed)
+PAIRED_BASES = ("CleanRL default alone", "the default command")
+
+
+def paired_ratios(cells: list[dict], rows: tuple, base: str, resamples: int = 10_000) -> dict:
+    """Per row: the geometric mean over the cells run in both of the row's ratio to `base`
+    (ratio_to_cleanrl's convention), its 95% bootstrap interval over the cells, and on how many
+    cells the row is ahead."""
+    rng = np.random.default_rng(0)
+    summary = {}
+    for row in rows:
+        if row == base:
+            continue
+        pairs = [(c[row], c[base]) for c in cells if c.get(row) is not None and c.get(base) is not None]
+        logs = np.log([ratio_to_cleanrl(value, other) for value, other in pairs if ratio_to_cleanrl(value, other) > 0])
+        if len(logs) == 0:
+            continue
+        boot = logs[rng.integers(0, len(logs), size=(resamples, len(logs)))].mean(axis=1)
+        summary[row] = {"geometric_mean": float(np.exp(logs.mean())),
+                        "interval": [float(np.exp(np.percentile(boot, 2.5))), float(np.exp(np.percentile(boot, 97.5)))],
+                        "cells": len(logs), "ahead": int((logs > 0).sum())}
+    return summary
 
 
 def against_cleanrl(means: dict, rows: tuple) -> dict:
@@ -218,6 +245,13 @@ def markdown(result: dict) -> str:
     for row, entry in result["against CleanRL"].items():
         lines.append(f"- {row}: {entry['geometric_mean']:.2f}x CleanRL's default alone (geometric mean over "
                      f"{len(entry['envs'])} envs), at least CleanRL's on {entry['at_least_cleanrl']} of them")
+    for base, entries in result["paired"].items():
+        lines.append("")
+        lines.append(f"Cell by cell against {base} (geometric mean of the ratio, 95% bootstrap interval):")
+        for row, entry in entries.items():
+            low, high = entry["interval"]
+            lines.append(f"- {row}: {entry['geometric_mean']:.2f}x [{low:.2f}, {high:.2f}], ahead on {entry['ahead']} "
+                         f"of {entry['cells']} cells")
     return "\n".join(lines)
 
 

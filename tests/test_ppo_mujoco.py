@@ -600,6 +600,10 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
         mean = result["means"]["Reacher-v4"]
         assert entry["envs"] == ["Reacher-v4"]
         assert entry["geometric_mean"] == pytest.approx(mean["CleanRL default alone"]["mean"] / mean[row]["mean"])
+    (cell,) = result["cells"]
+    paired = result["paired"]["CleanRL default alone"]["leave-one-env-out selection"]
+    assert paired["cells"] == 1 and paired["ahead"] == int(cell["leave-one-env-out selection"] > cell["CleanRL default alone"])
+    assert paired["interval"] == [pytest.approx(paired["geometric_mean"])] * 2  # one cell: nothing to resample
     assert bench.loeo_candidates("Pusher-v5") == ["cleanrl", *map(bench.preset, bench.zoo_envs())]
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
