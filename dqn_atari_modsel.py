@@ -357,13 +357,13 @@ class DQNBaseAgent(DQNAgentState):
 
 
 # --------------------------------------------------------------------------------------
-# the loop: the paper's Algorithm 2
+# the loop, the paper's Algorithm 2: each round the selector picks an agent, which plays one game
 
 
 def main(argv: Optional[list[str]] = None) -> dict:
-    """One run: the paper's Algorithm 2 over DQN base agents; returns its summary. A typed error
-    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and
-    exited with its status."""
+    """A run of DQN base agents under the selector; returns its summary. A typed error
+    (command_line's ConfigurationError, NoAgentLeft, RunStopped) is printed as one line and the
+    process exits with its status."""
     with exit_on_error():
         args, agent_specs = parse_args(argv)
         precision = set_precision(args)
