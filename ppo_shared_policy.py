@@ -1,9 +1,9 @@
-"""--shared-policy for ppo_mujoco_modsel.py (the default): one PPO policy, and every candidate
-an update rule of it (its flags, its step size, its Adam moments). Each round the selector picks
-the rule that makes the next update; with --selector holdout every live rule makes its update
-from the same rollout and the one applied is chosen on a held-out part of it
-(`HeldOutComparison`). Not needed to read the algorithm: the script's `train` builds these in
-place of independent PPOBaseAgents."""
+"""--shared-policy for ppo_mujoco_modsel.py (the default): one PPO policy, and every candidate a
+PPOBaseAgent that trains it with an update rule of its own (its flags, its step size, its Adam
+moments). Each round the selector picks the rule that makes the next update; with --selector
+holdout every live rule makes its update from the same rollout and the one applied is chosen on
+a held-out part of it (`HeldOutComparison`). Not needed to read the algorithm: the script's
+`agent_classes` builds these in place of independent PPOBaseAgents."""
 
 from __future__ import annotations
 
