@@ -367,17 +367,22 @@ class PPOBaseAgent(PPOAgentState):
         shared policy's candidate plays on until an episode that follows its own update)."""
         return True
 
+    @property
+    def policy_updates(self) -> int:
+        """The updates its policy has had, over which --anneal-lr runs: its own."""
+        return self.updates
+
     def updating(self):
         """What an update runs inside: nothing for an agent of its own (a shared policy's candidate
         lends the policy its rule here, and puts the policy back if the update fails)."""
         return contextlib.nullcontext()
 
     def _set_rate(self) -> float:
-        """The step size this update starts from: --anneal-lr runs over this agent's own progress,
-        as in its solo run."""
+        """The step size this update starts from: --anneal-lr runs over the policy's progress
+        (`policy_updates`), as in its solo run."""
         if not self.args.anneal_lr:
             return self.lr
-        frac = max(0.0, 1.0 - self.updates / self.num_updates_solo)
+        frac = max(0.0, 1.0 - self.policy_updates / self.num_updates_solo)
         self.learner.set_lr(frac * self.lr)
         return frac * self.lr
 

@@ -151,15 +151,15 @@ class SharedPolicyCandidate(PPOBaseAgent):
 
     # the shared agent's counters; its arrays and objects are the same objects here (`attach`)
     pos, episodes, learned_steps = OnSharedAgent("pos"), OnSharedAgent("episodes"), OnSharedAgent("learned_steps")
+    policy_updates = OnSharedAgent("updates")  # all rules' updates: --anneal-lr's progress
     SHARED_OBJECTS = ("env", "env_seed", "obs_dim", "act_dim", "learner", "_hidden", "noise_rng", "shuffle_rng",
-                      "obs", "actions", "rewards", "terminated", "truncated", "final_obs")
+                      "obs", "actions", "rewards", "terminated", "truncated", "final_obs", "num_updates_solo")
 
     def __init__(self, index: int, args: Args, device: torch.device, video_folder: Optional[str] = None):
         self.index, self.args, self.device, self.video_folder = index, args, device, video_folder
         self.lr = args.learning_rate  # the rate it starts from (summary.json's learning_rates)
         self.steps = 0  # the steps of its rounds
         self.updates = 0  # the updates it made to the shared policy
-        self.num_updates_solo = max(1, args.total_timesteps // args.num_steps)
         self.share, self.shared_updates = None, 0  # (--share-rollouts is for independent agents)
         self.shared_agent: PPOBaseAgent | None = None  # the one agent it trains
         self.comparison: HeldOutComparison | None = None
@@ -205,15 +205,7 @@ class SharedPolicyCandidate(PPOBaseAgent):
             raise
         finally:
             self.take_back_optimizer(learner)
-        self.shared_agent.updates += 1
-
-    def _set_rate(self) -> float:
-        """--anneal-lr runs over the policy's progress through the budget, all rules' updates."""
-        if not self.args.anneal_lr:
-            return self.lr
-        frac = max(0.0, 1.0 - self.shared_agent.updates / self.num_updates_solo)
-        self.learner.set_lr(frac * self.lr)
-        return frac * self.lr
+        self.policy_updates += 1
 
     def _log_update(self, stats, clipfracs, values, ret, lr_now, global_step, writer) -> None:
         super()._log_update(stats, clipfracs, values, ret, lr_now, global_step, writer)

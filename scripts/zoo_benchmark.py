@@ -187,8 +187,8 @@ def paired_ratios(cells: list[dict], rows: tuple, base: str, resamples: int = 10
     for row in rows:
         if row == base:
             continue
-        pairs = [(c[row], c[base]) for c in cells if c.get(row) is not None and c.get(base) is not None]
-        logs = np.log([ratio_to_cleanrl(value, other) for value, other in pairs if ratio_to_cleanrl(value, other) > 0])
+        ratios = [ratio_to_cleanrl(c[row], c[base]) for c in cells if c.get(row) is not None and c.get(base) is not None]
+        logs = np.log([r for r in ratios if r > 0])
         if len(logs) == 0:
             continue
         boot = logs[rng.integers(0, len(logs), size=(resamples, len(logs)))].mean(axis=1)
