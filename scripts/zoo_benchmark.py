@@ -9,7 +9,9 @@ Set-ups, each a real 1M-step run per env and seed (`--setups`):
 - `loeo_rr`: round robin over the same candidates (the grid at equal compute);
 - `loeo_shared`: leave-one-env-out selection as `loeo`, with every candidate also learning from
   every other one's rollouts (`--share-rollouts`: off-policy, V-trace and the dual clip), so that
-  candidates of other network and rollout shapes learn from the whole budget.
+  candidates of other network and rollout shapes learn from the whole budget;
+- `loeo_shared_1epoch`: as `loeo_shared`, with one epoch (`--share-epochs 1`) on each other
+  candidate's rollout, so that what a candidate takes from the others weighs less than its own.
 The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
 and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
 refused here, and their zoo configs are not presets.
@@ -55,7 +57,7 @@ class Args:
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
     setups: list[str] = field(default_factory=lambda: ["own"])
-    """the set-ups to run: own, loeo, loeo_rr, loeo_shared (scoring reads every traced one)"""
+    """the set-ups to run: own, loeo, loeo_rr, loeo_shared, loeo_shared_1epoch (scoring reads every traced one)"""
     runs: bool = False
     """make the missing real runs first (otherwise only score the traces there are)"""
     jobs: int = 2
@@ -76,10 +78,10 @@ class Args:
     """the scores, per cell and summarised"""
 
 
-SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared")
+SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared", "loeo_shared_1epoch")
 # the selection set-ups: their row in the tables
 SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-one-env-out, sharing rollouts",
-                  "loeo_rr": "round robin over them"}
+                  "loeo_shared_1epoch": "sharing rollouts for one epoch", "loeo_rr": "round robin over them"}
 
 
 def preset(env_id: str) -> str:
@@ -96,7 +98,8 @@ def setup_flags(setup: str, env_id: str, eval_episodes: int) -> list[str]:
     if setup == "own":
         return ["--agents", preset(env_id), "--eval-episodes", str(eval_episodes)]
     flags = ["--no-shared-policy", "--agents", *loeo_candidates(env_id)]
-    return flags + {"loeo": [], "loeo_rr": ["--selector", "round_robin"], "loeo_shared": ["--share-rollouts"]}[setup]
+    return flags + {"loeo": [], "loeo_rr": ["--selector", "round_robin"], "loeo_shared": ["--share-rollouts"],
+                     "loeo_shared_1epoch": ["--share-rollouts", "--share-epochs", "1"]}[setup]
 
 
 def trace_file(args: Args, env_id: str, seed: int, setup: str = "own") -> str:
