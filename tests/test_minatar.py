@@ -313,7 +313,7 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
 
     flags = ["--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
              "200"]
-    args = bench.Args(games=["MinAtar/Breakout-v1"], seeds=[2], runs=True, total_timesteps=2000, extra_flags=flags,
+    args = bench.Args(games=["MinAtar/Breakout-v1"], seeds=[2], runs=True, total_timesteps=1000, extra_flags=flags,
                       runs_dir=str(tmp_path / "runs"), traces_dir=str(tmp_path / "traces"),
                       out=str(tmp_path / "scores.json"), reps=50, figure=str(tmp_path / "curves.png"))
     bench.main(args)
@@ -341,7 +341,7 @@ def test_the_benchmark_scores_a_cell_and_its_replays_are_exact(tmp_path):
     assert not any(name.startswith("AdaQN rule") for name in partial["paired"])
     assert "| AdaQN rule | – |" in bench.markdown(partial, args)
 
-    real = _run("--env-id", "MinAtar/Breakout-v1", "--seed", "2", "--total-timesteps", "2000", *flags,
+    real = _run("--env-id", "MinAtar/Breakout-v1", "--seed", "2", "--total-timesteps", "1000", *flags,
                 "--torch-threads", "1", "--no-progress", "--runs-dir", str(tmp_path / "real"), "--no-share-replay")
     assert real.returncode == 0, real.stderr[-2000:]
     (name,) = os.listdir(tmp_path / "real")

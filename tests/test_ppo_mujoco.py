@@ -605,6 +605,9 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     assert paired["cells"] == 1 and paired["ahead"] == int(cell["leave-one-env-out selection"] > cell["CleanRL default alone"])
     assert paired["interval"] == [pytest.approx(paired["geometric_mean"])] * 2  # one cell: nothing to resample
     assert bench.loeo_candidates("Pusher-v5") == ["cleanrl", *map(bench.preset, bench.zoo_envs())]
+    # the damped set-up is the sharing one with one epoch on another candidate's rollout
+    damped = bench.setup_flags("loeo_shared_1epoch", "Reacher-v4", 1)
+    assert damped == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-epochs", "1"]
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),
