@@ -52,7 +52,8 @@ class PPOAgentState:
             "discounted_reward": np.array(env.get_wrapper_attr("discounted_reward")),
             "env": checkpoints.env_state(env),
             **({} if self.share is None else {"share_rng": self.share_rng.bit_generator.state,
-                                              "shared_updates": self.shared_updates}),
+                                              "shared_updates": self.shared_updates,
+                                              "recent_returns": list(self.recent_returns)}),
         }
 
     def restore(self, state: dict) -> None:
@@ -64,6 +65,8 @@ class PPOAgentState:
         if self.share is not None:
             self.share_rng.bit_generator.state = state["share_rng"]
             self.shared_updates = int(state["shared_updates"])
+            # a checkpoint written before --share-from: the run shared every rollout, which needs none
+            self.recent_returns = [float(r) for r in state.get("recent_returns", [])]
         self.steps, self.updates, self.episodes = int(state["steps"]), int(state["updates"]), int(state["episodes"])
         # a checkpoint written before this counter existed: every update was on a full buffer of its own
         self.learned_steps = int(state.get("learned_steps", self.updates * self.args.num_steps))

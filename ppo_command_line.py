@@ -21,6 +21,7 @@ AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", 
 
 
 SHARE_CORRECTIONS = ("behaviour", "dual_clip", "decoupled")
+SHARE_FROM = ("all", "better")
 
 
 def check_agent_args(args, label: str | None) -> None:
@@ -59,11 +60,14 @@ def parse_args(args_class: type, argv: list[str] | None, script: str) -> tuple:
     check_holdout_args(args)
     if args.share_correction not in SHARE_CORRECTIONS:
         fail(f"unknown --share-correction {args.share_correction!r}; valid: {', '.join(SHARE_CORRECTIONS)}")
+    if args.share_from not in SHARE_FROM:
+        fail(f"unknown --share-from {args.share_from!r}; valid: {', '.join(SHARE_FROM)}")
     if args.share_epochs is not None and args.share_epochs <= 0:
         fail(f"--share-epochs must be positive, got {args.share_epochs}")
     shaping = [flag for flag, given in (("--share-epochs", args.share_epochs is not None),
                                         ("--share-correction", args.share_correction != args_class.share_correction),
-                                        ("--share-dual-clip", args.share_dual_clip != args_class.share_dual_clip)) if given]
+                                        ("--share-dual-clip", args.share_dual_clip != args_class.share_dual_clip),
+                                        ("--share-from", args.share_from != args_class.share_from)) if given]
     if shaping and not args.share_rollouts:
         fail(f"{', '.join(shaping)} shape{'s' if len(shaping) == 1 else ''} --share-rollouts, which is off; add "
              f"--no-shared-policy --share-rollouts, or drop {', '.join(shaping)}")

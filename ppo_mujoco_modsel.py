@@ -124,6 +124,8 @@ class Args(SelectionArgs):
     """with --share-rollouts, the loss on another agent's rollout: dual_clip (PPO's clip plus Ye et al.'s second clip), behaviour (PPO's clip alone) or decoupled (docs/agents.md)"""
     share_dual_clip: float = 3.0
     """with --share-correction dual_clip, the ratio above which a negative-advantage sample stops pushing (must exceed 1 + clip_coef)"""
+    share_from: str = "all"
+    """with --share-rollouts, whose rollouts an agent learns from: all, or better (only a collector whose last 10 episodes average at least this agent's)"""
 
     # computed from --num-steps and --num-minibatches, not a flag (CleanRL lists it as one)
     minibatch_size: tyro.conf.Suppress[int] = 0

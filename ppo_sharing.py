@@ -38,10 +38,24 @@ class SharedRollouts(SharedLearning):
         for agent in self.agents:
             if agent is source or self.has_failed(agent.index) or not self.is_live(agent.index):
                 continue
+            if source.args.share_from == "better" and recent_level(source) < recent_level(agent):
+                continue
             try:
                 learn_from(agent, rollout, behaviour, global_step, writer)
             except AgentFailure as e:  # retired after this round; the agent that plays goes on
                 self.record_failure(agent.index, f"on agent {source.index}'s rollout: {e.reason}")
+
+
+# --share-from better compares the mean raw return of each agent's last this many episodes
+RECENT_EPISODES = 10
+
+
+def recent_level(agent: PPOBaseAgent) -> float:
+    """The mean raw return of the agent's last RECENT_EPISODES finished episodes; -inf before its
+    first, so that an agent yet to finish an episode learns from every rollout (--share-from
+    better: a collector whose level is below an agent's does not update it, so that the agent
+    ahead is not pulled back towards worse behaviour, while the ones behind learn from it)."""
+    return float(np.mean(agent.recent_returns)) if agent.recent_returns else -np.inf
 
 
 def enable_sharing(agent: PPOBaseAgent, share: SharedRollouts) -> None:
@@ -58,12 +72,13 @@ def enable_sharing(agent: PPOBaseAgent, share: SharedRollouts) -> None:
     agent.env = RawRollout(env, agent)
     seed = np.random.SeedSequence(entropy=agent.args.seed, spawn_key=(agent.index, 1)).generate_state(1)[0]
     agent.share_rng = np.random.default_rng(int(seed))
+    agent.recent_returns = []  # raw returns of its last RECENT_EPISODES finished episodes
 
 
 class RawRollout(gym.Wrapper):
     """Outermost on a sharing agent's env: each step's raw observation, raw reward and, at a
     time-limit truncation, raw final observation, written beside the agent's rollout buffer at
-    the row its step fills (agent.pos)."""
+    the row its step fills (agent.pos); each finished episode's raw return in agent.recent_returns."""
 
     def __init__(self, env: gym.Env, agent: PPOBaseAgent):
         super().__init__(env)
@@ -76,6 +91,8 @@ class RawRollout(gym.Wrapper):
         agent.raw_rewards[p] = agent._reward_norm.raw_reward
         if truncated and not terminated:
             agent.raw_final_obs[p] = agent._obs_norm.raw
+        if (terminated or truncated) and "episode" in info:
+            agent.recent_returns = [*agent.recent_returns, float(info["episode"]["r"])][-RECENT_EPISODES:]
         return obs, reward, terminated, truncated, info
 
 

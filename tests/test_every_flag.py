@@ -65,7 +65,7 @@ PPO_VALUES = {
     "holdout_share": ["--holdout-share", "0.5"], "holdout_max_kl": ["--holdout-max-kl", "1e-4"],
     "holdout_window": ["--holdout-window", "3"], "holdout_refit": ["--holdout-refit"],
     "share_epochs": ["--share-epochs", "1"], "share_correction": ["--share-correction", "behaviour"],
-    "share_dual_clip": ["--share-dual-clip", "5"], "wandb_project_name": ["--wandb-project-name", "other"],
+    "share_dual_clip": ["--share-dual-clip", "5"], "share_from": ["--share-from", "better"], "wandb_project_name": ["--wandb-project-name", "other"],
     "wandb_entity": ["--wandb-entity", "someone"],
 }
 DQN_BASE = ["--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "1200", "--learning-starts", "200",

@@ -608,6 +608,8 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     # the damped set-up is the sharing one with one epoch on another candidate's rollout
     damped = bench.setup_flags("loeo_shared_1epoch", "Reacher-v4", 1)
     assert damped == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-epochs", "1"]
+    better = bench.setup_flags("loeo_shared_better", "Reacher-v4", 1)
+    assert better == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-from", "better"]
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),

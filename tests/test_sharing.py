@@ -148,6 +148,40 @@ def test_a_shared_rollout_run_gives_the_same_result_twice(tmp_path, flags):
     assert all(0.0 < r <= 1.0 for r in ratios) and min(ratios) < 1.0
 
 
+@pytest.mark.parametrize("share_from, learned", [("all", [0, 1, 1]), ("better", [0, 0, 1])])
+def test_share_from_better_updates_only_the_agents_behind_the_collector(tmp_path, share_from, learned):
+    """Agent 0 plays real Hopper episodes to its first full rollout; agent 1's last episodes are far
+    above its, agent 2's far below: with --share-from better only agent 2 learns from the rollout."""
+    os.chdir(tmp_path)  # MuJoCo's log file
+    import ppo_mujoco_modsel as ppo
+    import ppo_sharing
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+
+    args, specs = ppo.parse_args(["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "1e-3", "1e-4", "--num-steps",
+                                  "256", "--num-minibatches", "4", "--update-epochs", "1", "--no-shared-policy",
+                                  "--share-rollouts", "--share-from", share_from])
+    agents = [ppo.PPOBaseAgent(i, spec[2], torch.device("cpu")) for i, spec in enumerate(specs)]
+    share = ppo_sharing.SharedRollouts(agents, lambda i: True)
+    assert ppo_sharing.recent_level(agents[0]) == -np.inf  # before its first episode
+    agents[1].recent_returns, agents[2].recent_returns = [1e6], [-1e6]
+    writer = SummaryWriter(str(tmp_path / "tb"))
+    steps, returns = 0, []
+    while agents[0].updates == 0:
+        finished, episodic_return, _, taken = agents[0].play_round(steps, 1000, writer, lambda s: None)
+        steps += taken
+        returns.append(episodic_return)
+    writer.close()
+    assert [a.shared_updates for a in agents] == learned and not share.failures()
+    # the level is the mean of the collector's last ten finished episodes, as the loop saw them
+    assert agents[0].recent_returns == returns[-ppo_sharing.RECENT_EPISODES:] and len(returns) > 1
+    state = agents[0].checkpoint_state()
+    fresh = ppo.PPOBaseAgent(0, specs[0][2], torch.device("cpu"))
+    ppo_sharing.SharedRollouts([fresh], lambda i: True)
+    fresh.restore(state)
+    assert fresh.recent_returns == agents[0].recent_returns
+
+
 def test_an_agent_that_diverges_on_anothers_rollout_is_retired(tmp_path):
     """Agent 1 (lr = 50) never plays; it diverges on agent 0's first rollout and is retired then."""
     proc = run("ppo_mujoco_modsel.py", ["--env-id", "Hopper-v4", "--learning-rates", "3e-4", "50", "--num-steps",
@@ -230,6 +264,7 @@ def test_sharing_flags_that_cannot_run_give_one_line(tmp_path, capsys, flags, me
     (["--share-correction", "importance"],
      "error: unknown --share-correction 'importance'; valid: behaviour, dual_clip, decoupled"),
     (["--share-epochs", "0"], "error: --share-epochs must be positive, got 0"),
+    (["--share-from", "best"], "error: unknown --share-from 'best'; valid: all, better"),
     (["--share-correction", "dual_clip", "--share-dual-clip", "1.1"],
      "error: --share-dual-clip must exceed 1 + agent 0's clip_coef (1.2), got 1.1"),
 ])
