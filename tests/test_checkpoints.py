@@ -230,7 +230,7 @@ def kill_resume_and_compare(command: list[str], tmp_path, killed: subprocess.Pop
 # checkpoint); the paper's independent agents keep one each; PPO agents that also update on
 # each other's rollouts
 DQN_OWN = DQN + ["--no-share-replay"]
-PPO_SHARED = PPO + ["--no-shared-policy", "--share-rollouts"]
+PPO_SHARED = PPO + ["--no-shared-policy", "--share-rollouts", "--share-from", "better"]
 # MinAtar: the default candidates (one shared memory), and AdaQN's rule on it
 MINATAR = [os.path.join(ROOT, "dqn_atari_modsel.py"), "--env-id", "MinAtar/Breakout-v1", "--total-timesteps", "4000",
            "--learning-starts", "300", "--buffer-size", "2000", "--batch-size", "8", "--target-network-frequency",
