@@ -610,6 +610,7 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     assert damped == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-epochs", "1"]
     better = bench.setup_flags("loeo_shared_better", "Reacher-v4", 1)
     assert better == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-from", "better"]
+    assert bench.setup_flags("default_gamma999", "Reacher-v4", 1) == ["--gamma", "0.999"]
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),
