@@ -35,10 +35,12 @@ class SharedRollouts(SharedLearning):
 
     def after_update(self, source: PPOBaseAgent, rollout: tuple, behaviour_logprobs, global_step: int, writer) -> None:
         behaviour = np.asarray(behaviour_logprobs, dtype=np.float64)
+        # --share-from all: every live agent learns; better: those whose level is at most the collector's
+        floor = recent_level(source) if source.args.share_from == "better" else np.inf
         for agent in self.agents:
             if agent is source or self.has_failed(agent.index) or not self.is_live(agent.index):
                 continue
-            if source.args.share_from == "better" and recent_level(source) < recent_level(agent):
+            if recent_level(agent) > floor:
                 continue
             try:
                 learn_from(agent, rollout, behaviour, global_step, writer)

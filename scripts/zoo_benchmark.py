@@ -82,7 +82,7 @@ class Args:
 
 
 SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared", "loeo_shared_1epoch", "loeo_shared_better", "default_gamma999")
-# the selection set-ups: their row in the tables
+# every set-up but `own` (selection among the published configs, and the default command's variants): its row in the tables
 SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-one-env-out, sharing rollouts",
                   "loeo_shared_1epoch": "sharing rollouts for one epoch",
                   "loeo_shared_better": "sharing the better candidates' rollouts",
