@@ -610,7 +610,14 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     assert damped == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-epochs", "1"]
     better = bench.setup_flags("loeo_shared_better", "Reacher-v4", 1)
     assert better == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-from", "better"]
-    assert bench.setup_flags("default_gamma999", "Reacher-v4", 1) == ["--gamma", "0.999"]
+    # each variant of the default command is the default command with the one setting it names changed
+    import tyro
+    default = tyro.cli(ppo.Args, args=[])
+    for setup, (name, value) in {"default_gamma999": ("gamma", 0.999), "default_logstd_m1": ("log_std_init", -1.0),
+                                 "default_logstd_m2": ("log_std_init", -2.0)}.items():
+        changed = tyro.cli(ppo.Args, args=bench.setup_flags(setup, "Reacher-v4", 1))
+        assert getattr(changed, name) == value != getattr(default, name)
+        assert {k for k, v in vars(changed).items() if v != vars(default)[k]} == {name}
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),
