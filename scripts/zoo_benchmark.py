@@ -14,8 +14,8 @@ Set-ups, each a real 1M-step run per env and seed (`--setups`):
   candidate's rollout, so that what a candidate takes from the others weighs less than its own;
 - `loeo_shared_better`: as `loeo_shared`, a candidate learning only from the rollouts of one
   whose last 10 episodes average at least its own (`--share-from better`);
-- the default command with one setting changed (DEFAULT_VARIANTS): `default_gamma999`, a discount
-  of 0.999 in place of 0.99; `default_logstd_m1` and `default_logstd_m2`, the policy's log-std
+- the default command with one setting changed (DEFAULT_VARIANTS): `default_gamma999` and
+  `default_gamma098`, a discount of 0.999 or 0.98 in place of 0.99; `default_logstd_m1` and `default_logstd_m2`, the policy's log-std
   starting at -1 or -2 (the zoo's tuned configs all start at -2) in place of 0.
 The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
 and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
@@ -62,7 +62,7 @@ class Args:
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
     setups: list[str] = field(default_factory=lambda: ["own"])
-    """the set-ups to run: own, loeo, loeo_rr, loeo_shared, loeo_shared_1epoch, loeo_shared_better, default_gamma999, default_logstd_m1, default_logstd_m2 (scoring reads every traced one)"""
+    """the set-ups to run: own, loeo, loeo_rr, loeo_shared, loeo_shared_1epoch, loeo_shared_better, default_gamma999, default_gamma098, default_logstd_m1, default_logstd_m2 (scoring reads every traced one)"""
     runs: bool = False
     """make the missing real runs first (otherwise only score the traces there are)"""
     jobs: int = 2
@@ -84,7 +84,8 @@ class Args:
 
 
 # the default command with one setting changed: the flags added to it
-DEFAULT_VARIANTS = {"default_gamma999": ["--gamma", "0.999"], "default_logstd_m1": ["--log-std-init", "-1"],
+DEFAULT_VARIANTS = {"default_gamma999": ["--gamma", "0.999"], "default_gamma098": ["--gamma", "0.98"],
+                    "default_logstd_m1": ["--log-std-init", "-1"],
                     "default_logstd_m2": ["--log-std-init", "-2"]}
 SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared", "loeo_shared_1epoch", "loeo_shared_better", *DEFAULT_VARIANTS)
 # every set-up but `own` (selection among the published configs, and the default command's variants): its row in the tables
@@ -92,6 +93,7 @@ SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-o
                   "loeo_shared_1epoch": "sharing rollouts for one epoch",
                   "loeo_shared_better": "sharing the better candidates' rollouts",
                   "default_gamma999": "the default command, gamma 0.999",
+                  "default_gamma098": "the default command, gamma 0.98",
                   "default_logstd_m1": "the default command, log-std from -1",
                   "default_logstd_m2": "the default command, log-std from -2", "loeo_rr": "round robin over them"}
 

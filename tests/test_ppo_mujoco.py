@@ -613,7 +613,8 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     # each variant of the default command is the default command with the one setting it names changed
     import tyro
     default = tyro.cli(ppo.Args, args=[])
-    for setup, (name, value) in {"default_gamma999": ("gamma", 0.999), "default_logstd_m1": ("log_std_init", -1.0),
+    for setup, (name, value) in {"default_gamma999": ("gamma", 0.999), "default_gamma098": ("gamma", 0.98),
+                                 "default_logstd_m1": ("log_std_init", -1.0),
                                  "default_logstd_m2": ("log_std_init", -2.0)}.items():
         changed = tyro.cli(ppo.Args, args=bench.setup_flags(setup, "Reacher-v4", 1))
         assert getattr(changed, name) == value != getattr(default, name)
