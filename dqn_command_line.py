@@ -41,6 +41,9 @@ def check_agent_args(args, where: str, family: str) -> None:
     require_positive(args, ("exploration_fraction",), where)
     if not 0.0 < args.tau <= 1.0:
         fail(f"{where}tau must be in (0, 1], got {args.tau}")
+    for key in ("gamma", "start_e", "end_e"):
+        if not 0.0 <= getattr(args, key) <= 1.0:
+            fail(f"{where}{key} must lie in [0, 1], got {getattr(args, key)}")
 
 
 TRAIN_AGENTS = ("acting", "all")

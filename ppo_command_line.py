@@ -37,6 +37,15 @@ def check_agent_args(args, label: str | None) -> None:
         fail(f"{where}unknown activation {args.activation!r}; valid: {', '.join(HIDDEN_ACTIVATIONS)}")
     if not math.isfinite(args.log_std_init):
         fail(f"{where}log_std_init must be finite, got {args.log_std_init}")
+    for key in ("gamma", "gae_lambda"):
+        if not 0 <= getattr(args, key) <= 1:
+            fail(f"{where}{key} must lie in [0, 1], got {getattr(args, key)}")
+    require_positive(args, ("clip_coef", "max_grad_norm"), where)
+    for key in ("ent_coef", "vf_coef"):
+        if not (math.isfinite(getattr(args, key)) and getattr(args, key) >= 0):
+            fail(f"{where}{key} must be zero or positive and finite, got {getattr(args, key)}")
+    if args.target_kl is not None and not (math.isfinite(args.target_kl) and args.target_kl > 0):
+        fail(f"{where}target_kl must be positive and finite, got {args.target_kl}")
     if args.desired_kl is not None:
         if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
             fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")

@@ -245,6 +245,9 @@ def _check_one_error_line(stderr: str, needle: str) -> None:
         (["--agents", "env_id=PongNoFrameskip-v4"], "'env_id' is a run-level setting"),
         (["--agents", "target_network_frequency=often"], "target_network_frequency takes an integer"),
         (["--agents", "tau=0"], "agent 0 (tau=0): tau must be in (0, 1]"),
+        (["--gamma", "1.5"], "gamma must lie in [0, 1], got 1.5"),
+        (["--agents", "start_e=2"], "start_e must lie in [0, 1], got 2.0"),
+        (["--end-e", "-0.1"], "end_e must lie in [0, 1], got -0.1"),
         (["--agents", "architecture=tiny", "--architectures", "tiny"], "either --agents or --architectures"),
     ],
 )

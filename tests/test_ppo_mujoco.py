@@ -226,6 +226,13 @@ BAD_INPUTS += [
     (["--agents", "zoo:HalfCheetah", "cleanrl"], "add --no-shared-policy for independent agents"),
     (["--agents", "activation=gelu"], "unknown activation 'gelu'; valid: tanh, relu"),
     (["--log-std-init", "inf"], "log_std_init must be finite"),
+    (["--gamma", "1.5"], "gamma must lie in [0, 1], got 1.5"),
+    (["--agents", "gae_lambda=-0.1"], "agent 0 (lambda=-0.1): gae_lambda must lie in [0, 1]"),
+    (["--agents", "clip_coef=0"], "clip_coef must be positive"),
+    (["--max-grad-norm", "nan"], "max_grad_norm must be positive"),
+    (["--agents", "ent_coef=-0.01"], "ent_coef must be zero or positive"),
+    (["--vf-coef", "inf"], "vf_coef must be zero or positive and finite"),
+    (["--target-kl", "0"], "target_kl must be positive"),
 ]
 
 
