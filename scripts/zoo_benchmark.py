@@ -15,8 +15,10 @@ Set-ups, each a real 1M-step run per env and seed (`--setups`):
 - `loeo_shared_better`: as `loeo_shared`, a candidate learning only from the rollouts of one
   whose last 10 episodes average at least its own (`--share-from better`);
 - the default command with one setting changed (DEFAULT_VARIANTS): `default_gamma999` and
-  `default_gamma098`, a discount of 0.999 or 0.98 in place of 0.99; `default_logstd_m1` and `default_logstd_m2`, the policy's log-std
-  starting at -1 or -2 (the zoo's tuned configs all start at -2) in place of 0.
+  `default_gamma098`, a discount of 0.999 or 0.98 in place of 0.99; `default_logstd_m05`,
+  `default_logstd_m1` and `default_logstd_m2`, the policy's log-std starting at -0.5, -1 or -2
+  (the zoo's tuned configs all start at -2) in place of 0. The scorer also says which of these a
+  user would take for each env, judged on the other envs only (leave-one-env-out).
 The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
 and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
 refused here, and their zoo configs are not presets.
@@ -62,7 +64,7 @@ class Args:
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5])
     """seeds"""
     setups: list[str] = field(default_factory=lambda: ["own"])
-    """the set-ups to run: own, loeo, loeo_rr, loeo_shared, loeo_shared_1epoch, loeo_shared_better, default_gamma999, default_gamma098, default_logstd_m1, default_logstd_m2 (scoring reads every traced one)"""
+    """the set-ups to run: own, loeo, loeo_rr, loeo_shared, loeo_shared_1epoch, loeo_shared_better, default_gamma999, default_gamma098, default_logstd_m05, default_logstd_m1, default_logstd_m2 (scoring reads every traced one)"""
     runs: bool = False
     """make the missing real runs first (otherwise only score the traces there are)"""
     jobs: int = 2
@@ -85,7 +87,7 @@ class Args:
 
 # the default command with one setting changed: the flags added to it
 DEFAULT_VARIANTS = {"default_gamma999": ["--gamma", "0.999"], "default_gamma098": ["--gamma", "0.98"],
-                    "default_logstd_m1": ["--log-std-init", "-1"],
+                    "default_logstd_m05": ["--log-std-init", "-0.5"], "default_logstd_m1": ["--log-std-init", "-1"],
                     "default_logstd_m2": ["--log-std-init", "-2"]}
 SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared", "loeo_shared_1epoch", "loeo_shared_better", *DEFAULT_VARIANTS)
 # every set-up but `own` (selection among the published configs, and the default command's variants): its row in the tables
@@ -94,6 +96,7 @@ SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-o
                   "loeo_shared_better": "sharing the better candidates' rollouts",
                   "default_gamma999": "the default command, gamma 0.999",
                   "default_gamma098": "the default command, gamma 0.98",
+                  "default_logstd_m05": "the default command, log-std from -0.5",
                   "default_logstd_m1": "the default command, log-std from -1",
                   "default_logstd_m2": "the default command, log-std from -2", "loeo_rr": "round robin over them"}
 
@@ -185,6 +188,7 @@ def score(args: Args) -> dict:
     # the evaluation (the mean action) is not set against training returns
     trained = tuple(row for row in rows if row != "zoo alone, eval")
     return {"cells": cells, "means": means, "against CleanRL": against_cleanrl(means, trained),
+            "default chosen leave-one-env-out": loeo_default_choice(means),
             "paired": {base: paired_ratios(cells, trained, base) for base in PAIRED_BASES}}
 
 
@@ -233,6 +237,24 @@ def against_cleanrl(means: dict, rows: tuple) -> dict:
     return summary
 
 
+def loeo_default_choice(means: dict) -> dict | None:
+    """Which of the default command and its variants (DEFAULT_VARIANTS) a user would take for each
+    env, judged on the other envs only: the one whose geometric mean over them of the mean return
+    over CleanRL's default alone's is the highest. Only rows with every env scored take part; None
+    when fewer than two do. The chosen rows' own returns make a row of their own, scored as the others."""
+    family = ["the default command", *(SELECTION_ROWS[v] for v in DEFAULT_VARIANTS)]
+    envs = list(means)
+    complete = [row for row in family if all(means[e].get(row) and means[e].get("CleanRL default alone") for e in envs)]
+    if len(complete) < 2 or len(envs) < 2:
+        return None
+    log_ratio = {row: {e: math.log(ratio_to_cleanrl(means[e][row]["mean"], means[e]["CleanRL default alone"]["mean"]))
+                       for e in envs} for row in complete}
+    chosen = {e: max(complete, key=lambda row: sum(log_ratio[row][o] for o in envs if o != e)) for e in envs}
+    kept = [log_ratio[chosen[e]][e] for e in envs]
+    return {"candidates": complete, "chosen": chosen, "geometric_mean": float(np.exp(np.mean(kept))),
+            "at_least_cleanrl": sum(k >= 0 for k in kept)}
+
+
 def summary_of(values: list[float]) -> dict | None:
     if not values:
         return None
@@ -265,6 +287,12 @@ def markdown(result: dict) -> str:
     for row, entry in result["against CleanRL"].items():
         lines.append(f"- {row}: {entry['geometric_mean']:.2f}x CleanRL's default alone (geometric mean over "
                      f"{len(entry['envs'])} envs), at least CleanRL's on {entry['at_least_cleanrl']} of them")
+    choice = result.get("default chosen leave-one-env-out")
+    if choice:
+        picks = ", ".join(f"{env}: {row}" for env, row in choice["chosen"].items())
+        lines.append(f"- the default command's variant chosen leave-one-env-out (among {len(choice['candidates'])} "
+                     f"with every env run; {picks}): {choice['geometric_mean']:.2f}x CleanRL's default alone, at "
+                     f"least CleanRL's on {choice['at_least_cleanrl']} of {len(choice['chosen'])}")
     for base, entries in result["paired"].items():
         lines.append("")
         lines.append(f"Cell by cell against {base} (geometric mean of the ratio, 95% bootstrap interval):")

@@ -584,6 +584,26 @@ def test_the_default_candidates_are_the_runs_a_user_would_make_instead():
     assert not any(a.anneal_lr or a.desired_kl for _, _, a in paper)
 
 
+def test_the_zoo_benchmark_chooses_the_default_commands_variant_on_the_other_envs_only():
+    import zoo_benchmark as bench
+
+    variant, partial = bench.SELECTION_ROWS["default_logstd_m1"], bench.SELECTION_ROWS["default_gamma098"]
+
+    def env(default, mine, cleanrl=100.0, other=None):
+        m = {"CleanRL default alone": {"mean": cleanrl}, "the default command": {"mean": default},
+             variant: {"mean": mine}}
+        return m if other is None else {**m, partial: {"mean": other}}
+
+    # the variant gains four times on A and loses a fifth on B and C; a cost (negative) on C
+    means = {"A": env(100.0, 400.0, other=1e6), "B": env(100.0, 80.0), "C": env(-10.0, -12.5, cleanrl=-10.0)}
+    choice = bench.loeo_default_choice(means)
+    assert choice["candidates"] == ["the default command", variant]  # the row without B and C takes no part
+    # on A, judged on B and C, the default; on B (C), judged on A and C (B), the variant
+    assert choice["chosen"] == {"A": "the default command", "B": variant, "C": variant}
+    assert choice["geometric_mean"] == pytest.approx(0.8 ** (2 / 3)) and choice["at_least_cleanrl"] == 1
+    assert bench.loeo_default_choice({e: {k: v for k, v in m.items() if k != variant} for e, m in means.items()}) is None
+
+
 def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(tmp_path, capsys):
     import zoo_benchmark as bench
 
@@ -621,7 +641,7 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     import tyro
     default = tyro.cli(ppo.Args, args=[])
     for setup, (name, value) in {"default_gamma999": ("gamma", 0.999), "default_gamma098": ("gamma", 0.98),
-                                 "default_logstd_m1": ("log_std_init", -1.0),
+                                 "default_logstd_m05": ("log_std_init", -0.5), "default_logstd_m1": ("log_std_init", -1.0),
                                  "default_logstd_m2": ("log_std_init", -2.0)}.items():
         changed = tyro.cli(ppo.Args, args=bench.setup_flags(setup, "Reacher-v4", 1))
         assert getattr(changed, name) == value != getattr(default, name)
