@@ -273,16 +273,26 @@ def markdown(result: dict) -> str:
     def show_with_seeds(entry, seeds: int) -> str:
         return show(entry) if entry is None or entry["n"] == seeds else f"{show(entry)} ({entry['n']} seed{'s' * (entry['n'] > 1)})"
 
+    # two tables: the published configs and selection among them; the default command's variants
+    variants = [SELECTION_ROWS[v] for v in DEFAULT_VARIANTS]
+    selection = [row for row in SELECTION_ROWS.values() if row not in variants]
+    variants = [row for row in variants if any(m[row] for m in result["means"].values())]  # the ones run
     lines = ["| env (seeds) | zoo config alone | its evaluation (mean action) | rl-zoo3 published | "
-             "CleanRL's default alone | the default command | " + " | ".join(SELECTION_ROWS.values()) + " |",
-             "|---|---:|---:|---:|---:|---:|" + "---:|" * len(SELECTION_ROWS)]
+             "CleanRL's default alone | the default command | " + " | ".join(selection) + " |",
+             "|---|---:|---:|---:|---:|---:|" + "---:|" * len(selection)]
     for env_id, m in result["means"].items():
         published = m["zoo published"]
         lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['zoo alone'])} | "
                      f"{show(m['zoo alone, eval'])} | "
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
                      f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
-                     + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in SELECTION_ROWS.values()) + " |")
+                     + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in selection) + " |")
+    lines += ["", "| env (seeds) | CleanRL's default alone | the default command | " + " | ".join(
+        row.removeprefix("the default command, ") for row in variants) + " |", "|---|---:|---:|" + "---:|" * len(variants)]
+    for env_id, m in result["means"].items():
+        lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['CleanRL default alone'])} | "
+                     f"{show(m['the default command'])} | "
+                     + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in variants) + " |")
     lines.append("")
     for row, entry in result["against CleanRL"].items():
         lines.append(f"- {row}: {entry['geometric_mean']:.2f}x CleanRL's default alone (geometric mean over "
