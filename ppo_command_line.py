@@ -11,9 +11,14 @@ from command_line import apply_resume, base_agents, check_selection_args, fail, 
 from ppo_fast import HIDDEN_ACTIVATIONS
 
 PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
-# The default candidates: the single runs a PPO user would make instead (CleanRL's default config,
-# rsl_rl's KL-adaptive step size) and the paper's rate that is best alone on most benchmark envs.
-DEFAULT_AGENTS = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,desired_kl=0.01", "learning_rate=0.0001"]
+# The default candidates' update rules: the single runs a PPO user would make instead (CleanRL's
+# default config, rsl_rl's KL-adaptive step size) and the paper's rate that is best alone on most
+# benchmark envs.
+DEFAULT_RULES = ["learning_rate=0.0003,anneal_lr=True", "learning_rate=0.001,desired_kl=0.01", "learning_rate=0.0001"]
+# Their one policy starts with narrower action noise than CleanRL's (log-std 0): the start chosen
+# on the benchmark's envs, each judged on the others (docs/results.md, "What tuning finds").
+DEFAULT_LOG_STD_INIT = -0.5
+DEFAULT_AGENTS = [f"{rule},log_std_init={DEFAULT_LOG_STD_INIT}" for rule in DEFAULT_RULES]
 # The Args fields that belong to one base agent (what --agents may override).
 AGENT_KEYS = ("learning_rate", "anneal_lr", "num_steps", "gamma", "gae_lambda", "num_minibatches", "update_epochs",
               "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "desired_kl",

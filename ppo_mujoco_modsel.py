@@ -5,7 +5,8 @@
 # Differences from CleanRL's ppo_continuous_action.py:
 #  - M agents on one step budget, one env each (no vector env); an agent's update runs whenever
 #    its own buffer holds num_steps transitions, also mid-episode. Defaults: --anneal-lr off,
-#    three candidates (CleanRL's config, a KL-adaptive step size, lr 1e-4);
+#    three candidates (CleanRL's config, a KL-adaptive step size, lr 1e-4) whose policy's
+#    log-std starts at -0.5;
 #  - time-limit truncation bootstraps from V(final observation) (ppo_fast.next_state_values);
 #  - on a CPU the update runs in ppo_fast.NumpyPPOLearner, the same step in numpy, and acting
 #    uses the actor in numpy. To run an edited loss, pass --no-numpy-update (TorchPPOLearner
@@ -59,7 +60,7 @@ class Args(SelectionArgs):
     learning_rates: Optional[list[float]] = None
     """the base agents' learning rates (the paper's task: 1e-2 1e-3 1e-4 1e-5 1e-6); one rate is plain PPO"""
     agents: Optional[list[str]] = None
-    """one "key=value,..." per base agent over the per-agent flags below, or a preset first (cleanrl, zoo:HalfCheetah ...); default: CleanRL's config, a KL-adaptive step size and lr 1e-4"""
+    """one "key=value,..." per base agent over the per-agent flags below, or a preset first (cleanrl, zoo:HalfCheetah ...); default: CleanRL's config, KL-adaptive and lr 1e-4, log_std_init=-0.5"""
 
     # each agent's algorithm: CleanRL ppo_continuous_action's defaults, except --anneal-lr, off
     # as in the authors' code for the paper (a selected agent's rate would otherwise decay on a
@@ -101,7 +102,7 @@ class Args(SelectionArgs):
     ortho_init: bool = True
     """CleanRL's orthogonal initialisation; --no-ortho-init keeps PyTorch's default one (SB3's ortho_init=False)"""
     log_std_init: float = 0.0
-    """the policy's initial log standard deviation"""
+    """the policy's initial log standard deviation, where --agents does not set it (the default candidates set -0.5)"""
     numpy_update: bool = True
     """on CPU, run the PPO update in numpy (same math as torch, faster for tiny networks); CUDA always uses torch"""
     torch_threads: int = 1

@@ -31,14 +31,21 @@ import tyro
 import selection_benchmark as grid
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+import ppo_command_line  # noqa: E402
+
 ROWS = ("the default command", "CleanRL default alone", "KL-adaptive alone", "lr 1e-4 alone",
         "the default command, round robin")
 LR_1E4 = 1e-4  # the third default candidate, traced alone in the step-size grid
 # each set-up over the default candidates: its flags, and the name of its traces' folder and scores
-SETUPS = {"shared_policy": ["--shared-policy"],  # under the default selector
-          "holdout": ["--shared-policy", "--selector", "holdout"],  # each update's rule chosen on held-out data
+# (the default rules with CleanRL's log-std of 0, as these traces were run; the default command now
+# starts its policy's log-std at ppo_command_line.DEFAULT_LOG_STD_INIT: scripts/zoo_benchmark.py scores it)
+RULES = ["--agents", *ppo_command_line.DEFAULT_RULES]
+SETUPS = {"shared_policy": ["--shared-policy", *RULES],  # under the default selector
+          "holdout": ["--shared-policy", *RULES, "--selector", "holdout"],  # each update's rule chosen on held-out data
           # the same, on the mean estimate of the last 20 updates, the rule chosen then updating on the whole rollout
-          "holdout_window20_refit": ["--shared-policy", "--selector", "holdout", "--holdout-window", "20",
+          "holdout_window20_refit": ["--shared-policy", *RULES, "--selector", "holdout", "--holdout-window", "20",
                                      "--holdout-refit"]}
 
 

@@ -1,5 +1,5 @@
 """What tuning finds: rl-zoo3's tuned PPO config of each env, run here alone, beside CleanRL's
-default alone, the default command, and selection among published configs.
+default alone, the default command and its variants, and selection among published configs.
 
 Set-ups, each a real 1M-step run per env and seed (`--setups`):
 - `own`: the env's own preset (`--agents zoo:<Env>`, ppo_presets.py) alone, with `--eval-episodes
@@ -14,13 +14,15 @@ Set-ups, each a real 1M-step run per env and seed (`--setups`):
   candidate's rollout, so that what a candidate takes from the others weighs less than its own;
 - `loeo_shared_better`: as `loeo_shared`, a candidate learning only from the rollouts of one
   whose last 10 episodes average at least its own (`--share-from better`);
-- the default command with one setting changed (DEFAULT_VARIANTS): `default_gamma999` and
+- the default command's three rules on one policy with one setting changed from CleanRL's
+  (DEFAULT_VARIANTS): `default_gamma999` and
   `default_gamma098`, a discount of 0.999 or 0.98 in place of 0.99; `default_logstd_m05`,
   `default_logstd_m1` and `default_logstd_m2`, the policy's log-std starting at -0.5, -1 or -2
   (the zoo's tuned configs all start at -2) in place of 0. The scorer also says which of these a
   user would take for each env, judged on the other envs only (leave-one-env-out).
 The other rows come from committed traces: CleanRL's default alone (docs/alternatives_benchmark.json)
-and the default command (docs/shared_policy_benchmark.json). Walker2d and Ant are held out:
+and the three rules on one policy with CleanRL's log-std of 0 (docs/shared_policy_benchmark.json);
+`default_logstd_m05` is the default command. Walker2d and Ant are held out:
 refused here, and their zoo configs are not presets.
 
     python scripts/zoo_benchmark.py --runs --jobs 2 --seeds 1 2 3     # real runs, hours of CPU
@@ -46,6 +48,7 @@ import selection_benchmark as grid
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
+import ppo_command_line  # noqa: E402
 import ppo_presets  # noqa: E402
 
 # rl-zoo3's published figures for these configs at 1M steps (its benchmark.md: the mean action
@@ -80,25 +83,33 @@ class Args:
     alternatives: str = os.path.join(REPO, "docs", "alternatives_benchmark.json")
     """CleanRL's default alone, per cell (scripts/selection_benchmark.py --task alternatives)"""
     shared_policy: str = os.path.join(REPO, "docs", "shared_policy_benchmark.json")
-    """the default command, per cell (scripts/shared_policy_benchmark.py)"""
+    """the three default rules on one policy with the log-std from 0, per cell (scripts/shared_policy_benchmark.py)"""
     out: str = os.path.join(REPO, "docs", "zoo_benchmark.json")
     """the scores, per cell and summarised"""
 
 
-# the default command with one setting changed: the flags added to it
-DEFAULT_VARIANTS = {"default_gamma999": ["--gamma", "0.999"], "default_gamma098": ["--gamma", "0.98"],
-                    "default_logstd_m05": ["--log-std-init", "-0.5"], "default_logstd_m1": ["--log-std-init", "-1"],
-                    "default_logstd_m2": ["--log-std-init", "-2"]}
+# the default candidates' three rules on one policy with the log-std from 0 (CleanRL's), from
+# docs/shared_policy_benchmark.json; its variants below change one setting each
+ONE_POLICY = "one policy, log-std from 0"
+DEFAULT_ROW = "one policy, log-std from -0.5: the default command"
+# the three default rules on one policy with one setting changed: that setting, added to each rule
+DEFAULT_VARIANTS = {"default_gamma999": "gamma=0.999", "default_gamma098": "gamma=0.98",
+                    "default_logstd_m05": "log_std_init=-0.5", "default_logstd_m1": "log_std_init=-1",
+                    "default_logstd_m2": "log_std_init=-2"}
 SETUPS = ("own", "loeo", "loeo_rr", "loeo_shared", "loeo_shared_1epoch", "loeo_shared_better", *DEFAULT_VARIANTS)
-# every set-up but `own` (selection among the published configs, and the default command's variants): its row in the tables
+# every set-up but `own` (selection among the published configs, and the one-policy variants): its row in the tables
 SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-one-env-out, sharing rollouts",
                   "loeo_shared_1epoch": "sharing rollouts for one epoch",
                   "loeo_shared_better": "sharing the better candidates' rollouts",
-                  "default_gamma999": "the default command, gamma 0.999",
-                  "default_gamma098": "the default command, gamma 0.98",
-                  "default_logstd_m05": "the default command, log-std from -0.5",
-                  "default_logstd_m1": "the default command, log-std from -1",
-                  "default_logstd_m2": "the default command, log-std from -2", "loeo_rr": "round robin over them"}
+                  "default_gamma999": "one policy, gamma 0.999",
+                  "default_gamma098": "one policy, gamma 0.98",
+                  "default_logstd_m05": DEFAULT_ROW,
+                  "default_logstd_m1": "one policy, log-std from -1",
+                  "default_logstd_m2": "one policy, log-std from -2", "loeo_rr": "round robin over them"}
+
+
+# the default candidates' other two rules, each trained alone (docs/alternatives_benchmark.json)
+SINGLE_RUNS = ("KL-adaptive alone", "lr 1e-4 alone")
 
 
 def preset(env_id: str) -> str:
@@ -115,7 +126,7 @@ def setup_flags(setup: str, env_id: str, eval_episodes: int) -> list[str]:
     if setup == "own":
         return ["--agents", preset(env_id), "--eval-episodes", str(eval_episodes)]
     if setup in DEFAULT_VARIANTS:
-        return DEFAULT_VARIANTS[setup]
+        return ["--agents", *(f"{rule},{DEFAULT_VARIANTS[setup]}" for rule in ppo_command_line.DEFAULT_RULES)]
     flags = ["--no-shared-policy", "--agents", *loeo_candidates(env_id)]
     return flags + {"loeo": [], "loeo_rr": ["--selector", "round_robin"], "loeo_shared": ["--share-rollouts"],
                      "loeo_shared_1epoch": ["--share-rollouts", "--share-epochs", "1"],
@@ -153,7 +164,9 @@ def run_job(args: Args, env_id: str, seed: int, setup: str = "own") -> tuple:
 
 
 def score(args: Args) -> dict:
-    alternatives = {(c["env"], c["seed"]): c for c in json.load(open(args.alternatives))["cells"]}
+    compared = json.load(open(args.alternatives))
+    alternatives = {(c["env"], c["seed"]): c for c in compared["cells"]}
+    alternative_rates = compared["args"]["learning_rates"]  # the order of each cell's solo_final
     shared = {(c["env"], c["seed"]): c for c in json.load(open(args.shared_policy))["cells"]}
     cells = []
     for env_id in args.envs:
@@ -168,17 +181,20 @@ def score(args: Args) -> dict:
                              "zoo alone, eval": (figures.get("eval") or {}).get("mean"),
                              "wall_time_s": figures["wall_time_s"]})
             if (env_id, seed) in alternatives:
-                cell["CleanRL default alone"] = alternatives[(env_id, seed)]["runs"]["CleanRL default alone"][
-                    "final_return"]
+                alternative = alternatives[(env_id, seed)]
+                cell["CleanRL default alone"] = alternative["runs"]["CleanRL default alone"]["final_return"]
+                cell["KL-adaptive alone"] = alternative["runs"]["KL-adaptive alone"]["final_return"]
+                cell["lr 1e-4 alone"] = alternative["solo_final"][alternative_rates.index(1e-4)]
             if (env_id, seed) in shared:
-                cell["the default command"] = shared[(env_id, seed)]["raw"]["shared policy"]
+                cell[ONE_POLICY] = shared[(env_id, seed)]["raw"]["shared policy"]
             for setup, row in SELECTION_ROWS.items():
                 if os.path.exists(trace_file(args, env_id, seed, setup)):
                     other_figures, other_rounds = grid.read_run_trace(trace_file(args, env_id, seed, setup))
                     cell[row] = grid.final_return(other_rounds, args.total_timesteps)
                     cell[f"{row}, kept"] = other_figures["recommended_label"]
             cells.append(cell)
-    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", "the default command", *SELECTION_ROWS.values())
+    rows = ("zoo alone", "zoo alone, eval", "CleanRL default alone", *SINGLE_RUNS, ONE_POLICY,
+            *SELECTION_ROWS.values())
     means = {}
     for env_id in dict.fromkeys(c["env"] for c in cells):
         mine = [c for c in cells if c["env"] == env_id]
@@ -199,7 +215,7 @@ def ratio_to_cleanrl(value: float, cleanrl: float) -> float:
 
 
 # the runs each row is set against cell by cell (same env, same seed)
-PAIRED_BASES = ("CleanRL default alone", "the default command")
+PAIRED_BASES = ("CleanRL default alone", ONE_POLICY)
 
 
 def paired_ratios(cells: list[dict], rows: tuple, base: str, resamples: int = 10_000) -> dict:
@@ -238,11 +254,11 @@ def against_cleanrl(means: dict, rows: tuple) -> dict:
 
 
 def loeo_default_choice(means: dict) -> dict | None:
-    """Which of the default command and its variants (DEFAULT_VARIANTS) a user would take for each
+    """Which of the three rules on one policy and its variants (DEFAULT_VARIANTS) a user would take for each
     env, judged on the other envs only: the one whose geometric mean over them of the mean return
     over CleanRL's default alone's is the highest. Only rows with every env scored take part; None
     when fewer than two do. The chosen rows' own returns make a row of their own, scored as the others."""
-    family = ["the default command", *(SELECTION_ROWS[v] for v in DEFAULT_VARIANTS)]
+    family = [ONE_POLICY, *(SELECTION_ROWS[v] for v in DEFAULT_VARIANTS)]
     envs = list(means)
     complete = [row for row in family if all(means[e].get(row) and means[e].get("CleanRL default alone") for e in envs)]
     if len(complete) < 2 or len(envs) < 2:
@@ -273,7 +289,8 @@ def markdown(result: dict) -> str:
     def show_with_seeds(entry, seeds: int) -> str:
         return show(entry) if entry is None or entry["n"] == seeds else f"{show(entry)} ({entry['n']} seed{'s' * (entry['n'] > 1)})"
 
-    # two tables: the published configs and selection among them; the default command's variants
+    # two tables: the published configs and selection among them, beside the default command; the
+    # single runs and the one-policy variants
     variants = [SELECTION_ROWS[v] for v in DEFAULT_VARIANTS]
     selection = [row for row in SELECTION_ROWS.values() if row not in variants]
     variants = [row for row in variants if any(m[row] for m in result["means"].values())]  # the ones run
@@ -285,13 +302,14 @@ def markdown(result: dict) -> str:
         lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['zoo alone'])} | "
                      f"{show(m['zoo alone, eval'])} | "
                      f"{'–' if published is None else f'{published[0]:,.0f} ± {published[1]:,.0f}'} | "
-                     f"{show(m['CleanRL default alone'])} | {show(m['the default command'])} | "
+                     f"{show(m['CleanRL default alone'])} | {show_with_seeds(m[DEFAULT_ROW], len(m['seeds']))} | "
                      + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in selection) + " |")
-    lines += ["", "| env (seeds) | CleanRL's default alone | the default command | " + " | ".join(
-        row.removeprefix("the default command, ") for row in variants) + " |", "|---|---:|---:|" + "---:|" * len(variants)]
+    lines += ["", "| env (seeds) | CleanRL's default alone | " + " | ".join(SINGLE_RUNS) + f" | {ONE_POLICY} | "
+              + " | ".join(row.removeprefix("one policy, ") for row in variants) + " |",
+              "|---|---:|" + "---:|" * (len(SINGLE_RUNS) + 1 + len(variants))]
     for env_id, m in result["means"].items():
         lines.append(f"| {env_id} ({', '.join(map(str, m['seeds']))}) | {show(m['CleanRL default alone'])} | "
-                     f"{show(m['the default command'])} | "
+                     + " | ".join(show(m[row]) for row in SINGLE_RUNS) + f" | {show(m[ONE_POLICY])} | "
                      + " | ".join(show_with_seeds(m[row], len(m["seeds"])) for row in variants) + " |")
     lines.append("")
     for row, entry in result["against CleanRL"].items():
@@ -300,7 +318,7 @@ def markdown(result: dict) -> str:
     choice = result.get("default chosen leave-one-env-out")
     if choice:
         picks = ", ".join(f"{env}: {row}" for env, row in choice["chosen"].items())
-        lines.append(f"- the default command's variant chosen leave-one-env-out (among {len(choice['candidates'])} "
+        lines.append(f"- the one-policy variant chosen leave-one-env-out (among {len(choice['candidates'])} "
                      f"with every env run; {picks}): {choice['geometric_mean']:.2f}x CleanRL's default alone, at "
                      f"least CleanRL's on {choice['at_least_cleanrl']} of {len(choice['chosen'])}")
     for base, entries in result["paired"].items():

@@ -182,7 +182,10 @@ def test_a_rule_whose_refit_diverges_is_retired_and_the_next_best_is_refitted(tm
         return original(self, policy, rule, next_obs, gae, train, held, *rest)
 
     monkeypatch.setattr(ppo_shared_policy.HeldOutComparison, "_try", diverging_first_refit)
-    summary = run(tmp_path, "run", "--total-timesteps", "3000", "--holdout-refit")
+    # rules of fixed step size, so that whichever is refitted first keeps the rate set here (an
+    # annealed rule's rate is recomputed from its schedule at each update)
+    summary = run(tmp_path, "run", "--total-timesteps", "3000", "--holdout-refit",
+                  "--agents", "learning_rate=0.0003", "learning_rate=0.001", "learning_rate=0.0001")
     (failed,) = diverged
     assert [r["agent"] for r in summary["retired"]] == [failed] and "held-out comparison" in summary["retired"][0]["reason"]
     decisions = summary["rule_choice"]["decisions"]

@@ -225,7 +225,8 @@ BAD_INPUTS += [
     (["--agents", "learning_rate=1e-4,zoo:Hopper"], "'zoo:Hopper' is neither key=value nor a preset"),
     (["--agents", "zoo:HalfCheetah", "cleanrl"], "add --no-shared-policy for independent agents"),
     (["--agents", "activation=gelu"], "unknown activation 'gelu'; valid: tanh, relu"),
-    (["--log-std-init", "inf"], "log_std_init must be finite"),
+    (["--agents", "log_std_init=inf"], "log_std_init must be finite"),
+    (["--log-std-init", "-1"], "every --agents entry sets its own (the default candidates too)"),
     (["--gamma", "1.5"], "gamma must lie in [0, 1], got 1.5"),
     (["--agents", "gae_lambda=-0.1"], "agent 0 (lambda=-0.1): gae_lambda must lie in [0, 1]"),
     (["--agents", "clip_coef=0"], "clip_coef must be positive"),
@@ -574,14 +575,16 @@ def test_learning_rates_shortcut_is_the_same_run_as_agents(tmp_path):
 
 def test_the_default_candidates_are_the_runs_a_user_would_make_instead():
     args, agents = ppo.parse_args([])
-    assert [label for label, _, _ in agents] == ["lr=0.0003,anneal_lr=True", "lr=0.001,desired_kl=0.01", "lr=0.0001"]
-    assert [(a.learning_rate, a.anneal_lr, a.desired_kl) for _, _, a in agents] == [
-        (3e-4, True, None), (1e-3, False, 0.01), (1e-4, False, None)]
+    assert [label for label, _, _ in agents] == ["lr=0.0003,anneal_lr=True,log_std=-0.5",
+                                                 "lr=0.001,desired_kl=0.01,log_std=-0.5", "lr=0.0001,log_std=-0.5"]
+    assert [(a.learning_rate, a.anneal_lr, a.desired_kl, a.log_std_init) for _, _, a in agents] == [
+        (3e-4, True, None, -0.5), (1e-3, False, 0.01, -0.5), (1e-4, False, None, -0.5)]
+    assert args.shared_policy  # one policy, whose action noise starts narrower than CleanRL's
     assert args.selector == "trend_halving" and not args.selector_early_stop
     # the paper's task is one flag away, and its rates are not annealed
     _, paper = ppo.parse_args(["--learning-rates", "1e-2", "1e-3", "1e-4", "1e-5", "1e-6", "--selector", "d3rb"])
     assert [a.learning_rate for _, _, a in paper] == [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
-    assert not any(a.anneal_lr or a.desired_kl for _, _, a in paper)
+    assert not any(a.anneal_lr or a.desired_kl or a.log_std_init for _, _, a in paper)
 
 
 def test_the_zoo_benchmark_chooses_the_default_commands_variant_on_the_other_envs_only():
@@ -590,16 +593,16 @@ def test_the_zoo_benchmark_chooses_the_default_commands_variant_on_the_other_env
     variant, partial = bench.SELECTION_ROWS["default_logstd_m1"], bench.SELECTION_ROWS["default_gamma098"]
 
     def env(default, mine, cleanrl=100.0, other=None):
-        m = {"CleanRL default alone": {"mean": cleanrl}, "the default command": {"mean": default},
+        m = {"CleanRL default alone": {"mean": cleanrl}, bench.ONE_POLICY: {"mean": default},
              variant: {"mean": mine}}
         return m if other is None else {**m, partial: {"mean": other}}
 
     # the variant gains four times on A and loses a fifth on B and C; a cost (negative) on C
     means = {"A": env(100.0, 400.0, other=1e6), "B": env(100.0, 80.0), "C": env(-10.0, -12.5, cleanrl=-10.0)}
     choice = bench.loeo_default_choice(means)
-    assert choice["candidates"] == ["the default command", variant]  # the row without B and C takes no part
+    assert choice["candidates"] == [bench.ONE_POLICY, variant]  # the row without B and C takes no part
     # on A, judged on B and C, the default; on B (C), judged on A and C (B), the variant
-    assert choice["chosen"] == {"A": "the default command", "B": variant, "C": variant}
+    assert choice["chosen"] == {"A": bench.ONE_POLICY, "B": variant, "C": variant}
     assert choice["geometric_mean"] == pytest.approx(0.8 ** (2 / 3)) and choice["at_least_cleanrl"] == 1
     assert bench.loeo_default_choice({e: {k: v for k, v in m.items() if k != variant} for e, m in means.items()}) is None
 
@@ -637,15 +640,17 @@ def test_the_zoo_benchmark_runs_the_own_config_and_leave_one_env_out_selection(t
     assert damped == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-epochs", "1"]
     better = bench.setup_flags("loeo_shared_better", "Reacher-v4", 1)
     assert better == [*bench.setup_flags("loeo_shared", "Reacher-v4", 1), "--share-from", "better"]
-    # each variant of the default command is the default command with the one setting it names changed
-    import tyro
-    default = tyro.cli(ppo.Args, args=[])
+    # each variant is the three default rules on one policy with the one setting it names changed
+    # from CleanRL's, on every rule; the log-std from -0.5 is the default command itself
+    rules = ppo.parse_args(["--agents", *ppo_command_line.DEFAULT_RULES])[1]
+    assert ppo.parse_args(bench.setup_flags("default_logstd_m05", "Reacher-v4", 1))[1] == ppo.parse_args([])[1]
     for setup, (name, value) in {"default_gamma999": ("gamma", 0.999), "default_gamma098": ("gamma", 0.98),
                                  "default_logstd_m05": ("log_std_init", -0.5), "default_logstd_m1": ("log_std_init", -1.0),
                                  "default_logstd_m2": ("log_std_init", -2.0)}.items():
-        changed = tyro.cli(ppo.Args, args=bench.setup_flags(setup, "Reacher-v4", 1))
-        assert getattr(changed, name) == value != getattr(default, name)
-        assert {k for k, v in vars(changed).items() if v != vars(default)[k]} == {name}
+        changed = ppo.parse_args(bench.setup_flags(setup, "Reacher-v4", 1))[1]
+        for (_, _, mine), (_, _, base) in zip(changed, rules, strict=True):
+            assert getattr(mine, name) == value != getattr(base, name)
+            assert {k for k, v in vars(mine).items() if v != vars(base)[k]} == {name, "agents"}  # and the entries
     for bad, message in ((["--envs", "Walker2d-v4"], "held out"),
                          (["--envs", "Pusher-v5", "--runs", "--setups", "own", "loeo"], "has no zoo preset"),
                          (["--envs", "CartPole-v1"], "not a benchmark env"),

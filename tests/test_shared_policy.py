@@ -103,7 +103,7 @@ def test_the_benchmark_traces_a_real_run_once_and_scores_it_beside_the_single_ru
                       traces_dir=str(tmp_path / "traces"), out=str(tmp_path / "out.json"))
     bench.main(args)
     figures, rounds = bench.grid.read_run_trace(bench.trace_file(args, "Pusher-v5", 1))
-    assert figures["flags"] == ["--shared-policy"] and rounds and rounds[-1]["global_step"] <= 3000
+    assert figures["flags"] == bench.SETUPS["shared_policy"] and rounds and rounds[-1]["global_step"] <= 3000
     result = json.loads((tmp_path / "out.json").read_text())
     (cell,) = result["cells"]
     assert set(cell["raw"]) == {"shared policy", *bench.ROWS}
