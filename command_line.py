@@ -409,6 +409,13 @@ def require_positive(args, keys: tuple[str, ...], where: str = "") -> None:
             fail(f"{where}{key} must be positive, got {getattr(args, key)}")
 
 
+def require_unit_interval(args, keys: tuple[str, ...], where: str = "") -> None:
+    """ConfigurationError naming the first of `keys` whose value in `args` is outside [0, 1] (or NaN)."""
+    for key in keys:
+        if not 0.0 <= getattr(args, key) <= 1.0:
+            fail(f"{where}{key} must lie in [0, 1], got {getattr(args, key)}")
+
+
 def one_line(e: BaseException) -> str:
     """An exception's message on one line (its type name if the message is empty)."""
     return " ".join(str(e).split()) or type(e).__name__

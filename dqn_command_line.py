@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 
-from command_line import apply_resume, base_agents, check_selection_args, fail, parse_command_line, require_positive
+from command_line import (apply_resume, base_agents, check_selection_args, fail, parse_command_line, require_positive,
+                          require_unit_interval)
 from env_setup import game_family
 from q_networks import ARCHITECTURES, ATARI_ARCHITECTURES, MINATAR_ARCHITECTURES
 
@@ -41,9 +42,7 @@ def check_agent_args(args, where: str, family: str) -> None:
     require_positive(args, ("exploration_fraction",), where)
     if not 0.0 < args.tau <= 1.0:
         fail(f"{where}tau must be in (0, 1], got {args.tau}")
-    for key in ("gamma", "start_e", "end_e"):
-        if not 0.0 <= getattr(args, key) <= 1.0:
-            fail(f"{where}{key} must lie in [0, 1], got {getattr(args, key)}")
+    require_unit_interval(args, ("gamma", "start_e", "end_e"), where)
 
 
 TRAIN_AGENTS = ("acting", "all")

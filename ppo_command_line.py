@@ -7,7 +7,8 @@ from __future__ import annotations
 import math
 
 import ppo_presets
-from command_line import apply_resume, base_agents, check_selection_args, fail, parse_command_line, require_positive
+from command_line import (apply_resume, base_agents, check_selection_args, fail, parse_command_line, require_positive,
+                          require_unit_interval)
 from ppo_fast import HIDDEN_ACTIVATIONS
 
 PAPER_LEARNING_RATES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6]
@@ -42,20 +43,17 @@ def check_agent_args(args, label: str | None) -> None:
         fail(f"{where}unknown activation {args.activation!r}; valid: {', '.join(HIDDEN_ACTIVATIONS)}")
     if not math.isfinite(args.log_std_init):
         fail(f"{where}log_std_init must be finite, got {args.log_std_init}")
-    for key in ("gamma", "gae_lambda"):
-        if not 0 <= getattr(args, key) <= 1:
-            fail(f"{where}{key} must lie in [0, 1], got {getattr(args, key)}")
+    require_unit_interval(args, ("gamma", "gae_lambda"), where)
     require_positive(args, ("clip_coef", "max_grad_norm"), where)
     for key in ("ent_coef", "vf_coef"):
         if not (math.isfinite(getattr(args, key)) and getattr(args, key) >= 0):
             fail(f"{where}{key} must be zero or positive and finite, got {getattr(args, key)}")
-    if args.target_kl is not None and not (math.isfinite(args.target_kl) and args.target_kl > 0):
-        fail(f"{where}target_kl must be positive and finite, got {args.target_kl}")
-    if args.desired_kl is not None:
-        if not (math.isfinite(args.desired_kl) and args.desired_kl > 0):
-            fail(f"{where}desired_kl must be positive and finite, got {args.desired_kl}")
-        if args.anneal_lr:
-            fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
+    for key in ("target_kl", "desired_kl"):  # optional; when given, a positive KL
+        value = getattr(args, key)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            fail(f"{where}{key} must be positive and finite, got {value}")
+    if args.desired_kl is not None and args.anneal_lr:
+        fail(f"{where}desired_kl and anneal_lr both set the step size; choose one of them")
     args.minibatch_size = args.num_steps // args.num_minibatches
 
 
