@@ -108,8 +108,9 @@ SELECTION_ROWS = {"loeo": "leave-one-env-out selection", "loeo_shared": "leave-o
                   "default_logstd_m2": "one policy, log-std from -2", "loeo_rr": "round robin over them"}
 
 
-# the default candidates' other two rules, each trained alone (docs/alternatives_benchmark.json)
-SINGLE_RUNS = ("KL-adaptive alone", "lr 1e-4 alone")
+# the default candidates' other two rules, each trained alone, and round robin over the three as
+# independent agents (the grid at equal compute; docs/alternatives_benchmark.json, log-std 0)
+SINGLE_RUNS = ("KL-adaptive alone", "lr 1e-4 alone", "the default command, round robin")
 
 
 def preset(env_id: str) -> str:
@@ -183,7 +184,8 @@ def score(args: Args) -> dict:
             if (env_id, seed) in alternatives:
                 alternative = alternatives[(env_id, seed)]
                 cell["CleanRL default alone"] = alternative["runs"]["CleanRL default alone"]["final_return"]
-                cell["KL-adaptive alone"] = alternative["runs"]["KL-adaptive alone"]["final_return"]
+                for row in ("KL-adaptive alone", "the default command, round robin"):
+                    cell[row] = alternative["runs"][row]["final_return"]
                 cell["lr 1e-4 alone"] = alternative["solo_final"][alternative_rates.index(1e-4)]
             if (env_id, seed) in shared:
                 cell[ONE_POLICY] = shared[(env_id, seed)]["raw"]["shared policy"]
